@@ -1,0 +1,33 @@
+"""optformation: optimisation-centric formation planning for elliptical agents.
+
+Public API (see the README for a tour):
+
+- geometry: :class:`Ellipse`, :func:`Circle`, :class:`EllipseArray`
+- separation: :func:`min_distance`, :func:`distances`, :func:`pairwise_distances`,
+  :func:`contact_function`, :func:`relation`
+- errors: :class:`ValidationError`, :class:`SolverError`, ...
+"""
+
+from .errors import (
+    CollisionError,
+    OptformationError,
+    ProblemFileError,
+    SolverError,
+    ValidationError,
+)
+from .geometry import Circle, Ellipse, EllipseArray, as_ellipse_array
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "__version__",
+    "OptformationError",
+    "ValidationError",
+    "ProblemFileError",
+    "SolverError",
+    "CollisionError",
+    "Ellipse",
+    "Circle",
+    "EllipseArray",
+    "as_ellipse_array",
+]

@@ -1,0 +1,98 @@
+"""Exception hierarchy of optformation.
+
+Every error raised on bad input is a :class:`ValidationError`, a subclass of
+:class:`ValueError` that names the offending field and value.  Every failure of
+a numerical solver is a :class:`SolverError` that carries the solver's status.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+__all__ = [
+    "OptformationError",
+    "ValidationError",
+    "ProblemFileError",
+    "SolverError",
+    "CollisionError",
+]
+
+
+class OptformationError(Exception):
+    """Base class of all errors raised by optformation."""
+
+
+class ValidationError(OptformationError, ValueError):
+    """Bad input at an API boundary.
+
+    Parameters
+    ----------
+    field : str
+        Name of the offending argument or attribute, e.g. ``"a"`` or
+        ``"method.alpha"``.
+    value : Any
+        The value that was given.
+    reason : str
+        What is wrong with it, phrased so that ``f"{field}={value!r}: {reason}"``
+        reads as a sentence.
+    """
+
+    def __init__(self, field: str, value: Any, reason: str):
+        self.field = field
+        self.value = value
+        self.reason = reason
+        super().__init__(f"{field}={_short_repr(value)}: {reason}")
+
+
+class ProblemFileError(ValidationError):
+    """A problem file is malformed; the message names the file and the key."""
+
+    def __init__(self, path: str, key: str, value: Any, reason: str):
+        self.path = str(path)
+        self.key = key
+        # Bypass ValidationError.__init__ to get a file-oriented message.
+        self.field = key
+        self.value = value
+        self.reason = reason
+        OptformationError.__init__(
+            self, f"{self.path}: [{key}] = {_short_repr(value)}: {reason}"
+        )
+
+
+class SolverError(OptformationError, RuntimeError):
+    """A numerical solver did not return a usable solution.
+
+    Attributes
+    ----------
+    solver : str
+        Name of the solver (``"clarabel"``, ``"ipopt"``, ...).
+    status : str
+        The status string the solver reported.
+    """
+
+    def __init__(self, solver: str, status: str, message: str = ""):
+        self.solver = solver
+        self.status = str(status)
+        text = f"{solver} failed with status {self.status!r}"
+        if message:
+            text += f": {message}"
+        super().__init__(text)
+
+
+class CollisionError(OptformationError):
+    """Two agents overlap where the caller required that they do not."""
+
+    def __init__(self, i: int, j: int, distance: float, message: str = ""):
+        self.pair = (int(i), int(j))
+        self.distance = float(distance)
+        text = f"agents {i} and {j} overlap or touch (distance {distance:.3g})"
+        if message:
+            text += f": {message}"
+        super().__init__(text)
+
+
+def _short_repr(value: Any, limit: int = 80) -> str:
+    text = repr(value)
+    if len(text) > limit:
+        text = text[: limit - 3] + "..."
+    return text
