@@ -374,7 +374,7 @@ def _distance_kernel(c1, q1, c2, q2):
 
 
 def _distance_chunk(c1, q1, c2, q2):
-    """One cache-sized chunk of :func:`_distance_kernel`.
+    r"""One cache-sized chunk of :func:`_distance_kernel`.
 
     1. A few Newton steps on the contact function give :math:`\lambda` and
        the normal :math:`w = M(\lambda)^{-1} r`.  For *any* :math:`\lambda`,

@@ -1,0 +1,877 @@
+r"""Method parameters: one frozen dataclass per method, the single source of truth.
+
+Every method of optformation takes its parameters as one of the frozen
+dataclasses below.  Each validates itself in ``__post_init__`` (raising
+:class:`optformation.errors.ValidationError` naming the parameter), carries the
+thesis's name for each parameter, the thesis's value as default and the
+thesis's range as its check.  :mod:`optformation.problem` builds them from the
+``[method]``, ``[mapping]`` and ``[stop]`` tables of a problem file, so the
+meaning and the range of a parameter are defined here and nowhere else.
+
+=====================  ========================  ==============================
+method name            dataclass                 kind
+=====================  ========================  ==============================
+``"thesis-ch2"``       :class:`Ch2Params`        ``formation``
+``"thesis-ch3"``       :class:`Ch3Params`        ``formation``
+``"safety-filter"``    :class:`SafetyFilterParams` ``formation``
+``"thesis-ch4"``       :class:`Ch4Params`        ``event_triggered``
+``"nlp"``              :class:`SpecialNLPParams`   ``special_formation``
+``"thesis"``           :class:`SpecialThesisParams` ``special_formation``
+=====================  ========================  ==============================
+
+plus :class:`ProportionalParams` (the ``"proportional"`` nominal controller of
+the safety filter), :class:`MappingParams` and :class:`StopParams`.
+
+Angles are radians in every dataclass.  In problem files the same angles are
+written in degrees under a key ending in ``_deg`` (e.g. the field
+:attr:`Ch2Params.gamma` is the file key ``gamma_deg``); the field metadata
+``file_key`` / ``unit`` records the correspondence and
+:func:`from_file_table` / :func:`to_file_table` convert.  The one exception is
+the search step ``delta`` of Algorithms 1-3, a step of the *parameter* angle
+:math:`\theta` of eq. (2.2) (not an orientation), which keeps the thesis's own
+number and unit (radians) in files.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import numbers
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+import numpy as np
+
+from ._validate import as_choice, as_float, as_int, as_permutation
+from .errors import ValidationError
+
+__all__ = [
+    "Ch2Params",
+    "Ch3Params",
+    "ProportionalParams",
+    "SafetyFilterParams",
+    "Ch4Params",
+    "SpecialNLPParams",
+    "SpecialThesisParams",
+    "MappingParams",
+    "StopParams",
+    "METHODS",
+    "KIND_METHODS",
+    "MAPPING_NAMES",
+    "KIND_MAPPINGS",
+    "method_params",
+    "from_file_table",
+    "to_file_table",
+    "file_keys",
+]
+
+
+# ---------------------------------------------------------------------------
+# helpers
+# ---------------------------------------------------------------------------
+
+def _p(default: Any = dataclasses.MISSING, *, file_key: str | None = None, unit: str | None = None, **kw):
+    """A dataclass field with file metadata (``file_key``, ``unit``)."""
+    md = {"file_key": file_key, "unit": unit}
+    if default is dataclasses.MISSING:
+        return field(metadata=md, **kw)
+    return field(default=default, metadata=md, **kw)
+
+
+def _set(obj: Any, name: str, value: Any) -> None:
+    object.__setattr__(obj, name, value)
+
+
+def _as_bool(name: str, value: Any) -> bool:
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    raise ValidationError(name, value, "must be true or false")
+
+
+_DEG = math.pi / 180.0
+
+
+def _angle(name: str, value: Any, *, low: float, high: float, low_open: bool = False, high_open: bool = False) -> float:
+    """An angle in radians with a range check whose message also gives degrees."""
+    x = as_float(name, value)
+    ok_low = x > low if low_open else x >= low
+    ok_high = x < high if high_open else x <= high
+    if not (ok_low and ok_high):
+        lb = "(" if low_open else "["
+        hb = ")" if high_open else "]"
+        raise ValidationError(
+            name,
+            value,
+            f"must lie in {lb}{low:.6g}, {high:.6g}{hb} rad, i.e. "
+            f"{lb}{low / _DEG:.6g}, {high / _DEG:.6g}{hb} deg",
+        )
+    return x
+
+
+def _float_tuple(name: str, value: Any, *, positive: bool = False, nonempty: bool = True) -> tuple[float, ...]:
+    if isinstance(value, (str, bytes)) or not hasattr(value, "__len__"):
+        raise ValidationError(name, value, "must be a sequence of real numbers")
+    out = []
+    for k, v in enumerate(list(value)):
+        out.append(as_float(f"{name}[{k}]", v, positive=positive))
+    if nonempty and not out:
+        raise ValidationError(name, value, "must not be empty")
+    return tuple(out)
+
+
+class _Params:
+    """Mixin: file-key lookup shared by every parameter dataclass."""
+
+    method_name: ClassVar[str] = ""
+
+    def replace(self, **changes):
+        """A copy with ``changes`` applied (and validated again)."""
+        return dataclasses.replace(self, **changes)
+
+
+# ---------------------------------------------------------------------------
+# Chapter 2
+# ---------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Ch2Params(_Params):
+    r"""Parameters of the Chapter 2 formation control (Algorithm 6).
+
+    Parameters
+    ----------
+    R_sen : float
+        Sensing range :math:`R_{sen} > 0` (Assumption 2, eq. 2.8): agent
+        :math:`E_j` is a neighbour of :math:`E_i` when some boundary points are
+        within :math:`R_{sen}`.  Thesis Section 2.4: 9.
+    R_avo : float
+        Avoidance range, :math:`0 < R_{avo} \le R_{sen}` (eq. 2.9).  Section
+        2.4: 5.
+    zeta : float
+        Step coefficient of the avoiding displacement,
+        :math:`|u_i^d| = \zeta (d_{il}^{min} - d_{stop})` (eq. 2.30), with
+        :math:`0 < \zeta \le 1`.  Section 2.4: 0.3.
+    d_stop : float
+        Stop distance of eq. (2.30), :math:`0 < d_{stop} < R_{avo}`.  Section
+        2.4: 0.1.
+    delta : float
+        Step of the boundary-parameter angle in the searches of Algorithms 1-3
+        (eq. 2.3), radians, in :math:`(0, \pi)`.  Default 0.01.
+    gamma : float
+        Rotation step of the self-centre-based rotation (Section 2.3.5 (i)),
+        radians in :math:`(0, \pi)`; file key ``gamma_deg``.  Thesis: 1 deg.
+    rotation : bool
+        Apply the self-centre-based rotation (Section 2.3.5).  Default True.
+    dt : float
+        Time represented by one iteration of Algorithm 6 (> 0); the thesis's
+        update is :math:`p_i \leftarrow p_i + u_i`, i.e. ``dt = 1``.
+    distance : {"search", "fast", "qp"}
+        Minimum-distance routine: the thesis's search (Algorithm 1, default,
+        faithful) or the exact ones of :mod:`optformation.separation`.
+
+    Notes
+    -----
+    Thesis note: the listing of Algorithm 1 (and of Algorithm 2) sets
+    :math:`\delta = 1.8/\pi`, while Section 2.4 states :math:`\delta = 0.01`
+    for the simulations; the default follows Section 2.4.
+
+    Thesis note: (2.30) allows :math:`0 < \zeta \le 1`, while the
+    collision-freeness argument (2.34)-(2.36) only covers
+    :math:`\zeta \le 0.5`; the wider range is accepted as printed.
+    """
+
+    method_name: ClassVar[str] = "thesis-ch2"
+
+    R_sen: float = _p(9.0)
+    R_avo: float = _p(5.0)
+    zeta: float = _p(0.3)
+    d_stop: float = _p(0.1)
+    delta: float = _p(0.01)
+    gamma: float = _p(math.radians(1.0), file_key="gamma_deg", unit="deg")
+    rotation: bool = _p(True)
+    dt: float = _p(1.0)
+    distance: str = _p("search")
+
+    def __post_init__(self):
+        _set(self, "R_sen", as_float("R_sen", self.R_sen, positive=True))
+        _set(self, "R_avo", as_float("R_avo", self.R_avo, positive=True))
+        if self.R_avo > self.R_sen:
+            raise ValidationError("R_avo", self.R_avo, f"must be <= R_sen = {self.R_sen:g} (the avoidance group is part of the neighbourhood)")
+        _set(self, "zeta", as_float("zeta", self.zeta, low=0.0, high=1.0, low_open=True))
+        _set(self, "d_stop", as_float("d_stop", self.d_stop, positive=True))
+        if not self.d_stop < self.R_avo:
+            raise ValidationError("d_stop", self.d_stop, f"must be < R_avo = {self.R_avo:g}")
+        _set(self, "delta", as_float("delta", self.delta, low=0.0, high=math.pi, low_open=True, high_open=True))
+        _set(self, "gamma", _angle("gamma", self.gamma, low=0.0, high=math.pi, low_open=True, high_open=True))
+        _set(self, "rotation", _as_bool("rotation", self.rotation))
+        _set(self, "dt", as_float("dt", self.dt, positive=True))
+        _set(self, "distance", as_choice("distance", self.distance, ("search", "fast", "qp")))
+
+
+# ---------------------------------------------------------------------------
+# Chapter 3
+# ---------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Ch3Params(_Params):
+    r"""Parameters of the Chapter 3 adaptive formation control.
+
+    Parameters
+    ----------
+    R_sen : float
+        Sensing range: the sensing oval has semi-axes
+        :math:`a_i + R_{sen}`, :math:`b_i + R_{sen}` (eq. 3.4).  Section 3.5: 4.
+    R_avo : float
+        Avoidance range, :math:`0 < R_{avo} \le R_{sen}` (avoidance oval with
+        semi-axes :math:`a_i + R_{avo}`, :math:`b_i + R_{avo}`).  Section 3.5: 2.
+    sigma : float
+        Control step of :math:`u_i(k) = \sigma (g_i(k) - p_i^c(k))` (eq. 3.5),
+        :math:`0 < \sigma \le 1`.  Section 3.5: 0.1.
+    d_stop : float
+        Anti-collision parameter of eq. (3.10), :math:`d_{stop} > 0`.
+        Section 3.5: 0.1.
+    epsilon : float
+        Clearance :math:`\varepsilon` of eq. (3.3) and Theorem 1 (3.16)-(3.20),
+        :math:`\varepsilon > d_{stop}` (the bound (3.20) contains
+        :math:`\varepsilon - d_{stop}` in a denominator).  Section 3.5: 0.5.
+    lam : float
+        :math:`\lambda > 0` of the adaptive coefficient
+        :math:`\tilde\zeta_i(k) = \lambda d_i(k) / \sum_j d_{ij}^{min}(k)`
+        (eq. 3.12); file key ``lambda``.  Section 3.5: 0.5.
+    gamma : float
+        Rotation step of the self-centre-based rotation (Section 2.3.5, used
+        again in Chapter 3), radians; file key ``gamma_deg``.  Default 1 deg.
+    rotation : bool
+        Apply the self-centre-based rotation.  Default True.
+    dt : float
+        Time of one iteration (> 0), default 1.
+    distance : {"search", "fast", "qp"}
+        Minimum-distance routine (default the thesis's search).
+
+    Notes
+    -----
+    Theorem 1 bounds :math:`\lambda` by
+    :math:`(n-1) R_{avo} (1 + d_{stop}/(\varepsilon - d_{stop})) / (d_i(k) + d_l(k))`
+    (eq. 3.20), which depends on the state; it is not checked here.  The
+    adaptive mapping parameters :math:`\kappa` and :math:`\eta` of Section 3.4
+    belong to :class:`MappingParams` (``name="adaptive"``).
+
+    Thesis note: Section 3.5 does not state :math:`\eta` (mappings per round)
+    for the adaptive mapping; the problem file of the Chapter 3 example uses
+    Chapter 2's :math:`\eta = 5`.
+    """
+
+    method_name: ClassVar[str] = "thesis-ch3"
+
+    R_sen: float = _p(4.0)
+    R_avo: float = _p(2.0)
+    sigma: float = _p(0.1)
+    d_stop: float = _p(0.1)
+    epsilon: float = _p(0.5)
+    lam: float = _p(0.5, file_key="lambda")
+    gamma: float = _p(math.radians(1.0), file_key="gamma_deg", unit="deg")
+    rotation: bool = _p(True)
+    dt: float = _p(1.0)
+    distance: str = _p("search")
+
+    def __post_init__(self):
+        _set(self, "R_sen", as_float("R_sen", self.R_sen, positive=True))
+        _set(self, "R_avo", as_float("R_avo", self.R_avo, positive=True))
+        if self.R_avo > self.R_sen:
+            raise ValidationError("R_avo", self.R_avo, f"must be <= R_sen = {self.R_sen:g} (the avoidance group is part of the neighbourhood)")
+        _set(self, "sigma", as_float("sigma", self.sigma, low=0.0, high=1.0, low_open=True))
+        _set(self, "d_stop", as_float("d_stop", self.d_stop, positive=True))
+        _set(self, "epsilon", as_float("epsilon", self.epsilon, positive=True))
+        if not self.epsilon > self.d_stop:
+            raise ValidationError("epsilon", self.epsilon, f"must be > d_stop = {self.d_stop:g} (Theorem 1, eq. 3.20)")
+        _set(self, "lam", as_float("lam", self.lam, positive=True))
+        _set(self, "gamma", _angle("gamma", self.gamma, low=0.0, high=math.pi, low_open=True, high_open=True))
+        _set(self, "rotation", _as_bool("rotation", self.rotation))
+        _set(self, "dt", as_float("dt", self.dt, positive=True))
+        _set(self, "distance", as_choice("distance", self.distance, ("search", "fast", "qp")))
+
+
+# ---------------------------------------------------------------------------
+# Safety filter
+# ---------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class ProportionalParams(_Params):
+    r"""The ``"proportional"`` nominal controller :math:`u_i = k (f_{\pi(i)} - p_i)`.
+
+    Parameters
+    ----------
+    gain : float
+        Gain :math:`k > 0` (1/time).  Default 1.
+    """
+
+    method_name: ClassVar[str] = "proportional"
+
+    gain: float = _p(1.0)
+
+    def __post_init__(self):
+        _set(self, "gain", as_float("gain", self.gain, positive=True))
+
+
+_NOMINALS: dict[str, type] = {}  # filled after the classes are defined
+
+
+@dataclass(frozen=True)
+class SafetyFilterParams(_Params):
+    r"""A QP safety filter around a nominal controller (control barrier functions).
+
+    At every step the filter solves
+
+    .. math::
+
+        \min_{u, \omega} \sum_i \|u_i - \hat u_i\|^2
+        \quad\text{s.t.}\quad
+        \dot h_{ij}(u, \omega) \ge -\gamma\,h_{ij},\quad
+        \|u_i\|_\infty \le u_{max},\quad |\omega_i| \le \omega_{max},
+
+    where :math:`\hat u` is the nominal control and
+    :math:`h_{ij} = d(E_i, E_j) - d_{safe}` the exact distance margin
+    (:mod:`optformation.separation`).  It replaces the thesis's avoidance
+    (Algorithm 5, eqs. 2.23-2.31 / 3.7-3.11).
+
+    Parameters
+    ----------
+    nominal : {"proportional", "thesis-ch2", "thesis-ch3"}
+        The nominal controller: :math:`u = k (f - p)`, or the
+        neighbourhood-based desired position of eq. (2.18) / (3.5)-(3.6)
+        without the thesis's avoidance step.  Default ``"proportional"``.
+    nominal_params : ProportionalParams, Ch2Params or Ch3Params, optional
+        Parameters of the nominal controller (its class must match
+        ``nominal``); default: that class's defaults.  File sub-table
+        ``[method.nominal_params]``.
+    d_safe : float
+        Safety margin :math:`d_{safe} > 0` kept between agents.  Default 0.1
+        (the thesis's :math:`d_{stop}`).
+    gamma : float
+        Barrier rate :math:`\gamma > 0` (1/time), with
+        :math:`\gamma\,dt \le 1` so that the discrete condition
+        :math:`h_{k+1} \ge (1 - \gamma\,dt) h_k` keeps :math:`h \ge 0`.
+        Default 1.
+    u_max : float
+        Bound on each velocity component (> 0).  Default 1.
+    omega_max : float
+        Bound on the turn rate, rad per unit time (>= 0; 0 disables
+        rotation); file key ``omega_max_deg`` (deg per unit time).  Default
+        30 deg.
+    dt : float
+        Time step (> 0).  Default 0.1.
+    """
+
+    method_name: ClassVar[str] = "safety-filter"
+
+    nominal: str = _p("proportional")
+    nominal_params: Any = _p(None)
+    d_safe: float = _p(0.1)
+    gamma: float = _p(1.0)
+    u_max: float = _p(1.0)
+    omega_max: float = _p(math.radians(30.0), file_key="omega_max_deg", unit="deg")
+    dt: float = _p(0.1)
+
+    def __post_init__(self):
+        _set(self, "nominal", as_choice("nominal", self.nominal, tuple(_NOMINALS)))
+        cls = _NOMINALS[self.nominal]
+        if self.nominal_params is None:
+            _set(self, "nominal_params", cls())
+        elif isinstance(self.nominal_params, dict):
+            _set(self, "nominal_params", _from_plain(cls, self.nominal_params, "nominal_params"))
+        elif not isinstance(self.nominal_params, cls):
+            raise ValidationError("nominal_params", self.nominal_params, f"must be a {cls.__name__} for nominal {self.nominal!r}")
+        _set(self, "d_safe", as_float("d_safe", self.d_safe, positive=True))
+        _set(self, "gamma", as_float("gamma", self.gamma, positive=True))
+        _set(self, "u_max", as_float("u_max", self.u_max, positive=True))
+        _set(self, "omega_max", as_float("omega_max", self.omega_max, nonnegative=True))
+        _set(self, "dt", as_float("dt", self.dt, positive=True))
+        if self.gamma * self.dt > 1.0:
+            raise ValidationError("gamma", self.gamma, f"gamma*dt = {self.gamma * self.dt:g} must be <= 1 (discrete barrier condition)")
+
+
+# ---------------------------------------------------------------------------
+# Chapter 4
+# ---------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Ch4Params(_Params):
+    r"""Parameters of the Chapter 4 event-triggered formation control (Algorithms 7-9).
+
+    Parameters
+    ----------
+    alpha : float
+        Collision-time reduction :math:`\tilde\tau_i^{col} = \alpha\tau_i^{col}`,
+        :math:`0.5 < \alpha < 1` (Remark 4).  Section 4.4: 0.8.
+    beta : float
+        Deviation-time reduction of eq. (4.16), :math:`0 < \beta < 1`
+        (Remark 5).  Section 4.4: 0.6.
+    gamma : float
+        Control gain of :math:`u_i = \gamma R_i(\theta_i)(f_i^{F^s} - p_i^c)`
+        (eq. 4.18), :math:`\gamma > 0` (Theorem 2's bound (4.28) depends on the
+        state and is not checked).  Section 4.4: 0.5.
+    T_ref : tuple of float, optional
+        Reference times :math:`T^{ref} \in \mathbb R^N` of the trigger
+        (4.17), one positive entry per agent.  ``None`` (only outside problem
+        files) means: draw them uniformly in (0, 1) (Section 4.4) with
+        :meth:`T_ref_array`.
+    dt : float
+        Minimum time unit :math:`\Delta t > 0`: the simulation step and the
+        minimum inter-event time (no Zeno behaviour, Section 4.3.2).  Default
+        0.01.
+    timer_decrement : float, optional
+        The thesis's constant :math:`dt` by which the Timer decreases per
+        :math:`\Delta t` while the control is held (Section 4.3.1, Algorithm 7
+        line 29); default equal to ``dt`` (the Timer counts elapsed time).
+    rho : tuple of float
+        Candidate heading increments :math:`\rho\,\pi/180` of eq. (4.31),
+        radians; file key ``rho_deg``.  Thesis: ``[1, 0, -1]`` deg.
+    rotation : bool
+        Apply the heading rotation of Algorithm 9.  Default True.
+    theta_max : float
+        Half-width of the interval of the probability rotation angle
+        :math:`\theta_i \in (-\theta_{max}, \theta_{max})` of eq. (4.18),
+        radians in :math:`[0, \pi/2]`; file key ``theta_max_deg``.  Thesis:
+        90 deg; 0 disables the random rotation.
+    collision_time : {"thesis", "toi"}
+        ``"thesis"``: collision distance along the relative velocity from the
+        parallel-tangent points of eq. (4.9), time (4.11); ``"toi"``: the exact
+        time of impact of the moving ellipses.
+
+    Notes
+    -----
+    Thesis note: the thesis uses both :math:`\Delta t` (the minimum time unit)
+    and :math:`dt` (the Timer decrement); they are the fields ``dt`` and
+    ``timer_decrement``.  Neither value is given in Section 4.4.
+
+    Thesis note: Section 4.4, Example 2 says the mapping of "Algorithm 2" is
+    used; the mapping algorithm of Chapter 4 is Algorithm 8 (mapping name
+    ``"nearest"``).
+    """
+
+    method_name: ClassVar[str] = "thesis-ch4"
+
+    alpha: float = _p(0.8)
+    beta: float = _p(0.6)
+    gamma: float = _p(0.5)
+    T_ref: tuple[float, ...] | None = _p(None)
+    dt: float = _p(0.01)
+    timer_decrement: float | None = _p(None)
+    rho: tuple[float, ...] = _p((math.radians(1.0), 0.0, math.radians(-1.0)), file_key="rho_deg", unit="deg")
+    rotation: bool = _p(True)
+    theta_max: float = _p(math.pi / 2, file_key="theta_max_deg", unit="deg")
+    collision_time: str = _p("thesis")
+
+    def __post_init__(self):
+        _set(self, "alpha", as_float("alpha", self.alpha, low=0.5, high=1.0, low_open=True, high_open=True))
+        _set(self, "beta", as_float("beta", self.beta, low=0.0, high=1.0, low_open=True, high_open=True))
+        _set(self, "gamma", as_float("gamma", self.gamma, positive=True))
+        if self.T_ref is not None:
+            _set(self, "T_ref", _float_tuple("T_ref", self.T_ref, positive=True))
+        _set(self, "dt", as_float("dt", self.dt, positive=True))
+        if self.timer_decrement is None:
+            _set(self, "timer_decrement", self.dt)
+        else:
+            _set(self, "timer_decrement", as_float("timer_decrement", self.timer_decrement, positive=True))
+        rho = _float_tuple("rho", self.rho)
+        for k, r in enumerate(rho):
+            _angle(f"rho[{k}]", r, low=-math.pi, high=math.pi, low_open=True, high_open=True)
+        _set(self, "rho", rho)
+        _set(self, "rotation", _as_bool("rotation", self.rotation))
+        _set(self, "theta_max", _angle("theta_max", self.theta_max, low=0.0, high=math.pi / 2))
+        _set(self, "collision_time", as_choice("collision_time", self.collision_time, ("thesis", "toi")))
+
+    def replace(self, **changes) -> "Ch4Params":
+        """A copy with ``changes``; a ``timer_decrement`` that followed ``dt`` keeps following it."""
+        if "dt" in changes and "timer_decrement" not in changes and self.timer_decrement == self.dt:
+            changes["timer_decrement"] = None
+        return dataclasses.replace(self, **changes)
+
+    def T_ref_array(self, n: int, seed: Any = None) -> np.ndarray:
+        """Return ``T_ref`` as an ``(n,)`` array; draw it in (0, 1) from ``seed`` if unset."""
+        n = as_int("n", n, low=1)
+        if self.T_ref is None:
+            from ._validate import as_rng
+
+            rng = as_rng(seed)
+            return rng.uniform(np.nextafter(0.0, 1.0), 1.0, size=n)
+        if len(self.T_ref) != n:
+            raise ValidationError("T_ref", self.T_ref, f"must have one entry per agent ({n})")
+        return np.array(self.T_ref, dtype=float)
+
+
+# ---------------------------------------------------------------------------
+# Chapter 5
+# ---------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class SpecialNLPParams(_Params):
+    r"""The special formation (Chapter 5) as a nonlinear program (casadi + ipopt).
+
+    Positions :math:`p_j` (and, with ``free_headings``, headings) minimise the
+    expected reconfiguration cost over the predefined formations :math:`F^s`
+    with probabilities :math:`q^s` under exact mappings :math:`\pi_s`,
+
+    .. math::
+
+        \text{sum: } \sum_s q^s \sum_j \|p_j - f^s_{\pi_s(j)}\|,\quad
+        \text{sumsq: } \sum_s q^s \sum_j \|p_j - f^s_{\pi_s(j)}\|^2,\quad
+        \text{makespan: } \sum_s q^s \max_j \|p_j - f^s_{\pi_s(j)}\|,
+
+    subject to non-overlap with clearance, :math:`d(E_j, E_l) \ge` ``clearance``
+    (replacing eq. 5.13 and the anti-overlap Theorems 3-4).
+
+    Parameters
+    ----------
+    objective : {"sum", "sumsq", "makespan"}
+        Default ``"sum"`` (the thesis's distances, eq. 5.9).
+    clearance : float
+        Minimum distance kept between agents (>= 0).  Default 0.2 (the
+        thesis's :math:`\varepsilon` of Examples 2-3).
+    free_headings : bool
+        Optimise the headings too (the thesis keeps them).  Default False.
+    n_starts : int
+        Number of starting points of the NLP (>= 1).  Default 1.
+    max_iter : int
+        Iteration limit of ipopt (>= 1).  Default 3000.
+    tol : float
+        Tolerance of ipopt (> 0).  Default 1e-8.
+    """
+
+    method_name: ClassVar[str] = "nlp"
+
+    objective: str = _p("sum")
+    clearance: float = _p(0.2)
+    free_headings: bool = _p(False)
+    n_starts: int = _p(1)
+    max_iter: int = _p(3000)
+    tol: float = _p(1e-8)
+
+    def __post_init__(self):
+        _set(self, "objective", as_choice("objective", self.objective, ("sum", "sumsq", "makespan")))
+        _set(self, "clearance", as_float("clearance", self.clearance, nonnegative=True))
+        _set(self, "free_headings", _as_bool("free_headings", self.free_headings))
+        _set(self, "n_starts", as_int("n_starts", self.n_starts, low=1))
+        _set(self, "max_iter", as_int("max_iter", self.max_iter, low=1))
+        _set(self, "tol", as_float("tol", self.tol, positive=True))
+
+
+@dataclass(frozen=True)
+class SpecialThesisParams(_Params):
+    r"""The thesis's two-stage reconfiguration (Algorithm 10, Theorems 3-4).
+
+    Parameters
+    ----------
+    kappa : int
+        Initial iterations :math:`\kappa \ge 1` of the random mapping of
+        Section 5.2 (eqs. 5.6-5.12).  Section 5.5: 10.
+    eta : int
+        Mappings generated per iteration, :math:`\eta \ge 1`.  Section 5.5: 5.
+    mu : float
+        Moving coefficient :math:`0 < \mu < 1` of Theorems 3 and 4
+        (eqs. 5.24-5.30, 5.44, 5.55).  Section 5.5: 0.3.
+    epsilon : float
+        :math:`\varepsilon > 0`: the clearance of the reference distance
+        :math:`d^f_{jl} = r_j + r_l + \varepsilon` (eq. 5.15) for circles and
+        the extra moving length of eq. (5.44) for ellipses.  Section 5.5: 0.2.
+    max_iter : int
+        Cap on the anti-overlap loop of Remarks 7-8 ("the algorithm will loop
+        until ...") and on the mapping iterations (>= 1).  Default 1000.
+
+    Notes
+    -----
+    Thesis note: :math:`\kappa` and :math:`\eta` are stated for Example 1
+    only; Examples 2 and 3 reuse them.
+    """
+
+    method_name: ClassVar[str] = "thesis"
+
+    kappa: int = _p(10)
+    eta: int = _p(5)
+    mu: float = _p(0.3)
+    epsilon: float = _p(0.2)
+    max_iter: int = _p(1000)
+
+    def __post_init__(self):
+        _set(self, "kappa", as_int("kappa", self.kappa, low=1))
+        _set(self, "eta", as_int("eta", self.eta, low=1))
+        _set(self, "mu", as_float("mu", self.mu, low=0.0, high=1.0, low_open=True, high_open=True))
+        _set(self, "epsilon", as_float("epsilon", self.epsilon, positive=True))
+        _set(self, "max_iter", as_int("max_iter", self.max_iter, low=1))
+
+
+# ---------------------------------------------------------------------------
+# Mapping and stopping rules
+# ---------------------------------------------------------------------------
+
+MAPPING_NAMES: tuple[str, ...] = ("fixed", "random", "adaptive", "nearest", "exact", "ch5-random")
+
+#: Default (eta, kappa) per mapping; None: the parameter is not used.
+_MAPPING_DEFAULTS: dict[str, tuple[int | None, int | None]] = {
+    "fixed": (None, None),
+    "random": (5, None),
+    "adaptive": (5, 6),
+    "nearest": (None, None),
+    "exact": (None, None),
+    "ch5-random": (5, 10),
+}
+
+
+@dataclass(frozen=True)
+class MappingParams(_Params):
+    r"""How agents are assigned to formation slots (``perm[i]`` = slot of agent ``i``).
+
+    Parameters
+    ----------
+    name : str
+        ``"fixed"``: the mapping ``initial`` throughout (Chapter 2 Example 1,
+        Chapter 4 Example 1); ``"random"``: Algorithm 4 (eqs. 2.20-2.22),
+        :math:`\eta` random mappings per round; ``"adaptive"``: the adaptive
+        random mapping of Section 3.4 (:math:`\kappa` initial iterations,
+        :math:`\eta` mappings each); ``"nearest"``: Algorithm 8 (Chapter 4);
+        ``"exact"``: the optimal linear assignment
+        (:func:`optformation.assignment.assign`); ``"ch5-random"``: the random
+        mapping of Section 5.2 (eqs. 5.6-5.12) for special formations.
+    initial : tuple of int, optional
+        Initial (or fixed) mapping, **0-based** slots (problem files use the
+        thesis's 1-based identities and are converted); ``None`` means the
+        identity.
+    eta : int, optional
+        Mappings generated per round (>= 1) for ``random``, ``adaptive`` and
+        ``ch5-random``; default 5 (Section 2.4, Section 5.5).  Must be ``None``
+        for the other mappings.
+    kappa : int, optional
+        Initial iterations (>= 1) for ``adaptive`` (default 6, Section 3.5) and
+        ``ch5-random`` (default 10, Section 5.5); ``None`` for the others.
+    """
+
+    method_name: ClassVar[str] = "mapping"
+
+    name: str = _p("fixed")
+    initial: tuple[int, ...] | None = _p(None)
+    eta: int | None = _p(None)
+    kappa: int | None = _p(None)
+
+    def __post_init__(self):
+        _set(self, "name", as_choice("name", self.name, MAPPING_NAMES))
+        eta_d, kappa_d = _MAPPING_DEFAULTS[self.name]
+        for fname, default in (("eta", eta_d), ("kappa", kappa_d)):
+            value = getattr(self, fname)
+            if default is None:
+                if value is not None:
+                    raise ValidationError(fname, value, f"is not used by mapping {self.name!r}")
+            elif value is None:
+                _set(self, fname, default)
+            else:
+                _set(self, fname, as_int(fname, value, low=1))
+        if self.initial is not None:
+            if isinstance(self.initial, (str, bytes)) or not hasattr(self.initial, "__len__"):
+                raise ValidationError("initial", self.initial, "must be a sequence of integers")
+            perm = as_permutation("initial", list(self.initial), len(self.initial))
+            _set(self, "initial", tuple(int(v) for v in perm))
+
+    def initial_array(self, n: int) -> np.ndarray:
+        """The initial mapping as an ``(n,)`` int array (identity if unset)."""
+        n = as_int("n", n, low=1)
+        if self.initial is None:
+            return np.arange(n)
+        if len(self.initial) != n:
+            raise ValidationError("initial", self.initial, f"must have {n} entries")
+        return np.array(self.initial, dtype=np.int64)
+
+
+@dataclass(frozen=True)
+class StopParams(_Params):
+    r"""Stopping rules of simulations.
+
+    Parameters
+    ----------
+    max_steps : int
+        Maximum number of iterations / time steps (>= 1).  Default 5000 (the
+        thesis's listings loop "for t = 1:100000000").
+    tol : float
+        Stop when the formation error (the sum of distances between the agents
+        and their desired positions, eqs. 2.22, 3.21, 4.30) is <= ``tol``
+        (> 0); the thesis stops at "= 0".  Default 1e-3.
+    max_time : float, optional
+        Maximum simulated time (> 0); ``None``: no limit.
+    """
+
+    method_name: ClassVar[str] = "stop"
+
+    max_steps: int = _p(5000)
+    tol: float = _p(1e-3)
+    max_time: float | None = _p(None)
+
+    def __post_init__(self):
+        _set(self, "max_steps", as_int("max_steps", self.max_steps, low=1))
+        _set(self, "tol", as_float("tol", self.tol, positive=True))
+        if self.max_time is not None:
+            _set(self, "max_time", as_float("max_time", self.max_time, positive=True))
+
+
+# ---------------------------------------------------------------------------
+# registries
+# ---------------------------------------------------------------------------
+
+_NOMINALS.update({"proportional": ProportionalParams, "thesis-ch2": Ch2Params, "thesis-ch3": Ch3Params})
+
+#: method name -> parameter dataclass
+METHODS: dict[str, type] = {
+    "thesis-ch2": Ch2Params,
+    "thesis-ch3": Ch3Params,
+    "safety-filter": SafetyFilterParams,
+    "thesis-ch4": Ch4Params,
+    "nlp": SpecialNLPParams,
+    "thesis": SpecialThesisParams,
+}
+
+#: problem kind -> the method names it accepts
+KIND_METHODS: dict[str, tuple[str, ...]] = {
+    "formation": ("thesis-ch2", "thesis-ch3", "safety-filter"),
+    "event_triggered": ("thesis-ch4",),
+    "special_formation": ("nlp", "thesis"),
+}
+
+#: problem kind -> the mapping names it accepts
+KIND_MAPPINGS: dict[str, tuple[str, ...]] = {
+    "formation": ("fixed", "random", "adaptive", "nearest", "exact"),
+    "event_triggered": ("fixed", "random", "adaptive", "nearest", "exact"),
+    "special_formation": ("ch5-random", "exact", "fixed"),
+}
+
+
+def method_params(name: str, **values) -> Any:
+    """Build the parameter dataclass of method ``name`` from keyword values (radians)."""
+    name = as_choice("method", name, tuple(METHODS))
+    return METHODS[name](**values)
+
+
+# ---------------------------------------------------------------------------
+# file tables <-> dataclasses
+# ---------------------------------------------------------------------------
+
+def file_keys(cls) -> dict[str, str]:
+    """Map each field of a parameter dataclass to its key in problem files."""
+    out = {}
+    for f in dataclasses.fields(cls):
+        out[f.name] = f.metadata.get("file_key") or f.name
+    return out
+
+
+def _from_plain(cls, values: dict, where: str):
+    """Build ``cls`` from a dict of *field* names (radians); used for nested params."""
+    try:
+        return cls(**values)
+    except TypeError as exc:
+        raise ValidationError(where, values, str(exc)) from None
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, numbers.Real) and not isinstance(v, bool)
+
+
+def from_file_table(cls, table: dict, *, where: str) -> Any:
+    """Build the dataclass ``cls`` from a problem-file table.
+
+    ``table`` uses file keys (degrees for ``unit == "deg"`` fields) and must not
+    contain a ``name`` key (the caller handles it).  Errors are
+    :class:`ValidationError` whose ``field`` is the dotted file key, e.g.
+    ``"method.gamma_deg"`` or ``"method.T_ref[3]"``, and whose ``value`` is the
+    value written in the file.
+    """
+    if not isinstance(table, dict):
+        raise ValidationError(where, table, "must be a table")
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    by_key = {(f.metadata.get("file_key") or f.name): f for f in fields.values()}
+    kwargs: dict[str, Any] = {}
+    file_values: dict[str, Any] = {}
+    for key, value in table.items():
+        f = by_key.get(key)
+        if f is None:
+            allowed = ", ".join(sorted(by_key))
+            hint = ""
+            for fname, fl in fields.items():
+                fk = fl.metadata.get("file_key")
+                if fk and key == fname:
+                    hint = f" (write it as {fk!r})"
+            raise ValidationError(f"{where}.{key}", value, f"unknown key{hint}; allowed keys: {allowed}")
+        file_values[f.name] = (key, value)
+        if f.name == "nominal_params":
+            if not isinstance(value, dict):
+                raise ValidationError(f"{where}.{key}", value, "must be a table")
+            kwargs[f.name] = value  # converted below, once `nominal` is known
+            continue
+        if f.metadata.get("unit") == "deg":
+            if _is_number(value):
+                value = math.radians(value)
+            elif isinstance(value, list) and all(_is_number(v) for v in value):
+                value = [math.radians(v) for v in value]
+            # otherwise leave it: the dataclass reports the type error
+        kwargs[f.name] = value
+    if "nominal_params" in kwargs:
+        nominal = kwargs.get("nominal", fields["nominal"].default)
+        ncls = _NOMINALS.get(nominal) if isinstance(nominal, str) else None
+        if ncls is None:
+            # let the dataclass report the bad `nominal`
+            kwargs.pop("nominal_params")
+        else:
+            kwargs["nominal_params"] = from_file_table(ncls, kwargs["nominal_params"], where=f"{where}.nominal_params")
+    try:
+        return cls(**kwargs)
+    except ValidationError as exc:
+        base, _, rest = exc.field.partition("[")
+        if base in fields:
+            key, fvalue = file_values.get(base, (fields[base].metadata.get("file_key") or base, exc.value))
+            dotted = f"{where}.{key}" + (f"[{rest}" if rest else "")
+            value = exc.value
+            if fields[base].metadata.get("unit") == "deg":
+                if rest and isinstance(fvalue, list):
+                    try:
+                        value = fvalue[int(rest.rstrip("]"))]
+                    except (ValueError, IndexError):
+                        value = fvalue
+                else:
+                    value = fvalue
+            raise ValidationError(dotted, value, exc.reason) from None
+        if exc.field.startswith(where + "."):
+            raise
+        raise ValidationError(f"{where}.{exc.field}", exc.value, exc.reason) from None
+
+
+def _plain(v: Any) -> Any:
+    if isinstance(v, tuple):
+        return [_plain(x) for x in v]
+    if isinstance(v, (np.floating,)):
+        return float(v)
+    if isinstance(v, (np.integer,)):
+        return int(v)
+    return v
+
+
+def _deg(x: float) -> float | int:
+    d = round(math.degrees(x), 10) + 0.0  # no -0.0
+    return int(d) if d.is_integer() and abs(d) < 1e15 else d
+
+
+def to_file_table(params: Any, *, defaults: bool = True) -> dict:
+    """The problem-file table of a parameter dataclass (file keys, degrees).
+
+    With ``defaults=False``, fields equal to their default are left out.
+    ``None`` values are always left out (TOML has no null).
+    """
+    out: dict[str, Any] = {}
+    ref = type(params)() if not defaults else None
+    for f in dataclasses.fields(params):
+        value = getattr(params, f.name)
+        if value is None:
+            continue
+        if ref is not None and getattr(ref, f.name) == value:
+            continue
+        key = f.metadata.get("file_key") or f.name
+        if f.name == "nominal_params":
+            out[key] = to_file_table(value, defaults=defaults)
+            continue
+        if f.metadata.get("unit") == "deg":
+            value = [_deg(v) for v in value] if isinstance(value, tuple) else _deg(value)
+        out[key] = _plain(value)
+    return out

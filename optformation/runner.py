@@ -1,0 +1,170 @@
+"""The ``optformation run`` command: solve or simulate one problem file.
+
+::
+
+    optformation run PROBLEM [--out DIR] [--method NAME] [--set KEY=VALUE ...]
+                             [--animate] [--quiet]
+
+The problem is loaded and validated (:func:`optformation.problem.load_problem`;
+a bad file is one line on standard error and exit status 2), then handed to
+the runner of its kind (:data:`RUNNERS`).  Each runner is a function
+
+.. code-block:: python
+
+    run_problem(problem, out_dir: Path, *, progress: bool, animate: bool) -> dict
+
+that writes ``result.json`` (its returned summary), ``trajectory.npz`` for
+simulations, PNG figures and, with ``animate``, a GIF into ``out_dir``, and
+returns the summary.  This command also writes ``problem.toml``, the
+effective problem after ``--method`` / ``--set`` (so that every output
+directory is reproducible), prints a short summary and the output files.
+
+Exit status: 0 success; 2 bad input (problem file, option); 3 the summary
+reports a collision (``"collided": true``); 4 the runner of this kind is not
+available (not written or not installed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .problem import Problem, dump_problem, load_problem
+
+__all__ = ["RUNNERS", "add_arguments", "run", "resolve_runner", "EXIT_COLLIDED", "EXIT_UNAVAILABLE"]
+
+#: problem kind -> "module:function" of its runner
+RUNNERS: dict[str, str] = {
+    "formation": "optformation.simulation:run_problem",
+    "event_triggered": "optformation.control.event_triggered:run_problem",
+    "special_formation": "optformation.reconfiguration:run_problem",
+}
+
+EXIT_COLLIDED = 3
+EXIT_UNAVAILABLE = 4
+
+
+class RunnerUnavailable(Exception):
+    """The runner of a kind cannot be imported."""
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add the options of ``optformation run`` to ``parser``."""
+    parser.add_argument("problem", metavar="PROBLEM", help="a TOML problem file (see problems/)")
+    parser.add_argument("--out", metavar="DIR", default=None,
+                        help="output directory (default: ./optformation-out/<problem name>)")
+    parser.add_argument("--method", metavar="NAME", default=None,
+                        help="use this method instead of the file's (keys it shares with the file's method are kept)")
+    parser.add_argument("--set", metavar="KEY=VALUE", action="append", default=[], dest="overrides",
+                        help="override a value of the file, e.g. --set method.alpha=0.7 --set stop.max_steps=200 (repeatable)")
+    parser.add_argument("--animate", action="store_true", help="also write an animated GIF")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar and no summary (only errors)")
+
+
+def resolve_runner(kind: str):
+    """Import and return the runner function of ``kind``.
+
+    Raises
+    ------
+    RunnerUnavailable
+        When its module (or a module it needs) is missing, or it has no
+        ``run_problem``.
+    """
+    target = RUNNERS[kind]
+    module_name, _, func_name = target.partition(":")
+    try:
+        module = importlib.import_module(module_name)
+    except ModuleNotFoundError as exc:
+        missing = exc.name or "?"
+        if module_name == missing or module_name.startswith(missing + "."):
+            raise RunnerUnavailable(f"kind {kind!r} is not available yet (module {module_name} does not exist)") from None
+        raise RunnerUnavailable(f"kind {kind!r} is not available: its runner needs the missing module {missing!r}") from None
+    func = getattr(module, func_name, None)
+    if func is None:
+        raise RunnerUnavailable(f"kind {kind!r} is not available yet ({module_name} has no {func_name}())")
+    return func
+
+
+def _jsonable(v: Any) -> Any:
+    if isinstance(v, dict):
+        return {str(k): _jsonable(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_jsonable(x) for x in v]
+    if isinstance(v, np.ndarray):
+        return _jsonable(v.tolist())
+    if isinstance(v, (np.bool_,)):
+        return bool(v)
+    if isinstance(v, np.integer):
+        return int(v)
+    if isinstance(v, (float, np.floating)):
+        x = float(v)
+        return x if math.isfinite(x) else None
+    if isinstance(v, Path):
+        return str(v)
+    return v
+
+
+def collided(summary: dict) -> bool:
+    """Whether a runner's summary reports a collision.
+
+    The contract is the boolean ``summary["collided"]``; ``"collision"`` (bool)
+    and ``"n_collisions"`` (> 0) are accepted too.
+    """
+    if not isinstance(summary, dict):
+        return False
+    if bool(summary.get("collided", False)) or summary.get("collision") is True:
+        return True
+    nc = summary.get("n_collisions", 0)
+    return isinstance(nc, (int, np.integer)) and nc > 0
+
+
+def _short(v: Any) -> str | None:
+    if isinstance(v, bool) or isinstance(v, (np.bool_,)):
+        return str(bool(v)).lower()
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    if isinstance(v, (float, np.floating)):
+        return f"{float(v):.6g}"
+    if isinstance(v, str) and len(v) <= 60:
+        return v
+    return None
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``optformation run``; see the module docstring for the exit statuses."""
+    problem: Problem = load_problem(args.problem, method=args.method, overrides=args.overrides)
+    out = Path(args.out) if args.out else Path("optformation-out") / problem.name
+    try:
+        runner = resolve_runner(problem.kind)
+    except RunnerUnavailable as exc:
+        print(f"optformation run: {exc}", file=sys.stderr)
+        return EXIT_UNAVAILABLE
+    out.mkdir(parents=True, exist_ok=True)
+    dump_problem(problem, out / "problem.toml")
+    summary = runner(problem, out_dir=out, progress=not args.quiet, animate=bool(args.animate))
+    if summary is None:
+        summary = {}
+    result = out / "result.json"
+    if not result.exists():
+        result.write_text(json.dumps(_jsonable(summary), indent=2) + "\n", encoding="utf-8")
+    hit = collided(summary)
+    if not args.quiet:
+        print(f"{problem.name}: kind {problem.kind}, method {problem.method_name}, {problem.n} agents")
+        for k, v in summary.items():
+            text = _short(v)
+            if text is not None:
+                print(f"  {k}: {text}")
+        print("outputs:")
+        for f in sorted(p for p in out.iterdir() if p.is_file()):
+            print(f"  {f}")
+    if hit:
+        print(f"optformation run: {problem.name}: the run reports a collision", file=sys.stderr)
+        return EXIT_COLLIDED
+    return 0
