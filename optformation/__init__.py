@@ -16,6 +16,28 @@ from .errors import (
     ValidationError,
 )
 from .geometry import Circle, Ellipse, EllipseArray, as_ellipse_array
+from .separation import (
+    ContactResult,
+    DistanceBatch,
+    DistanceQP,
+    DistanceResult,
+    contact_function,
+    distance_matrix,
+    distances,
+    min_distance,
+    pairwise_distances,
+    relation,
+)
+from .problem import (
+    Agents,
+    Problem,
+    Reference,
+    dump_problem,
+    dumps_problem,
+    generate_problem,
+    load_problem,
+    loads_problem,
+)
 
 __version__ = "0.1.0"
 
@@ -30,4 +52,22 @@ __all__ = [
     "Circle",
     "EllipseArray",
     "as_ellipse_array",
+    "min_distance",
+    "distances",
+    "pairwise_distances",
+    "distance_matrix",
+    "contact_function",
+    "relation",
+    "DistanceResult",
+    "DistanceBatch",
+    "ContactResult",
+    "DistanceQP",
+    "load_problem",
+    "loads_problem",
+    "dump_problem",
+    "dumps_problem",
+    "generate_problem",
+    "Problem",
+    "Agents",
+    "Reference",
 ]
