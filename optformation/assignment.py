@@ -1,0 +1,915 @@
+r"""Exact mapping of agents to formation slots, and the mapper interface.
+
+A *mapping* sends agent :math:`i` to formation slot :math:`\pi(i)`
+(``perm[i]``, 0-based).  The thesis searches the :math:`n!` mappings at random
+(Algorithm 4, Section 3.4, Section 5.2) for the one that minimises the total
+moving distance
+
+.. math::
+
+    L(\pi) = \sum_{i=1}^{N} |p_i - f_{\pi(i)}|
+    \qquad \text{(eqs. 2.22, 3.21, 5.9)}.
+
+That is a linear assignment problem, solved exactly in :math:`O(n^3)` by
+:func:`assign` (scipy's ``linear_sum_assignment``).  :func:`assign` also solves
+the energy cost :math:`\sum_i |p_i - f_{\pi(i)}|^2` and the bottleneck cost
+:math:`\max_i |p_i - f_{\pi(i)}|` (the reconfiguration time at equal top
+speed), and the displacement-based formation of eqs. (2.10)-(2.11), in which
+the formation may be translated by an offset :math:`c`.
+
+The second half of the module is the interface that makes every mapper, exact
+or heuristic, swappable (see ``DEVELOPERS.md``): :class:`Mapper` with
+``reset`` / ``step`` / ``solve``, :class:`MappingContext`, :class:`MapperStats`,
+:class:`ExactMapper` and :class:`FixedMapper`.  The thesis's heuristics live in
+:mod:`optformation.thesis.mappers`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import maximum_flow
+from scipy.spatial.distance import cdist
+
+from ._validate import as_array, as_choice, as_float, as_int, as_permutation, as_points, as_rng
+from .errors import SolverError, ValidationError
+
+__all__ = [
+    "COSTS",
+    "AssignmentResult",
+    "assign",
+    "DistanceCost",
+    "distance_cost",
+    "sum_of_distances_cost",
+    "MapperStats",
+    "MappingContext",
+    "MappingResult",
+    "Mapper",
+    "ExactMapper",
+    "FixedMapper",
+    "make_mapper",
+]
+
+#: The costs understood by :func:`assign` and :func:`distance_cost`.
+COSTS: tuple[str, ...] = ("sum", "sumsq", "bottleneck")
+
+
+# ---------------------------------------------------------------------------
+# validation helpers
+# ---------------------------------------------------------------------------
+
+
+def _pair(positions: Any, formation: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Validate agents ``(N, 2)`` and slots ``(M, 2)`` with ``M >= N >= 1``."""
+    P = as_points("positions", positions)
+    F = as_points("formation", formation)
+    if F.shape[0] < P.shape[0]:
+        raise ValidationError(
+            "formation",
+            formation,
+            f"has {F.shape[0]} slots for {P.shape[0]} agents; it needs at least as many slots as agents",
+        )
+    return P, F
+
+
+def _as_bool(name: str, value: Any) -> bool:
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    raise ValidationError(name, value, "must be True or False")
+
+
+def _offset(value: Any) -> np.ndarray:
+    if value is None:
+        return np.zeros(2)
+    return as_array("offset", value, shape=(2,)).astype(float)
+
+
+# ---------------------------------------------------------------------------
+# exact assignment
+# ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class AssignmentResult:
+    r"""Result of :func:`assign`.
+
+    Attributes
+    ----------
+    permutation : ndarray of int, shape (N,)
+        Agent ``i`` goes to formation slot ``permutation[i]`` (0-based).
+    cost : float
+        The optimised cost: :math:`\sum_i d_i` (``"sum"``),
+        :math:`\sum_i d_i^2` (``"sumsq"``) or :math:`\max_i d_i`
+        (``"bottleneck"``), with
+        :math:`d_i = |p_i - (f_{\pi(i)} + c)|`.
+    offset : ndarray, shape (2,)
+        The translation :math:`c` applied to the formation (zero unless
+        ``free_translation``).
+    cost_name : str
+        ``"sum"``, ``"sumsq"`` or ``"bottleneck"``.
+    distances : ndarray, shape (N,)
+        Per-agent distances :math:`d_i`.
+    targets : ndarray, shape (N, 2)
+        The target of each agent, :math:`f_{\pi(i)} + c`.
+    free_translation : bool
+        Whether the formation was allowed to translate.
+    exact : bool
+        True when the result is a proven global optimum (always, except the
+        alternating translation/assignment of ``free_translation`` with
+        ``"sum"``, ``"bottleneck"`` and rectangular ``"sumsq"``, which give a
+        local optimum).
+    iterations : int
+        Rounds of the translation/assignment alternation (0 when none ran).
+    history : tuple of float
+        The cost after each round of the alternation (non-increasing).
+    """
+
+    permutation: np.ndarray
+    cost: float
+    offset: np.ndarray
+    cost_name: str
+    distances: np.ndarray
+    targets: np.ndarray
+    free_translation: bool = False
+    exact: bool = True
+    iterations: int = 0
+    history: tuple[float, ...] = ()
+
+    @property
+    def total_distance(self) -> float:
+        """:math:`\\sum_i d_i`, the thesis's :math:`L` (eq. 2.22)."""
+        return float(self.distances.sum())
+
+    @property
+    def max_distance(self) -> float:
+        """:math:`\\max_i d_i`, the reconfiguration time at unit top speed."""
+        return float(self.distances.max())
+
+    @property
+    def sum_of_squares(self) -> float:
+        """:math:`\\sum_i d_i^2`."""
+        return float(np.dot(self.distances, self.distances))
+
+
+def _perm_from_lsa(C: np.ndarray) -> np.ndarray:
+    rows, cols = linear_sum_assignment(C)
+    perm = np.empty(C.shape[0], dtype=np.int64)
+    perm[rows] = cols
+    return perm
+
+
+def _has_full_matching(mask: np.ndarray) -> bool:
+    """Whether the bipartite graph ``mask`` (N x M) matches every row.
+
+    Maximum flow by Dinic's algorithm (``scipy.sparse.csgraph.maximum_flow``)
+    on source -> rows -> columns -> sink with unit capacities: that is the
+    Hopcroft-Karp matching, and it was measured to run in a steady ~10 ms at
+    N = 1000, whereas ``maximum_bipartite_matching`` took up to 2 s on the
+    near-critical graphs that a threshold search visits.
+    """
+    N, M = mask.shape
+    r, c = np.nonzero(mask)
+    if np.unique(r).size < N or np.unique(c).size < N:
+        return False
+    s, t = N + M, N + M + 1
+    rows = np.concatenate([np.full(N, s), r, N + np.arange(M)])
+    cols = np.concatenate([np.arange(N), N + c, np.full(M, t)])
+    graph = csr_matrix(
+        (np.ones(rows.size, dtype=np.int32), (rows, cols)), shape=(N + M + 2, N + M + 2)
+    )
+    return int(maximum_flow(graph, s, t, method="dinic").flow_value) == N
+
+
+def _bottleneck_perm(D: np.ndarray) -> np.ndarray:
+    r"""Exact bottleneck assignment, ties broken by the smallest sum.
+
+    :math:`t^* = \min_\pi \max_i D_{i\pi(i)}` is one of the entries of ``D``;
+    it is found by binary search over the sorted entries between the lower
+    bound :math:`\max_i \min_j D_{ij}` (and :math:`\max_j \min_i D_{ij}` when
+    square) and the bottleneck of the min-sum assignment, each threshold being
+    tested by a maximum bipartite matching.  Then the sum is minimised over the
+    assignments that use only entries :math:`\le t^*`.
+    """
+    N, M = D.shape
+    sum_perm = _perm_from_lsa(D)
+    ub = D[np.arange(N), sum_perm].max()
+    lb = D.min(axis=1).max()
+    if N == M:
+        lb = max(lb, D.min(axis=0).max())
+    if lb >= ub:
+        return sum_perm
+    cand = np.unique(D[(D >= lb) & (D <= ub)])
+    lo, hi = 0, cand.size - 1  # cand[hi] = ub is feasible
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if _has_full_matching(D <= cand[mid]):
+            hi = mid
+        else:
+            lo = mid + 1
+    t = cand[lo]
+    if t == ub:
+        return sum_perm  # the min-sum assignment already attains t*
+    return _perm_from_lsa(np.where(D <= t, D, np.inf))
+
+
+def _solve_fixed(kind: str, P: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """Optimal permutation of ``kind`` for fixed slots ``F``."""
+    if kind == "sum":
+        return _perm_from_lsa(cdist(P, F))
+    if kind == "sumsq":
+        return _perm_from_lsa(cdist(P, F, "sqeuclidean"))
+    return _bottleneck_perm(cdist(P, F))
+
+
+def _distances(P: np.ndarray, F: np.ndarray, perm: np.ndarray, c: np.ndarray) -> np.ndarray:
+    d = F[perm] + c - P
+    return np.hypot(d[:, 0], d[:, 1])
+
+
+def _key(kind: str, d: np.ndarray) -> tuple[float, ...]:
+    """Comparison key of per-agent distances: bottleneck ties go to the smaller sum."""
+    if kind == "sum":
+        return (float(d.sum()),)
+    if kind == "sumsq":
+        return (float(np.dot(d, d)),)
+    return (float(d.max()), float(d.sum()))
+
+
+class _Centre:
+    r"""Best translation for a fixed permutation, from the residuals :math:`r_i = p_i - f_{\pi(i)}`.
+
+    ``"sumsq"``: the mean of the residuals (closed form); ``"sum"``: their
+    geometric median :math:`\arg\min_c \sum_i |r_i - c|`; ``"bottleneck"``:
+    their minimax centre :math:`\arg\min_c \max_i |r_i - c|` (the centre of the
+    smallest enclosing circle).  The last two are second-order cone programs
+    solved by cvxpy + clarabel, compiled once per call of :func:`assign`.
+    """
+
+    def __init__(self, kind: str, n: int):
+        self.kind = kind
+        self._problem = None
+        if kind != "sumsq":
+            import cvxpy as cp
+
+            self._c = cp.Variable(2)
+            self._R = cp.Parameter((n, 2))
+            norms = cp.norm(self._R - cp.reshape(self._c, (1, 2), order="C"), 2, axis=1)
+            objective = cp.sum(norms) if kind == "sum" else cp.max(norms)
+            self._problem = cp.Problem(cp.Minimize(objective))
+
+    def __call__(self, R: np.ndarray) -> np.ndarray:
+        if self.kind == "sumsq":
+            return R.mean(axis=0)
+        self._R.value = R
+        try:
+            self._problem.solve(solver="CLARABEL")
+        except Exception as exc:  # cvxpy.error.SolverError and friends
+            raise SolverError("clarabel", "error", str(exc)) from exc
+        status = self._problem.status
+        if status not in ("optimal", "optimal_inaccurate") or self._c.value is None:
+            raise SolverError("clarabel", status, f"{self.kind} centre of the residuals")
+        return np.asarray(self._c.value, dtype=float).copy()
+
+
+def _alternate(kind, P, F, c0, centre, max_iter, tol):
+    """Alternate translation and assignment from offset ``c0``; monotone in ``_key``."""
+    c = np.asarray(c0, dtype=float)
+    perm = _solve_fixed(kind, P, F + c)
+    key = _key(kind, _distances(P, F, perm, c))
+    history = [key[0]]
+    rounds = 0
+    for _ in range(max_iter):
+        rounds += 1
+        before = key
+        c_new = centre(P - F[perm])
+        k_new = _key(kind, _distances(P, F, perm, c_new))
+        if k_new < key:  # accept only if it helps (guards solver round-off)
+            c, key = c_new, k_new
+        p_new = _solve_fixed(kind, P, F + c)
+        k_new = _key(kind, _distances(P, F, p_new, c))
+        if k_new < key:
+            perm, key = p_new, k_new
+        history.append(key[0])
+        if before[0] - key[0] <= tol * max(abs(before[0]), 1e-300):
+            break
+    return perm, c, key, history, rounds
+
+
+def assign(
+    positions: Any,
+    formation: Any,
+    cost: str = "sum",
+    free_translation: bool = False,
+    *,
+    max_iter: int = 100,
+    tol: float = 1e-10,
+) -> AssignmentResult:
+    r"""Optimal mapping of agents to formation slots.
+
+    Finds the injective map :math:`\pi: \{1..N\} \to \{1..M\}` (and, with
+    ``free_translation``, the offset :math:`c \in \mathbb R^2`) minimising,
+    with :math:`d_i = |p_i - (f_{\pi(i)} + c)|`,
+
+    - ``"sum"``: :math:`\sum_i d_i`, the thesis's total moving distance
+      :math:`L` (eqs. 2.22, 3.21, 5.9), which Algorithm 4 and Sections 3.4 and
+      5.2 search at random;
+    - ``"sumsq"``: :math:`\sum_i d_i^2`, the energy; for interchangeable disc
+      robots moving synchronously on straight lines the minimiser gives
+      collision-free motions (the CAPT result of Turpin, Michael and Kumar);
+    - ``"bottleneck"``: :math:`\max_i d_i`, the reconfiguration time at equal
+      top speed; among the bottleneck-optimal maps the one of smallest
+      :math:`\sum_i d_i` is returned.
+
+    Parameters
+    ----------
+    positions : array_like, shape (N, 2)
+        Current agent positions :math:`p_i` (eq. 2.5).
+    formation : array_like, shape (M, 2)
+        Formation slots :math:`f_j` (eq. 2.10), ``M >= N``; with ``M > N``
+        some slots stay empty.
+    cost : {"sum", "sumsq", "bottleneck"}
+        The cost to minimise.
+    free_translation : bool
+        Allow the formation to translate (the displacement-based formation of
+        eqs. 2.10-2.11: only :math:`f_j - f_i` matters).
+    max_iter : int
+        Cap on the translation/assignment alternation (see Notes).
+    tol : float
+        The alternation stops when a round improves the cost by at most
+        ``tol`` times the cost.
+
+    Returns
+    -------
+    AssignmentResult
+
+    Notes
+    -----
+    Without translation: ``"sum"`` and ``"sumsq"`` are linear assignment
+    problems solved exactly by ``scipy.optimize.linear_sum_assignment``
+    (:math:`O(n^3)`).  ``"bottleneck"`` is solved exactly by a threshold
+    search: :math:`t^*` is the smallest entry :math:`t` of the distance matrix
+    for which the bipartite graph :math:`\{(i,j): D_{ij} \le t\}` has a
+    matching of all agents (binary search over the sorted entries, each test a
+    maximum flow); then ``linear_sum_assignment`` minimises the sum over the
+    entries :math:`\le t^*`.
+
+    With ``free_translation`` and ``"sumsq"`` and ``M == N`` the problem is
+    solved exactly in closed form: for any :math:`\pi` the best offset is
+    :math:`c = \bar p - \bar f_\pi = \bar p - \bar f` (centroid alignment, the
+    same for every :math:`\pi`), so one assignment at that offset is optimal.
+
+    With ``free_translation`` and ``"sum"`` or ``"bottleneck"`` (or
+    rectangular ``"sumsq"``), translation and assignment alternate: for fixed
+    :math:`\pi` the best :math:`c` is the geometric median (``"sum"``, an SOCP
+    solved by cvxpy + clarabel), the minimax centre (``"bottleneck"``, an
+    SOCP) or the mean (``"sumsq"``) of the residuals
+    :math:`p_i - f_{\pi(i)}`; for fixed :math:`c` the assignment is exact.
+    Each step is accepted only if it lowers the cost, so the cost never
+    increases, and the loop stops when a round brings no improvement.  **The
+    result is a local optimum** (a fixed point of both steps), not in general
+    the global one: the joint problem is not convex.  Two starts are run, no
+    translation and centroid alignment, and the better kept, so the result is
+    never worse than ``free_translation=False``.  ``result.exact`` is False in
+    these cases.
+
+    Examples
+    --------
+    >>> res = assign([[0, 0], [10, 0]], [[9, 1], [1, 1]])
+    >>> res.permutation.tolist()
+    [1, 0]
+    """
+    P, F = _pair(positions, formation)
+    kind = as_choice("cost", cost, COSTS)
+    free = _as_bool("free_translation", free_translation)
+    max_iter = as_int("max_iter", max_iter, low=1)
+    tol = as_float("tol", tol, nonnegative=True)
+    N, M = P.shape[0], F.shape[0]
+
+    c = np.zeros(2)
+    exact = True
+    rounds = 0
+    history: list[float] = []
+    if not free:
+        perm = _solve_fixed(kind, P, F)
+    elif kind == "sumsq" and N == M:
+        c = P.mean(axis=0) - F.mean(axis=0)
+        perm = _solve_fixed(kind, P, F + c)
+        history = [_key(kind, _distances(P, F, perm, c))[0]]
+    else:
+        exact = False
+        centre = _Centre(kind, N)
+        best = None
+        for c0 in (np.zeros(2), P.mean(axis=0) - F.mean(axis=0)):
+            run = _alternate(kind, P, F, c0, centre, max_iter, tol)
+            if best is None or run[2] < best[2]:
+                best = run
+        perm, c, _, history, rounds = best
+
+    d = _distances(P, F, perm, c)
+    value = {"sum": d.sum(), "sumsq": np.dot(d, d), "bottleneck": d.max()}[kind]
+    targets = F[perm] + c
+    for arr in (perm, c, d, targets):
+        arr.setflags(write=False)
+    return AssignmentResult(
+        permutation=perm,
+        cost=float(value),
+        offset=c,
+        cost_name=kind,
+        distances=d,
+        targets=targets,
+        free_translation=free,
+        exact=exact,
+        iterations=rounds,
+        history=tuple(float(h) for h in history),
+    )
+
+
+# ---------------------------------------------------------------------------
+# vectorised costs of candidate permutations
+# ---------------------------------------------------------------------------
+
+
+class DistanceCost:
+    r"""Vectorised cost of candidate permutations.
+
+    Calling it with an integer array ``perms`` of shape ``(K, N)`` (row ``s``
+    a candidate mapping :math:`r_s`) returns the ``(K,)`` costs
+
+    .. math::
+
+        L_s = \sum_{i=1}^N |p_i - (f_{r_s(i)} + c)|
+        \quad (\text{eqs. 2.22, 3.21, 5.9}),
+
+    or :math:`\sum_i |\cdot|^2` (``"sumsq"``) or :math:`\max_i |\cdot|`
+    (``"bottleneck"``), computed at once by fancy indexing in
+    :math:`O(KN)` (the ``N x M`` distance matrix is never formed).  A 1-D
+    ``perms`` of shape ``(N,)`` is treated as ``(1, N)``.
+
+    Use :func:`sum_of_distances_cost` or :func:`distance_cost` to build one.
+    """
+
+    #: Cache the N x M distance matrix only below this many entries (~200 MB).
+    _MAX_CACHE = 25_000_000
+
+    def __init__(self, positions: Any, formation: Any, cost: str = "sum", offset: Any = None):
+        P, F = _pair(positions, formation)
+        self.kind = as_choice("cost", cost, COSTS)
+        self.offset = _offset(offset)
+        self.positions = P
+        self.formation = F
+        self._targets = F + self.offset
+        self._matrix: np.ndarray | None = None
+
+    def __call__(self, perms: Any) -> np.ndarray:
+        arr = np.asarray(perms)
+        if arr.ndim == 1:
+            arr = arr[None, :]
+        N, M = self.positions.shape[0], self.formation.shape[0]
+        if arr.ndim != 2 or arr.shape[1] != N or arr.dtype.kind not in "iu":
+            raise ValidationError("perms", perms, f"must be an integer array of shape (K, {N})")
+        if arr.size and (arr.min() < 0 or arr.max() >= M):
+            raise ValidationError("perms", perms, f"entries must lie in 0..{M - 1}")
+        K = arr.shape[0]
+        if self._matrix is None and 4 * K >= M and N * M <= self._MAX_CACHE:
+            # a large batch: gathering from the distance matrix is cheaper than
+            # recomputing K*N distances; the same elementwise arithmetic as
+            # below, so a mapping gets the same cost bit for bit either way
+            dx = self._targets[None, :, 0] - self.positions[:, None, 0]
+            dy = self._targets[None, :, 1] - self.positions[:, None, 1]
+            self._matrix = np.sqrt(dx * dx + dy * dy).ravel()
+        if self._matrix is not None:
+            d = self._matrix.take(arr + (np.arange(N) * M)[None, :])
+        else:
+            dx = self._targets[arr, 0] - self.positions[None, :, 0]
+            dy = self._targets[arr, 1] - self.positions[None, :, 1]
+            d = np.sqrt(dx * dx + dy * dy)
+        if self.kind == "sum":
+            return d.sum(axis=1)
+        if self.kind == "sumsq":
+            return (d * d).sum(axis=1)
+        return d.max(axis=1) if N else np.zeros(K)
+
+    def __repr__(self) -> str:
+        return (
+            f"DistanceCost(kind={self.kind!r}, N={self.positions.shape[0]}, "
+            f"M={self.formation.shape[0]}, offset={self.offset.tolist()})"
+        )
+
+
+def distance_cost(positions: Any, formation: Any, cost: str = "sum", offset: Any = None) -> DistanceCost:
+    """Vectorised cost callable ``(K, N) -> (K,)`` of kind ``cost`` (see :class:`DistanceCost`)."""
+    return DistanceCost(positions, formation, cost, offset)
+
+
+def sum_of_distances_cost(positions: Any, formation: Any, offset: Any = None) -> DistanceCost:
+    r"""The thesis's cost :math:`L_s = \sum_i |p_i - (f_{r_s(i)} + c)|` (eqs. 2.22, 3.21, 5.9).
+
+    Returns a callable mapping a ``(K, N)`` int array of candidate
+    permutations to their ``(K,)`` costs; ``offset`` is the translation
+    :math:`c` of the formation (default zero).
+    """
+    return DistanceCost(positions, formation, "sum", offset)
+
+
+# ---------------------------------------------------------------------------
+# the mapper interface
+# ---------------------------------------------------------------------------
+
+
+@dataclass
+class MapperStats:
+    """Counters of a mapper since its last ``reset``.
+
+    Attributes
+    ----------
+    iterations : int
+        Calls of ``step`` (rounds; the thesis's iterations :math:`k`).
+    cost_evaluations : int
+        Candidate mappings whose cost was evaluated (rows passed to the
+        context's cost).
+    changes : int
+        Rounds in which the mapping changed.  The thesis's agents communicate
+        only when the mapping decision changes (Section 2.4, Figure 2.22), so
+        this is its "communication times".
+    """
+
+    iterations: int = 0
+    cost_evaluations: int = 0
+    changes: int = 0
+
+    def copy(self) -> "MapperStats":
+        return MapperStats(self.iterations, self.cost_evaluations, self.changes)
+
+    def as_dict(self) -> dict[str, int]:
+        return {"iterations": self.iterations, "cost_evaluations": self.cost_evaluations, "changes": self.changes}
+
+
+@dataclass(frozen=True)
+class MappingContext:
+    r"""What a mapper sees in one round.
+
+    Parameters
+    ----------
+    positions : array_like, shape (N, 2)
+        Current agent positions :math:`p_i^c` (eq. 2.5).
+    formation : array_like, shape (M, 2)
+        Formation slots :math:`f_j` (eq. 2.10), ``M >= N``.
+    cost : callable, optional
+        Maps a ``(K, N)`` int array of candidate permutations to their
+        ``(K,)`` costs.  Default :func:`sum_of_distances_cost` (eq. 2.22);
+        simulations pass a cost built on the neighbourhood desired positions
+        of eq. (2.18).
+    previous : array_like of int, shape (N,), optional
+        The mapping in use before this round; a mapper without a current
+        mapping (just reset without ``initial``) starts from it.
+    """
+
+    positions: Any
+    formation: Any
+    cost: Callable[[np.ndarray], np.ndarray] | None = None
+    previous: Any = None
+
+    def __post_init__(self):
+        P, F = _pair(self.positions, self.formation)
+        object.__setattr__(self, "positions", P)
+        object.__setattr__(self, "formation", F)
+        if self.cost is None:
+            object.__setattr__(self, "cost", sum_of_distances_cost(P, F))
+        elif not callable(self.cost):
+            raise ValidationError("cost", self.cost, "must be a callable mapping (K, N) permutations to (K,) costs")
+        if self.previous is not None:
+            object.__setattr__(self, "previous", as_permutation("previous", self.previous, P.shape[0], m=F.shape[0]))
+
+    @property
+    def n(self) -> int:
+        """Number of agents ``N``."""
+        return int(self.positions.shape[0])
+
+    @property
+    def m(self) -> int:
+        """Number of formation slots ``M``."""
+        return int(self.formation.shape[0])
+
+
+@dataclass(frozen=True)
+class MappingResult:
+    """Result of :meth:`Mapper.solve`.
+
+    Attributes
+    ----------
+    permutation : ndarray of int, shape (N,)
+        The best mapping seen (agent ``i`` -> slot ``permutation[i]``).
+    cost : float
+        Its cost under the context's cost.
+    rounds : int
+        Rounds run (calls of ``step``).
+    rounds_to_best : int
+        The round at which ``cost`` was first reached.
+    stats : MapperStats
+        Counters at the end.
+    history : ndarray, shape (rounds,)
+        Cost of the mapping returned by each round.
+    converged : bool
+        True when the run stopped because the cost had not improved for
+        ``patience`` rounds or the mapper declared itself finished; False when
+        it hit ``max_rounds``.
+    mapper : str
+        Name of the mapper.
+    """
+
+    permutation: np.ndarray
+    cost: float
+    rounds: int
+    rounds_to_best: int
+    stats: MapperStats
+    history: np.ndarray
+    converged: bool
+    mapper: str
+
+    @property
+    def capped(self) -> bool:
+        """True when the run was stopped by ``max_rounds``."""
+        return not self.converged
+
+
+class Mapper:
+    r"""Base class of all mappers (exact and thesis baselines).
+
+    A mapper keeps a *current* mapping (the thesis's :math:`r_{op}^{k-1}`) and
+    improves it one round at a time:
+
+    - ``reset(initial=None, seed=None)`` clears the state and the counters;
+      ``initial`` is the starting mapping (0-based; see
+      :func:`optformation.thesis.mappers.from_thesis` for the thesis's 1-based
+      notation), ``None`` meaning the context's ``previous`` or else the
+      identity; ``seed`` replaces the constructor's seed (``None`` keeps it,
+      re-creating the generator so that an integer seed replays the same
+      stream);
+    - ``step(ctx) -> permutation`` runs one round on a :class:`MappingContext`
+      and returns the new current mapping;
+    - ``solve(positions, formation, ...)`` iterates ``step`` on a fixed
+      context until the cost has not improved for ``patience`` rounds.
+
+    Subclasses implement ``_step(ctx, current) -> (perm, cost)`` and
+    evaluate candidates through ``self._evaluate(ctx, perms)`` (which counts
+    them).  ``finished`` is True when further rounds on the same context
+    cannot change the mapping; ``solve`` then stops.
+    """
+
+    name: str = "mapper"
+
+    def __init__(self, *, seed: Any = None):
+        as_rng(seed)  # validate early
+        self._seed = seed
+        self.reset()
+
+    # -- state ---------------------------------------------------------------
+    def reset(self, initial: Any = None, seed: Any = None) -> None:
+        """Clear the current mapping, the counters and the mapper's memory."""
+        if seed is not None:
+            as_rng(seed)
+            self._seed = seed
+        self.rng = as_rng(self._seed)
+        self.stats = MapperStats()
+        self._pending_initial = initial
+        self._current: np.ndarray | None = None
+        self.last_cost: float = math.nan
+        self._finished = False
+        self._reset_state()
+
+    def _reset_state(self) -> None:
+        """Hook for subclasses: clear their own memory."""
+
+    @property
+    def current(self) -> np.ndarray | None:
+        """The current mapping (``None`` before the first ``step``)."""
+        return None if self._current is None else self._current.copy()
+
+    @property
+    def finished(self) -> bool:
+        """True when more rounds on the same context cannot change the mapping."""
+        return self._finished
+
+    def _start(self, ctx: MappingContext) -> np.ndarray:
+        N, M = ctx.n, ctx.m
+        if self._current is not None:
+            if self._current.shape[0] != N or self._current.max(initial=-1) >= M:
+                raise ValidationError(
+                    "ctx.positions",
+                    ctx.positions,
+                    f"has {N} agents and {M} slots, but the mapper's current mapping has "
+                    f"{self._current.shape[0]} entries; call reset()",
+                )
+            return self._current
+        if self._pending_initial is not None:
+            return as_permutation("initial", self._pending_initial, N, m=M)
+        if ctx.previous is not None:
+            return np.asarray(ctx.previous, dtype=np.int64).copy()
+        return np.arange(N, dtype=np.int64)
+
+    # -- one round -----------------------------------------------------------
+    def step(self, ctx: MappingContext) -> np.ndarray:
+        """Run one round and return the new mapping (a fresh ``(N,)`` int array)."""
+        if not isinstance(ctx, MappingContext):
+            raise ValidationError("ctx", ctx, "must be a MappingContext")
+        current = self._start(ctx)
+        perm, cost = self._step(ctx, current)
+        perm = np.asarray(perm, dtype=np.int64)
+        self.stats.iterations += 1
+        if not np.array_equal(perm, current):
+            self.stats.changes += 1
+        self._current = perm.copy()
+        self.last_cost = float(cost)
+        return perm.copy()
+
+    def _step(self, ctx: MappingContext, current: np.ndarray) -> tuple[np.ndarray, float]:
+        raise NotImplementedError
+
+    def _evaluate(self, ctx: MappingContext, perms: np.ndarray) -> np.ndarray:
+        """Costs of the ``(K, N)`` candidates under ``ctx.cost``, counted in the stats."""
+        perms = np.asarray(perms, dtype=np.int64)
+        costs = np.asarray(ctx.cost(perms), dtype=float)
+        if costs.shape != (perms.shape[0],):
+            raise ValidationError("cost", ctx.cost, f"must return one cost per candidate, shape ({perms.shape[0]},), got {costs.shape}")
+        if not np.all(np.isfinite(costs)):
+            raise ValidationError("cost", ctx.cost, "returned a cost that is not finite")
+        self.stats.cost_evaluations += perms.shape[0]
+        return costs
+
+    def _best_of(self, ctx: MappingContext, pool: np.ndarray) -> tuple[np.ndarray, float]:
+        """The first minimiser of the cost over the ``(K, N)`` pool."""
+        costs = self._evaluate(ctx, pool)
+        s = int(np.argmin(costs))
+        return pool[s].copy(), float(costs[s])
+
+    # -- convenience ---------------------------------------------------------
+    def solve(
+        self,
+        positions: Any,
+        formation: Any,
+        *,
+        patience: int = 20,
+        max_rounds: int = 10_000,
+        cost: Callable[[np.ndarray], np.ndarray] | None = None,
+        initial: Any = None,
+        seed: Any = None,
+        tol: float = 1e-12,
+    ) -> MappingResult:
+        r"""Run rounds on a fixed context until the cost stops improving.
+
+        Resets the mapper (``initial``, ``seed`` as in :meth:`reset`), then
+        calls :meth:`step` until the cost has not improved (by more than
+        ``tol`` times its value) for ``patience`` consecutive rounds, the
+        mapper is ``finished``, or ``max_rounds`` rounds have run.
+
+        Parameters
+        ----------
+        positions, formation : array_like
+            As in :class:`MappingContext`.
+        patience : int
+            Rounds without improvement before stopping (>= 1).
+        max_rounds : int
+            Hard cap on the rounds (>= 1).
+        cost : callable, optional
+            Cost of candidate permutations (default :func:`sum_of_distances_cost`).
+        initial, seed
+            Passed to :meth:`reset`.
+        tol : float
+            Relative improvement that counts.
+
+        Returns
+        -------
+        MappingResult
+            With the best mapping seen (for the thesis's mappers, which keep
+            their previous optimum in the pool, that is the last one).
+        """
+        patience = as_int("patience", patience, low=1)
+        max_rounds = as_int("max_rounds", max_rounds, low=1)
+        tol = as_float("tol", tol, nonnegative=True)
+        ctx = MappingContext(positions, formation, cost=cost)
+        self.reset(initial=initial, seed=seed)
+        best_cost = math.inf
+        best_perm = None
+        best_round = 0
+        since = 0
+        history = []
+        converged = False
+        for r in range(1, max_rounds + 1):
+            perm = self.step(ctx)
+            c = self.last_cost
+            history.append(c)
+            if best_perm is None or c < best_cost - tol * abs(best_cost):
+                best_cost, best_perm, best_round, since = c, perm, r, 0
+            else:
+                since += 1
+            if self.finished or since >= patience:
+                converged = True
+                break
+        hist = np.asarray(history)
+        hist.setflags(write=False)
+        best_perm.setflags(write=False)
+        return MappingResult(
+            permutation=best_perm,
+            cost=float(best_cost),
+            rounds=len(history),
+            rounds_to_best=best_round,
+            stats=self.stats.copy(),
+            history=hist,
+            converged=converged,
+            mapper=self.name,
+        )
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(seed={self._seed!r})"
+
+
+class ExactMapper(Mapper):
+    """The optimal mapping by :func:`assign`, reported under the context's cost.
+
+    Each round solves the assignment exactly for the context's positions and
+    formation (``ctx.cost`` is not used to choose, only to report the cost of
+    the answer, one evaluation per round), so that exact and heuristic mappers
+    are compared on equal terms.  When ``ctx.cost`` is the default sum of
+    distances and ``cost="sum"``, the answer is optimal for it; for other
+    context costs (e.g. the neighbourhood desired positions of eq. 2.18) it is
+    the exact optimum of the proxy ``cost``.
+
+    Parameters
+    ----------
+    cost : {"sum", "sumsq", "bottleneck"}
+        Passed to :func:`assign`.
+    free_translation : bool
+        Passed to :func:`assign`; the offset of the last round is
+        ``last_result.offset``.
+    seed : ignored
+        Accepted for a uniform constructor.
+    """
+
+    name = "exact"
+
+    def __init__(self, cost: str = "sum", free_translation: bool = False, *, seed: Any = None):
+        self.cost = as_choice("cost", cost, COSTS)
+        self.free_translation = _as_bool("free_translation", free_translation)
+        self.last_result: AssignmentResult | None = None
+        super().__init__(seed=seed)
+
+    def _step(self, ctx, current):
+        res = assign(ctx.positions, ctx.formation, self.cost, self.free_translation)
+        self.last_result = res
+        perm = np.array(res.permutation, dtype=np.int64)
+        cost = self._evaluate(ctx, perm[None, :])[0]
+        self._finished = True
+        return perm, cost
+
+    def __repr__(self) -> str:
+        return f"ExactMapper(cost={self.cost!r}, free_translation={self.free_translation})"
+
+
+class FixedMapper(Mapper):
+    """Keeps the initial mapping for ever (thesis Chapter 2, Example 1: :math:`F_{opt}` fixed).
+
+    The mapping is the ``initial`` of :meth:`reset` (or ``ctx.previous``, or
+    the identity); each round evaluates its cost once.
+    """
+
+    name = "fixed"
+
+    def _step(self, ctx, current):
+        cost = self._evaluate(ctx, current[None, :])[0]
+        self._finished = True
+        return current.copy(), cost
+
+
+def make_mapper(name: str, *, eta: int | None = None, kappa: int | None = None, seed: Any = None, **options) -> Mapper:
+    """Build a mapper by the names of :data:`optformation.params.MAPPING_NAMES`.
+
+    ``"fixed"``, ``"exact"`` (options ``cost``, ``free_translation``),
+    ``"random"`` (``eta``), ``"adaptive"`` (``eta``, ``kappa``),
+    ``"nearest"``, ``"ch5-random"`` (``eta``, ``kappa``, ``r_min``).
+    ``None`` for ``eta``/``kappa`` means the mapper's default.
+    """
+    from .thesis import mappers as tm
+
+    classes = {
+        "fixed": FixedMapper,
+        "exact": ExactMapper,
+        "random": tm.RandomMapper,
+        "adaptive": tm.AdaptiveRandomMapper,
+        "nearest": tm.NearestMapper,
+        "ch5-random": tm.Ch5RandomMapper,
+    }
+    name = as_choice("name", name, tuple(classes))
+    kwargs = dict(options)
+    if eta is not None:
+        kwargs["eta"] = eta
+    if kappa is not None:
+        kwargs["kappa"] = kappa
+    try:
+        return classes[name](seed=seed, **kwargs)
+    except TypeError as exc:
+        raise ValidationError("options", kwargs, f"not accepted by mapper {name!r}: {exc}") from None

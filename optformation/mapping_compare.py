@@ -1,0 +1,661 @@
+r"""The thesis's random mappings measured against exact assignment.
+
+The thesis looks for the mapping of least total moving distance
+:math:`L = \sum_i |p_i - f_{\pi(i)}|` (eqs. 2.22, 3.21, 5.9) by drawing
+mappings at random (Algorithm 4; Section 3.4; Section 5.2) or agent by agent
+(Algorithm 8).  That minimum is a linear assignment problem, solved exactly by
+:func:`optformation.assignment.assign`.  :func:`compare_mapping` runs every
+mapper on the same random instances and reports, per mapper, number of agents
+``n`` and mappings per round ``eta``:
+
+- the optimality gap :math:`L_{mapper} / L_{exact} - 1`;
+- the rounds until the cost had not improved for ``patience`` rounds (and the
+  round of the last improvement);
+- wall time, cost evaluations and mapping changes (the thesis's
+  "communication times", Figure 2.22).
+
+It also lays our rounds and times next to the thesis's Tables 2.1 and 2.2,
+which are labelled as the thesis's: their rounds are control rounds of a whole
+formation simulation, their times include the whole simulation, on another
+machine.
+
+The command ``optformation compare-mapping`` (:func:`add_arguments`,
+:func:`run`) prints the Markdown table and writes ``compare-mapping.md``,
+``compare-mapping.csv`` and ``compare-mapping.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import os
+import statistics
+import time
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Any, Iterable, Sequence
+
+import numpy as np
+
+from ._validate import as_choice, as_int, as_rng
+from .assignment import COSTS, ExactMapper, distance_cost, make_mapper
+from .errors import ValidationError
+
+__all__ = [
+    "DEFAULT_NS",
+    "DEFAULT_ETAS",
+    "DEFAULT_SEEDS",
+    "HEURISTICS",
+    "LABELS",
+    "THESIS_TABLE_2_1",
+    "THESIS_TABLE_2_2",
+    "random_instance",
+    "compare_mapping",
+    "MappingComparison",
+    "plot_comparison",
+    "add_arguments",
+    "run",
+]
+
+DEFAULT_NS: tuple[int, ...] = (3, 5, 7, 10, 20, 50, 100, 1000)
+DEFAULT_ETAS: tuple[int, ...] = (0, 3, 5, 10, 20, 30)
+DEFAULT_SEEDS = 5
+DEFAULT_PATIENCE = 20
+DEFAULT_MAX_ROUNDS = 2000
+DEFAULT_OUT = os.path.join(".", "optformation-out", "compare-mapping")
+
+#: The heuristics compared (names of :func:`optformation.assignment.make_mapper`).
+HEURISTICS: tuple[str, ...] = ("random", "adaptive", "ch5-random", "nearest")
+#: Mappers that take no ``eta``.
+_ETA_FREE = frozenset({"nearest", "exact"})
+
+LABELS = MappingProxyType(
+    {
+        "random": "random (Alg. 4)",
+        "adaptive": "adaptive (Sec. 3.4)",
+        "ch5-random": "ch5 random (Sec. 5.2)",
+        "nearest": "nearest (Alg. 8)",
+        "exact": "exact (assignment)",
+    }
+)
+
+#: Thesis Table 2.1 (Section 2.4), five agents: eta -> (rounds, time in s).
+#: **The thesis's numbers**: rounds of the whole formation simulation until the
+#: formation is established, time of the whole simulation (average of five
+#: executions) on the thesis's machine.  Thesis note: the table sits in
+#: Example 3 (ten agents) but is for five agents: "eta = 5 is optimal for 5
+#: elliptical agents", and its times are Table 2.2's n = 5 row.
+THESIS_TABLE_2_1 = MappingProxyType({0: (345, 122.34), 5: (96, 102.24), 10: (88, 152.83), 20: (81, 250.02)})
+
+#: Thesis Table 2.2 (Section 2.4): n -> {eta -> time in s} ("-" cells absent).
+#: **The thesis's numbers**: time of the whole simulation, thesis's machine.
+THESIS_TABLE_2_2 = MappingProxyType(
+    {
+        3: MappingProxyType({3: 32.52, 5: 43.66}),
+        5: MappingProxyType({5: 102.24, 10: 152.83, 20: 250.02}),
+        7: MappingProxyType({10: 427.89, 20: 567.24, 30: 846.61}),
+        10: MappingProxyType({10: 1255.36, 20: 3176.27, 30: 8400.27}),
+    }
+)
+_T22_ETAS = (3, 5, 10, 20, 30)
+
+
+def _rng(*keys: int) -> np.random.Generator:
+    """A generator for a tuple of integer keys (independent streams per key)."""
+    return as_rng(np.random.default_rng(np.random.SeedSequence([int(k) for k in keys])))
+
+
+def random_instance(n: int, seed: int = 0, *, m: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    r"""A random mapping instance: ``n`` agents and ``m`` (default ``n``) slots.
+
+    Agents and slots are drawn independently and uniformly in the square
+    :math:`[0, 10\sqrt{n}]^2` (constant density, so distances between
+    neighbours stay of order 10 as in the thesis's examples).  The same
+    ``(n, seed, m)`` gives the same instance.
+    """
+    n = as_int("n", n, low=1)
+    seed = as_int("seed", seed, low=0)
+    m = n if m is None else as_int("m", m, low=n)
+    rng = _rng(seed, n, m)
+    side = 10.0 * math.sqrt(n)
+    positions = rng.uniform(0.0, side, size=(n, 2))
+    formation = rng.uniform(0.0, side, size=(m, 2))
+    return positions, formation
+
+
+# ---------------------------------------------------------------------------
+# the comparison
+# ---------------------------------------------------------------------------
+
+
+@dataclass
+class MappingComparison:
+    """Result of :func:`compare_mapping`.
+
+    Attributes
+    ----------
+    rows : list of dict
+        One row per (mapper, n, eta) (``eta`` is None for the mappers without
+        one): ``mapper``, ``label``, ``n``, ``eta``, ``runs``, ``gap_mean``,
+        ``gap_median``, ``gap_max``, ``optimal`` (fraction of runs with gap
+        <= 1e-9), ``rounds_mean``, ``rounds_to_best_mean``, ``changes_mean``,
+        ``evaluations_mean``, ``time_ms_mean``, ``capped`` (runs stopped by
+        ``max_rounds``).
+    records : list of dict
+        One record per run (mapper, n, eta, seed) with its ``cost``,
+        ``exact_cost``, ``gap``, ``rounds``, ``rounds_to_best``, ``changes``,
+        ``evaluations``, ``time_s``, ``capped``.
+    settings : dict
+        The arguments of the run.
+    """
+
+    rows: list[dict]
+    records: list[dict]
+    settings: dict = field(default_factory=dict)
+
+    # -- tables --------------------------------------------------------------
+    def row(self, mapper: str, n: int, eta: int | None = None) -> dict | None:
+        """The row of ``mapper`` at ``n`` (and ``eta``), or None."""
+        for r in self.rows:
+            if r["mapper"] == mapper and r["n"] == n and r["eta"] == (None if mapper in _ETA_FREE else eta):
+                return r
+        return None
+
+    def to_markdown(self) -> str:
+        """The report: settings, the headline gap table, all figures, the thesis tables."""
+        s = self.settings
+        ns = s["ns"]
+        lines = [
+            "## Mapping: the thesis's heuristics against exact assignment",
+            "",
+            f"Cost: `{s['cost']}` (`sum` is the thesis's total moving distance L, eqs. 2.22, 3.21, 5.9). "
+            f"{s['seeds']} random instances per n: n agents and n slots uniform in a square of side 10 sqrt(n). "
+            f"Every heuristic starts from the identity mapping and stops when its cost has not improved for "
+            f"{s['patience']} rounds, capped at {s['max_rounds']} rounds (column `capped`: runs stopped by the cap). "
+            f"Adaptive mapping kappa = {s['kappa_adaptive']}, Chapter 5 mapping kappa = {s['kappa_ch5']}, "
+            f"r_min = {'ceil(n/4)' if s['r_min'] is None else s['r_min']}. "
+            "gap = cost / exact - 1; time is the wall time of one mapper run (this machine); "
+            "changes = rounds in which the mapping changed (the thesis's communication times).",
+            "",
+            "### Mean optimality gap (%)",
+            "",
+            self._cap_note(),
+            "",
+            "| mapper | eta | " + " | ".join(f"n = {n}" for n in ns) + " |",
+            "| --- | ---: | " + " | ".join("---:" for _ in ns) + " |",
+        ]
+        for mapper, eta in self._series():
+            cells = []
+            for n in ns:
+                r = self.row(mapper, n, eta)
+                cells.append("-" if r is None else _pct(r["gap_mean"]))
+            lines.append(f"| {LABELS[mapper]} | {'-' if eta is None else eta} | " + " | ".join(cells) + " |")
+        lines += [
+            "",
+            "### All figures (means over the instances)",
+            "",
+            "| mapper | n | eta | gap mean | gap median | gap max | optimal | rounds | last improvement | changes | cost evaluations | time (ms) | capped |",
+            "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+        ]
+        for r in self.rows:
+            lines.append(
+                f"| {r['label']} | {r['n']} | {'-' if r['eta'] is None else r['eta']} | {_pct(r['gap_mean'])} | "
+                f"{_pct(r['gap_median'])} | {_pct(r['gap_max'])} | {r['optimal'] * 100:.0f}% | {r['rounds_mean']:.1f} | "
+                f"{r['rounds_to_best_mean']:.1f} | {r['changes_mean']:.1f} | {r['evaluations_mean']:.0f} | "
+                f"{_num(r['time_ms_mean'])} | {r['capped']}/{r['runs']} |"
+            )
+        lines += ["", self.thesis_tables_markdown()]
+        return "\n".join(lines) + "\n"
+
+    def _cap_note(self) -> str:
+        capped = [r for r in self.records if r["capped"]]
+        total = sum(1 for r in self.records if r["mapper"] != "exact")
+        text = f"Every heuristic run is capped at {self.settings['max_rounds']} rounds; runs stopped by the cap: {len(capped)} of {total}"
+        if capped:
+            where = sorted({(r["mapper"], r["n"]) for r in capped})
+            text += " (" + ", ".join(f"{LABELS[m]} at n = {n}" for m, n in where) + ")"
+        return text + "."
+
+    def _series(self) -> list[tuple[str, int | None]]:
+        seen: list[tuple[str, int | None]] = []
+        for r in self.rows:
+            key = (r["mapper"], r["eta"])
+            if key not in seen:
+                seen.append(key)
+        return seen
+
+    def thesis_tables_markdown(self) -> str:
+        """Tables 2.1 and 2.2 of the thesis next to our random mapper (Algorithm 4)."""
+        lines = [
+            "### Table 2.1 analogue: random mapping (Algorithm 4), n = 5",
+            "",
+            "Ours: mapping rounds on a fixed instance until no improvement for "
+            f"{self.settings['patience']} rounds, and the mapper's wall time. "
+            "**Thesis (Table 2.1)**: control rounds of the whole formation simulation until the formation is "
+            "established, and the time of the whole simulation (average of five runs, the thesis's machine); "
+            "the numbers are the thesis's, not reproduced.",
+            "",
+            "| eta | ours: rounds | ours: last improvement | ours: gap | ours: time (ms) | thesis: rounds | thesis: time (s) |",
+            "| ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+        ]
+        etas = sorted(set(self.settings["etas"]) | set(THESIS_TABLE_2_1))
+        for eta in etas:
+            r = self.row("random", 5, eta)
+            th = THESIS_TABLE_2_1.get(eta)
+            ours = (
+                ["not run"] * 4
+                if r is None
+                else [f"{r['rounds_mean']:.1f}", f"{r['rounds_to_best_mean']:.1f}", _pct(r["gap_mean"]), _num(r["time_ms_mean"])]
+            )
+            thesis = ["-", "-"] if th is None else [str(th[0]), f"{th[1]:.2f}"]
+            lines.append(f"| {eta} | " + " | ".join(ours + thesis) + " |")
+        lines += [
+            "",
+            "### Table 2.2 analogue: time against n and eta, random mapping (Algorithm 4)",
+            "",
+            "Each cell: ours (mapper wall time, ms) / **thesis (Table 2.2, whole simulation, s, the thesis's machine)**; "
+            "`-`: not in the thesis's table, `n/r`: not run here.",
+            "",
+            "| n | " + " | ".join(f"eta = {e}" for e in _T22_ETAS) + " |",
+            "| ---: | " + " | ".join("---:" for _ in _T22_ETAS) + " |",
+        ]
+        for n in sorted(THESIS_TABLE_2_2):
+            cells = []
+            for eta in _T22_ETAS:
+                r = self.row("random", n, eta)
+                ours = "n/r" if r is None else f"{_num(r['time_ms_mean'])} ms"
+                th = THESIS_TABLE_2_2[n].get(eta)
+                cells.append(f"{ours} / {'-' if th is None else f'{th:.2f} s'}")
+            lines.append(f"| {n} | " + " | ".join(cells) + " |")
+        return "\n".join(lines) + "\n"
+
+    def to_csv(self, path: str | os.PathLike, *, raw: bool = False) -> None:
+        """Write the rows (or, with ``raw``, the per-run records) as CSV."""
+        data = self.records if raw else self.rows
+        if not data:
+            raise ValidationError("rows", data, "nothing to write")
+        with open(path, "w", newline="") as fh:
+            writer = csv.DictWriter(fh, fieldnames=list(data[0]))
+            writer.writeheader()
+            for r in data:
+                writer.writerow({k: ("" if v is None else v) for k, v in r.items()})
+
+    def figure(self, path: str | os.PathLike | None = None, **kwargs):
+        """Shortcut for :func:`plot_comparison`."""
+        return plot_comparison(self, path, **kwargs)
+
+
+def _pct(x: float) -> str:
+    if x is None or not math.isfinite(x):
+        return "inf"
+    if x == 0:
+        return "0"
+    if abs(x) < 1e-9:
+        return "0.00%"
+    return f"{x * 100:.3g}%" if abs(x) < 0.1 else f"{x * 100:.1f}%"
+
+
+def _num(x: float) -> str:
+    if x >= 100:
+        return f"{x:.0f}"
+    return f"{x:.3g}"
+
+
+def _seed_list(seeds: Any) -> list[int]:
+    if isinstance(seeds, (int, np.integer)) and not isinstance(seeds, bool):
+        count = as_int("seeds", seeds, low=1)
+        return list(range(count))
+    try:
+        values = list(seeds)
+    except TypeError:
+        raise ValidationError("seeds", seeds, "must be a number of seeds or a sequence of seeds") from None
+    if not values:
+        raise ValidationError("seeds", seeds, "must not be empty")
+    return [as_int("seeds", v, low=0) for v in values]
+
+
+def _int_list(name: str, values: Any, low: int) -> list[int]:
+    if isinstance(values, (int, np.integer)) and not isinstance(values, bool):
+        values = [values]
+    try:
+        out = [as_int(name, v, low=low) for v in values]
+    except TypeError:
+        raise ValidationError(name, values, "must be a sequence of integers") from None
+    if not out:
+        raise ValidationError(name, values, "must not be empty")
+    return sorted(set(out))
+
+
+def compare_mapping(
+    ns: Sequence[int] = DEFAULT_NS,
+    etas: Sequence[int] = DEFAULT_ETAS,
+    seeds: int | Iterable[int] = DEFAULT_SEEDS,
+    cost: str = "sum",
+    patience: int = DEFAULT_PATIENCE,
+    max_rounds: int = DEFAULT_MAX_ROUNDS,
+    *,
+    mappers: Sequence[str] = HEURISTICS,
+    kappa_adaptive: int = 6,
+    kappa_ch5: int = 10,
+    r_min: int | None = None,
+    progress: bool = False,
+) -> MappingComparison:
+    r"""Run the thesis's mappers and the exact assignment on the same instances.
+
+    For each ``n`` and seed an instance is drawn (:func:`random_instance`); the
+    exact mapping is computed (:class:`~optformation.assignment.ExactMapper`)
+    and each heuristic is run with :meth:`~optformation.assignment.Mapper.solve`
+    from the identity mapping until its cost has not improved for ``patience``
+    rounds (or ``max_rounds``), for each ``eta`` where it takes one.  The
+    optimality gap of a run is :math:`L / L_{exact} - 1` under ``cost``.
+
+    Parameters
+    ----------
+    ns : sequence of int
+        Numbers of agents (>= 1); default 3, 5, 7, 10, 20, 50, 100, 1000.
+    etas : sequence of int
+        Random mappings per round (>= 0); default 0, 3, 5, 10, 20, 30.
+        ``eta = 0`` is the fixed initial mapping for Algorithm 4 and is
+        skipped for the adaptive and Chapter 5 mappers (they need
+        :math:`\eta \ge 1`).
+    seeds : int or iterable of int
+        Number of instances per ``n`` (seeds ``0..seeds-1``) or the seeds.
+    cost : {"sum", "sumsq", "bottleneck"}
+        Cost minimised by all mappers (the heuristics through the vectorised
+        context cost, the exact mapper through :func:`assign`).
+    patience : int
+        Rounds without improvement before a heuristic stops.
+    max_rounds : int
+        Cap on the rounds of a run (reported as ``capped``).
+    mappers : sequence of str
+        Heuristics to run, from ``HEURISTICS``; the exact mapper always runs.
+    kappa_adaptive, kappa_ch5 : int
+        :math:`\kappa` of Section 3.4 (thesis: 6) and Section 5.2 (thesis: 10).
+    r_min : int, optional
+        ``r_min`` of :class:`~optformation.thesis.mappers.Ch5RandomMapper`.
+    progress : bool
+        Show a progress bar (on a terminal).
+
+    Returns
+    -------
+    MappingComparison
+    """
+    ns_ = _int_list("ns", ns, 1)
+    etas_ = _int_list("etas", etas, 0)
+    seeds_ = _seed_list(seeds)
+    cost = as_choice("cost", cost, COSTS)
+    patience = as_int("patience", patience, low=1)
+    max_rounds = as_int("max_rounds", max_rounds, low=1)
+    if isinstance(mappers, str):
+        mappers = [mappers]
+    mappers_ = [as_choice("mappers", m, HEURISTICS) for m in mappers]
+    kappa_adaptive = as_int("kappa_adaptive", kappa_adaptive, low=1)
+    kappa_ch5 = as_int("kappa_ch5", kappa_ch5, low=1)
+    if r_min is not None:
+        r_min = as_int("r_min", r_min, low=1)
+
+    from .progress import progress as _progress
+
+    # warm-up, so that the first timed run does not pay for lazy imports
+    ExactMapper(cost).solve(*random_instance(3, 0), patience=1, max_rounds=1)
+
+    records: list[dict] = []
+    tasks = [(n, s) for n in ns_ for s in seeds_]
+    bar = _progress(tasks, enabled=progress, desc="compare-mapping", unit="instance")
+    for n, seed in bar:
+        if hasattr(bar, "set_postfix"):
+            bar.set_postfix(n=n)
+        P, F = random_instance(n, seed)
+        # each run builds its own cost callable inside its timing (the callable
+        # caches the distance matrix for large batches)
+        t0 = time.perf_counter()
+        exact = ExactMapper(cost).solve(P, F, cost=distance_cost(P, F, cost), patience=1, max_rounds=1)
+        t_exact = time.perf_counter() - t0
+        exact_cost = exact.cost
+        records.append(_record("exact", n, None, seed, exact, exact_cost, t_exact))
+        for mi, name in enumerate(mappers_):
+            if name in _ETA_FREE:
+                runs = [None]
+            elif name == "random":
+                runs = etas_
+            else:
+                runs = [e for e in etas_ if e >= 1]
+            for eta in runs:
+                opts: dict[str, Any] = {}
+                if name == "adaptive":
+                    opts["kappa"] = kappa_adaptive
+                elif name == "ch5-random":
+                    opts["kappa"] = kappa_ch5
+                    opts["r_min"] = r_min
+                mapper = make_mapper(name, eta=eta, seed=_rng(seed, n, mi, 0 if eta is None else eta + 1), **opts)
+                t0 = time.perf_counter()
+                res = mapper.solve(P, F, cost=distance_cost(P, F, cost), patience=patience, max_rounds=max_rounds)
+                dt = time.perf_counter() - t0
+                records.append(_record(name, n, eta, seed, res, exact_cost, dt))
+
+    rows = _aggregate(records, ["exact"] + mappers_)
+    settings = {
+        "ns": ns_,
+        "etas": etas_,
+        "seeds": len(seeds_),
+        "seed_list": seeds_,
+        "cost": cost,
+        "patience": patience,
+        "max_rounds": max_rounds,
+        "mappers": mappers_,
+        "kappa_adaptive": kappa_adaptive,
+        "kappa_ch5": kappa_ch5,
+        "r_min": r_min,
+    }
+    return MappingComparison(rows=rows, records=records, settings=settings)
+
+
+def _record(name, n, eta, seed, res, exact_cost, dt) -> dict:
+    if exact_cost > 0:
+        gap = res.cost / exact_cost - 1.0
+    else:
+        gap = 0.0 if res.cost <= 0 else math.inf
+    return {
+        "mapper": name,
+        "n": n,
+        "eta": eta,
+        "seed": seed,
+        "cost": res.cost,
+        "exact_cost": exact_cost,
+        "gap": gap,
+        "rounds": res.rounds,
+        "rounds_to_best": res.rounds_to_best,
+        "changes": res.stats.changes,
+        "evaluations": res.stats.cost_evaluations,
+        "time_s": dt,
+        "capped": res.capped,
+    }
+
+
+def _aggregate(records: list[dict], order: list[str]) -> list[dict]:
+    groups: dict[tuple, list[dict]] = {}
+    for r in records:
+        groups.setdefault((r["mapper"], r["n"], r["eta"]), []).append(r)
+    rank = {m: i for i, m in enumerate(order)}
+    keys = sorted(groups, key=lambda k: (rank[k[0]], -1 if k[2] is None else k[2], k[1]))
+    rows = []
+    for key in keys:
+        g = groups[key]
+        gaps = [r["gap"] for r in g]
+        rows.append(
+            {
+                "mapper": key[0],
+                "label": LABELS[key[0]],
+                "n": key[1],
+                "eta": key[2],
+                "runs": len(g),
+                "gap_mean": float(np.mean(gaps)),
+                "gap_median": float(statistics.median(gaps)),
+                "gap_max": float(np.max(gaps)),
+                "optimal": float(np.mean([x <= 1e-9 for x in gaps])),
+                "rounds_mean": float(np.mean([r["rounds"] for r in g])),
+                "rounds_to_best_mean": float(np.mean([r["rounds_to_best"] for r in g])),
+                "changes_mean": float(np.mean([r["changes"] for r in g])),
+                "evaluations_mean": float(np.mean([r["evaluations"] for r in g])),
+                "time_ms_mean": float(np.mean([r["time_s"] for r in g]) * 1e3),
+                "capped": int(sum(bool(r["capped"]) for r in g)),
+            }
+        )
+    return rows
+
+
+# ---------------------------------------------------------------------------
+# figure
+# ---------------------------------------------------------------------------
+
+
+def plot_comparison(result: MappingComparison, path: str | os.PathLike | None = None, *, eta_ref: int | None = None):
+    """Plot gap and time against n, and rounds against eta.
+
+    Three panels: (a) mean optimality gap (%) against ``n`` for Algorithm 4
+    at every ``eta`` and the other heuristics at ``eta_ref`` (default 5 when
+    run, else the largest ``eta``); (b) mean wall time against ``n`` (exact
+    included); (c) Algorithm 4's rounds against ``eta`` for each ``n``, with
+    the thesis's Table 2.1 rounds (whole simulations, n = 5) for reference.
+    Uses a bare :class:`matplotlib.figure.Figure` (no pyplot, works with the
+    Agg backend); saved to ``path`` when given.
+    """
+    from matplotlib.figure import Figure
+
+    if not isinstance(result, MappingComparison):
+        raise ValidationError("result", result, "must be a MappingComparison")
+    etas = result.settings["etas"]
+    pos = [e for e in etas if e >= 1]
+    if eta_ref is None:
+        eta_ref = 5 if 5 in pos else (max(pos) if pos else None)
+    fig = Figure(figsize=(15, 4.6), constrained_layout=True)
+    ax_gap, ax_time, ax_rounds = fig.subplots(1, 3)
+    cmap = _colours(len(etas))
+
+    def series(mapper, eta, key):
+        pts = [(r["n"], r[key]) for r in result.rows if r["mapper"] == mapper and r["eta"] == eta]
+        pts.sort()
+        return [p[0] for p in pts], [p[1] for p in pts]
+
+    for i, eta in enumerate(etas):
+        x, y = series("random", eta, "gap_mean")
+        if x:
+            ax_gap.plot(x, [v * 100 for v in y], "o-", color=cmap[i], label=f"Alg. 4, eta = {eta}")
+        x, y = series("random", eta, "time_ms_mean")
+        if x:
+            ax_time.plot(x, y, "o-", color=cmap[i], label=f"Alg. 4, eta = {eta}")
+    styles = {"adaptive": "s--", "ch5-random": "^--", "nearest": "d:", "exact": "*-"}
+    for mapper, style in styles.items():
+        eta = None if mapper in _ETA_FREE else eta_ref
+        if eta is None and mapper not in _ETA_FREE:
+            continue
+        suffix = "" if eta is None else f", eta = {eta}"
+        x, y = series(mapper, eta, "gap_mean")
+        if x and mapper != "exact":
+            ax_gap.plot(x, [v * 100 for v in y], style, color="0.25", label=LABELS[mapper] + suffix)
+        x, y = series(mapper, eta, "time_ms_mean")
+        if x:
+            ax_time.plot(x, y, style, color="k" if mapper == "exact" else "0.25", label=LABELS[mapper] + suffix)
+    ax_gap.set_xscale("log")
+    ax_gap.set_yscale("symlog", linthresh=1.0)
+    ax_gap.set_ylim(bottom=0.0)
+    ax_gap.set_xlabel("agents n")
+    ax_gap.set_ylabel("mean optimality gap (%)  [cost / exact - 1]")
+    ax_gap.set_title(f"(a) gap against n, cost = {result.settings['cost']}")
+    ax_gap.grid(True, which="both", alpha=0.3)
+    ax_gap.legend(fontsize=7)
+    ax_time.set_xscale("log")
+    ax_time.set_yscale("log")
+    ax_time.set_xlabel("agents n")
+    ax_time.set_ylabel("mean wall time per run (ms)")
+    ax_time.set_title("(b) time against n")
+    ax_time.grid(True, which="both", alpha=0.3)
+    ax_time.legend(fontsize=7)
+
+    ns = result.settings["ns"]
+    ncol = _colours(len(ns))
+    for i, n in enumerate(ns):
+        pts = sorted((r["eta"], r["rounds_mean"]) for r in result.rows if r["mapper"] == "random" and r["n"] == n)
+        if pts:
+            ax_rounds.plot([p[0] for p in pts], [p[1] for p in pts], "o-", color=ncol[i], label=f"ours, n = {n}")
+    th = sorted(THESIS_TABLE_2_1.items())
+    ax_rounds.plot([e for e, _ in th], [v[0] for e, v in th], "kx--", ms=9, label="thesis Table 2.1 (n = 5, whole simulation)")
+    ax_rounds.set_yscale("log")
+    ax_rounds.set_xlabel("eta (random mappings per round)")
+    ax_rounds.set_ylabel("rounds")
+    ax_rounds.set_title(f"(c) Alg. 4 rounds until {result.settings['patience']} without improvement")
+    ax_rounds.grid(True, which="both", alpha=0.3)
+    ax_rounds.legend(fontsize=7)
+    if path is not None:
+        fig.savefig(path, dpi=120)
+    return fig
+
+
+def _colours(k: int):
+    from matplotlib import colormaps
+
+    cm = colormaps["viridis"]
+    return [cm(x) for x in (np.linspace(0.0, 0.9, k) if k > 1 else [0.3])]
+
+
+# ---------------------------------------------------------------------------
+# command line
+# ---------------------------------------------------------------------------
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``optformation compare-mapping``."""
+    parser.add_argument("--n", dest="ns", type=int, nargs="+", default=list(DEFAULT_NS), metavar="N",
+                        help="numbers of agents (default: %(default)s)")
+    parser.add_argument("--eta", dest="etas", type=int, nargs="+", default=list(DEFAULT_ETAS), metavar="ETA",
+                        help="random mappings per round (default: %(default)s)")
+    parser.add_argument("--seeds", type=int, default=DEFAULT_SEEDS, metavar="S",
+                        help="random instances per n, seeds 0..S-1 (default: %(default)s)")
+    parser.add_argument("--cost", choices=COSTS, default="sum", help="cost to minimise (default: %(default)s)")
+    parser.add_argument("--patience", type=int, default=DEFAULT_PATIENCE, metavar="K",
+                        help="stop a heuristic after K rounds without improvement (default: %(default)s)")
+    parser.add_argument("--max-rounds", type=int, default=DEFAULT_MAX_ROUNDS, metavar="R",
+                        help="cap on the rounds of one run (default: %(default)s)")
+    parser.add_argument("--mappers", nargs="+", choices=HEURISTICS, default=list(HEURISTICS),
+                        help="heuristics to compare with the exact assignment (default: all)")
+    parser.add_argument("--kappa-adaptive", type=int, default=6, metavar="KAPPA",
+                        help="kappa of the adaptive mapping, Section 3.4 (default: %(default)s)")
+    parser.add_argument("--kappa-ch5", type=int, default=10, metavar="KAPPA",
+                        help="kappa of the Chapter 5 mapping (default: %(default)s)")
+    parser.add_argument("--r-min", type=int, default=None, metavar="R",
+                        help="Chapter 5 'r << n' threshold (default: ceil(n/4))")
+    parser.add_argument("--out", "--out-dir", dest="out", default=DEFAULT_OUT, metavar="DIR",
+                        help="output directory (default: %(default)s)")
+    parser.add_argument("--quiet", action="store_true",
+                        help="no progress bar and no printed table (the files are still written)")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the comparison, print the Markdown table, write .md, .csv and .png."""
+    result = compare_mapping(
+        ns=args.ns,
+        etas=args.etas,
+        seeds=args.seeds,
+        cost=args.cost,
+        patience=args.patience,
+        max_rounds=args.max_rounds,
+        mappers=args.mappers,
+        kappa_adaptive=args.kappa_adaptive,
+        kappa_ch5=args.kappa_ch5,
+        r_min=args.r_min,
+        progress=not args.quiet,
+    )
+    out = os.fspath(args.out)
+    os.makedirs(out, exist_ok=True)
+    md = result.to_markdown()
+    base = os.path.join(out, "compare-mapping")
+    with open(base + ".md", "w") as fh:
+        fh.write(md)
+    result.to_csv(base + ".csv")
+    result.to_csv(base + "-runs.csv", raw=True)
+    plot_comparison(result, base + ".png")
+    if not args.quiet:
+        print(md)
+        print(f"wrote {base}.md, {base}.csv, {base}-runs.csv, {base}.png")
+    return 0

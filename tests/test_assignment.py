@@ -1,0 +1,531 @@
+"""Exact mapping (optformation.assignment): exactness shown against brute force."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import networkx as nx
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.optimize import linprog, minimize
+
+from optformation.assignment import (
+    AssignmentResult,
+    DistanceCost,
+    ExactMapper,
+    FixedMapper,
+    Mapper,
+    MappingContext,
+    assign,
+    distance_cost,
+    make_mapper,
+    sum_of_distances_cost,
+)
+from optformation.errors import ValidationError
+
+# ---------------------------------------------------------------------------
+# independent references
+# ---------------------------------------------------------------------------
+
+
+def injections(n, m):
+    return np.array(list(itertools.permutations(range(m), n)), dtype=np.int64).reshape(-1, n)
+
+
+def per_agent(P, F, perms, offsets=None):
+    """(K, N) distances |p_i - (f_perm(i) + c)| by plain norms (no library code)."""
+    T = F[perms]
+    if offsets is not None:
+        T = T + offsets[:, None, :]
+    return np.linalg.norm(T - P[None, :, :], axis=2)
+
+
+def brute(P, F, kind, free=False):
+    """Optimal cost over all injections; free sumsq uses the centroid offset per permutation."""
+    perms = injections(len(P), len(F))
+    offsets = None
+    if free:
+        assert kind == "sumsq"
+        offsets = (P[None, :, :] - F[perms]).mean(axis=1)
+    d = per_agent(P, F, perms, offsets)
+    if kind == "sum":
+        return d.sum(axis=1).min()
+    if kind == "sumsq":
+        return (d**2).sum(axis=1).min()
+    mx = d.max(axis=1)
+    best = mx.min()
+    sums = d.sum(axis=1)[mx <= best * (1 + 1e-12) + 1e-12]
+    return best, sums.min()
+
+
+def cost_of(kind, d):
+    return {"sum": d.sum(), "sumsq": (d**2).sum(), "bottleneck": d.max()}[kind]
+
+
+def check_result(res, P, F, kind):
+    """The result is internally consistent, recomputed from scratch."""
+    perm = np.asarray(res.permutation)
+    assert perm.shape == (len(P),)
+    assert np.unique(perm).size == len(P)
+    assert perm.min() >= 0 and perm.max() < len(F)
+    d = np.linalg.norm(F[perm] + res.offset - P, axis=1)
+    np.testing.assert_allclose(res.distances, d, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(res.targets, F[perm] + res.offset, rtol=1e-12, atol=1e-12)
+    assert res.cost == pytest.approx(cost_of(kind, d), rel=1e-12, abs=1e-12)
+    assert res.cost_name == kind
+
+
+coord = st.floats(min_value=-50, max_value=50, allow_nan=False, allow_infinity=False)
+# integer coordinates produce many ties (equal distances): the hard case for tie-breaking
+int_coord = st.integers(min_value=-4, max_value=4).map(float)
+
+
+@st.composite
+def instances(draw, max_n=6, extra=2, coords=None):
+    n = draw(st.integers(1, max_n))
+    m = n + draw(st.integers(0, extra))
+    while math.perm(m, n) > 20000:
+        m -= 1
+    c = coords if coords is not None else draw(st.sampled_from([coord, int_coord]))
+    P = np.array(draw(st.lists(st.tuples(c, c), min_size=n, max_size=n)), dtype=float)
+    F = np.array(draw(st.lists(st.tuples(c, c), min_size=m, max_size=m)), dtype=float)
+    return P, F
+
+
+def rand_instance(seed, n, m=None, scale=10.0):
+    rng = np.random.default_rng(seed)
+    m = n if m is None else m
+    return rng.uniform(-scale, scale, (n, 2)), rng.uniform(-scale, scale, (m, 2))
+
+
+# ---------------------------------------------------------------------------
+# exactness without translation
+# ---------------------------------------------------------------------------
+
+
+@given(instances())
+def test_sum_matches_brute_force(inst):
+    P, F = inst
+    res = assign(P, F, "sum")
+    check_result(res, P, F, "sum")
+    assert res.cost == pytest.approx(brute(P, F, "sum"), rel=1e-9, abs=1e-9)
+    assert res.exact and not res.free_translation
+    np.testing.assert_array_equal(res.offset, [0.0, 0.0])
+
+
+@given(instances())
+def test_sumsq_matches_brute_force(inst):
+    P, F = inst
+    res = assign(P, F, "sumsq")
+    check_result(res, P, F, "sumsq")
+    assert res.cost == pytest.approx(brute(P, F, "sumsq"), rel=1e-9, abs=1e-9)
+
+
+@given(instances())
+def test_bottleneck_matches_brute_force_with_sum_tie_break(inst):
+    P, F = inst
+    res = assign(P, F, "bottleneck")
+    check_result(res, P, F, "bottleneck")
+    best_max, best_sum = brute(P, F, "bottleneck")
+    assert res.cost == pytest.approx(best_max, rel=1e-9, abs=1e-9)
+    assert res.total_distance == pytest.approx(best_sum, rel=1e-9, abs=1e-9)
+
+
+@pytest.mark.parametrize("n, m", [(7, 7), (8, 8), (6, 8), (7, 8)])
+@pytest.mark.parametrize("seed", [0, 1])
+def test_all_costs_brute_force_up_to_n8(n, m, seed):
+    P, F = rand_instance(100 * n + seed, n, m)
+    for kind in ("sum", "sumsq"):
+        res = assign(P, F, kind)
+        check_result(res, P, F, kind)
+        assert res.cost == pytest.approx(brute(P, F, kind), rel=1e-10)
+    res = assign(P, F, "bottleneck")
+    best_max, best_sum = brute(P, F, "bottleneck")
+    assert res.cost == pytest.approx(best_max, rel=1e-10)
+    assert res.total_distance == pytest.approx(best_sum, rel=1e-10)
+
+
+def test_bottleneck_breaks_ties_by_smallest_sum():
+    # agent 2 must take slot 2 (distance 10: the bottleneck); agents 0 and 1
+    # can keep their slots (sum 0) or swap (sum 2): both have max 10
+    P = np.array([[0.0, 0.0], [0.0, 1.0], [100.0, 0.0]])
+    F = np.array([[0.0, 1.0], [0.0, 0.0], [100.0, 10.0]])
+    res = assign(P, F, "bottleneck")
+    assert res.cost == pytest.approx(10.0)
+    assert res.permutation.tolist() == [1, 0, 2]
+    assert res.total_distance == pytest.approx(10.0)
+
+
+def test_sum_optimum_equals_lp_relaxation_at_n30():
+    # the assignment polytope is integral: the LP optimum is the assignment optimum
+    P, F = rand_instance(7, 30, 34)
+    n, m = len(P), len(F)
+    D = np.linalg.norm(P[:, None, :] - F[None, :, :], axis=2)
+    A_rows = np.kron(np.eye(n), np.ones(m))  # each agent exactly once
+    A_cols = np.kron(np.ones(n), np.eye(m))  # each slot at most once
+    lp = linprog(D.ravel(), A_ub=A_cols, b_ub=np.ones(m), A_eq=A_rows, b_eq=np.ones(n), bounds=(0, 1), method="highs")
+    assert lp.status == 0
+    res = assign(P, F, "sum")
+    assert res.cost == pytest.approx(lp.fun, rel=1e-9)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_bottleneck_certificate_at_n40(seed):
+    # optimality proof: the answer uses only edges <= t, and the graph of the
+    # edges < t has no matching of all agents (networkx, independent of scipy)
+    P, F = rand_instance(seed, 40, 45)
+    res = assign(P, F, "bottleneck")
+    check_result(res, P, F, "bottleneck")
+    t = res.cost
+    D = np.linalg.norm(P[:, None, :] - F[None, :, :], axis=2)
+    G = nx.Graph()
+    G.add_nodes_from(("a", i) for i in range(len(P)))
+    G.add_nodes_from(("s", j) for j in range(len(F)))
+    G.add_edges_from((("a", i), ("s", j)) for i, j in zip(*np.nonzero(D < t * (1 - 1e-12))))
+    match = nx.bipartite.hopcroft_karp_matching(G, top_nodes=[("a", i) for i in range(len(P))])
+    assert sum(1 for k in match if k[0] == "a") < len(P)
+
+
+# ---------------------------------------------------------------------------
+# free translation
+# ---------------------------------------------------------------------------
+
+
+@given(instances(max_n=6, extra=0))
+def test_free_sumsq_square_is_exact(inst):
+    P, F = inst
+    res = assign(P, F, "sumsq", free_translation=True)
+    check_result(res, P, F, "sumsq")
+    assert res.exact and res.free_translation
+    assert res.cost == pytest.approx(brute(P, F, "sumsq", free=True), rel=1e-9, abs=1e-9)
+    np.testing.assert_allclose(res.offset, P.mean(axis=0) - F.mean(axis=0), atol=1e-12)
+
+
+@pytest.mark.parametrize("n", [7, 8])
+def test_free_sumsq_exact_n7_n8(n):
+    P, F = rand_instance(n, n)
+    F = F + np.array([30.0, -20.0])  # far away: translation matters
+    res = assign(P, F, "sumsq", free_translation=True)
+    assert res.cost == pytest.approx(brute(P, F, "sumsq", free=True), rel=1e-10)
+    assert res.cost < assign(P, F, "sumsq").cost
+
+
+def assert_assignment_optimal_at_offset(res, P, F, kind):
+    """For the result's offset, no injection is better (brute force)."""
+    perms = injections(len(P), len(F))
+    d = per_agent(P, F + res.offset, perms)
+    if kind == "bottleneck":
+        assert res.cost <= d.max(axis=1).min() * (1 + 1e-9) + 1e-12
+    else:
+        assert res.cost <= cost_of_rows(kind, d).min() * (1 + 1e-9) + 1e-12
+
+
+def cost_of_rows(kind, d):
+    return {"sum": d.sum(axis=1), "sumsq": (d**2).sum(axis=1), "bottleneck": d.max(axis=1)}[kind]
+
+
+def best_offset_for(P, F, perm, kind, starts):
+    """Continuous minimisation of the cost over the offset (Nelder-Mead, several starts)."""
+    R = P - F[perm]
+
+    def f(c):
+        d = np.linalg.norm(R - c, axis=1)
+        return cost_of(kind, d)
+
+    vals = [minimize(f, np.asarray(s, float), method="Nelder-Mead", options={"xatol": 1e-10, "fatol": 1e-12, "maxiter": 4000}).fun for s in starts]
+    return min(vals)
+
+
+@pytest.mark.parametrize("kind", ["sum", "bottleneck"])
+@given(inst=instances(max_n=5, extra=1, coords=coord))
+@settings(max_examples=25)
+def test_free_translation_is_a_local_optimum_never_worse(kind, inst):
+    P, F = inst
+    fixed = assign(P, F, kind)
+    res = assign(P, F, kind, free_translation=True)
+    check_result(res, P, F, kind)
+    assert not res.exact
+    # never worse than no translation
+    assert res.cost <= fixed.cost * (1 + 1e-9) + 1e-9
+    # the alternation is monotone
+    h = np.array(res.history)
+    assert np.all(np.diff(h) <= 1e-12 * np.maximum(1.0, np.abs(h[:-1])))
+    assert res.history[-1] == pytest.approx(res.cost, rel=1e-9, abs=1e-9)
+    # fixed point of both steps: assignment optimal at the offset ...
+    assert_assignment_optimal_at_offset(res, P, F, kind)
+    # ... and the offset optimal for the assignment (independent optimiser)
+    R = P - F[res.permutation]
+    other = best_offset_for(P, F, res.permutation, kind, [res.offset, R.mean(axis=0), R[0]])
+    scale = max(1.0, res.cost)
+    assert res.cost <= other + 1e-5 * scale
+
+
+@pytest.mark.parametrize("kind", ["sum", "bottleneck"])
+@pytest.mark.parametrize("seed", range(4))
+def test_free_translation_against_global_brute_force(kind, seed):
+    # global optimum: for every permutation, the best offset by a continuous optimiser
+    P, F = rand_instance(seed, 4)
+    F = F + np.array([5.0, 3.0])
+    res = assign(P, F, kind, free_translation=True)
+    glob = math.inf
+    for perm in injections(4, 4):
+        R = P - F[perm]
+        glob = min(glob, best_offset_for(P, F, perm, kind, [R.mean(axis=0), np.median(R, axis=0)]))
+    # a local optimum cannot beat the global one; on these tiny cases it finds it
+    assert res.cost >= glob - 1e-6 * max(1.0, glob)
+    assert res.cost <= glob * (1 + 1e-4) + 1e-6
+
+
+@pytest.mark.parametrize("n, m", [(4, 6), (5, 7)])
+def test_free_sumsq_rectangular_is_local_optimum(n, m):
+    P, F = rand_instance(3 * n + m, n, m)
+    res = assign(P, F, "sumsq", free_translation=True)
+    check_result(res, P, F, "sumsq")
+    assert not res.exact
+    assert res.cost <= assign(P, F, "sumsq").cost * (1 + 1e-12)
+    # offset = mean residual of its permutation (closed form) ...
+    np.testing.assert_allclose(res.offset, (P - F[res.permutation]).mean(axis=0), atol=1e-9)
+    # ... and the permutation optimal at its offset
+    assert_assignment_optimal_at_offset(res, P, F, "sumsq")
+    # never below the true optimum (brute force with the per-permutation centroid)
+    perms = injections(n, m)
+    offs = (P[None] - F[perms]).mean(axis=1)
+    glob = (per_agent(P, F, perms, offs) ** 2).sum(axis=1).min()
+    assert res.cost >= glob * (1 - 1e-12)
+
+
+@pytest.mark.parametrize("kind", ["sum", "sumsq", "bottleneck"])
+def test_free_translation_recovers_a_translated_permuted_copy(kind):
+    rng = np.random.default_rng(5)
+    P = rng.uniform(0, 10, (9, 2))
+    perm = rng.permutation(9)
+    shift = np.array([40.0, -25.0])
+    F = np.empty_like(P)
+    F[perm] = P - shift  # slot perm[i] is agent i minus the shift
+    res = assign(P, F, kind, free_translation=True)
+    assert res.cost == pytest.approx(0.0, abs=1e-6)
+    assert res.permutation.tolist() == perm.tolist()
+    np.testing.assert_allclose(res.offset, shift, atol=1e-6)
+    assert assign(P, F, kind).cost > 1.0
+
+
+# ---------------------------------------------------------------------------
+# input validation and result object
+# ---------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "positions, formation, kwargs, field",
+    [
+        ([[0.0, np.nan]], [[0.0, 0.0]], {}, "positions"),
+        ([[0.0, 0.0]], [[np.inf, 0.0]], {}, "formation"),
+        ([[0.0, 0.0, 0.0]], [[0.0, 0.0]], {}, "positions"),
+        ([0.0, 0.0], [[0.0, 0.0]], {}, "positions"),
+        (np.zeros((0, 2)), [[0.0, 0.0]], {}, "positions"),
+        ([], [[0.0, 0.0]], {}, "positions"),
+        ([[0.0, 0.0]], np.zeros((0, 2)), {}, "formation"),
+        ([[0.0, 0.0], [1.0, 1.0]], [[0.0, 0.0]], {}, "formation"),
+        ([[0.0, 0.0]], [[1.0, 1.0]], {"cost": "max"}, "cost"),
+        ([[0.0, 0.0]], [[1.0, 1.0]], {"free_translation": "yes"}, "free_translation"),
+        ([[0.0, 0.0]], [[1.0, 1.0]], {"max_iter": 0}, "max_iter"),
+        ([["a", "b"]], [[1.0, 1.0]], {}, "positions"),
+    ],
+)
+def test_bad_input_raises_validation_error(positions, formation, kwargs, field):
+    with pytest.raises(ValidationError) as info:
+        assign(positions, formation, **kwargs)
+    assert info.value.field == field
+    assert isinstance(info.value, ValueError)
+
+
+def test_fewer_slots_message_names_counts():
+    with pytest.raises(ValidationError, match="1 slots for 2 agents"):
+        assign([[0, 0], [1, 1]], [[0, 0]])
+
+
+def test_result_is_frozen_and_read_only():
+    res = assign([[0, 0], [3, 4]], [[3, 4], [0, 0]])
+    assert isinstance(res, AssignmentResult)
+    assert res.permutation.tolist() == [1, 0]
+    assert res.cost == 0.0
+    with pytest.raises(ValueError):
+        res.permutation[0] = 1
+    with pytest.raises(AttributeError):
+        res.cost = 1.0  # type: ignore[misc]
+
+
+def test_single_agent_and_rectangular():
+    res = assign([[0.0, 0.0]], [[5.0, 0.0], [1.0, 0.0], [3.0, 0.0]], "bottleneck")
+    assert res.permutation.tolist() == [1] and res.cost == pytest.approx(1.0)
+    res = assign([[0.0, 0.0]], [[5.0, 0.0], [1.0, 1.0]], "sum", free_translation=True)
+    assert res.cost == pytest.approx(0.0, abs=1e-7)
+
+
+# ---------------------------------------------------------------------------
+# vectorised costs
+# ---------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("kind", ["sum", "sumsq", "bottleneck"])
+def test_distance_cost_matches_loop_and_paths_agree_bitwise(kind):
+    P, F = rand_instance(11, 6, 9)
+    offset = np.array([0.5, -1.0])
+    perms = injections(6, 9)[::37]
+    # a plain loop
+    expect = []
+    for p in perms:
+        d = [math.dist(P[i], F[p[i]] + offset) for i in range(6)]
+        expect.append({"sum": sum(d), "sumsq": sum(x * x for x in d), "bottleneck": max(d)}[kind])
+    small = distance_cost(P, F, kind, offset)
+    got_small = np.concatenate([small(perms[i : i + 1]) for i in range(len(perms))])
+    big = distance_cost(P, F, kind, offset)
+    got_big = big(perms)  # large batch: cached distance matrix
+    assert big._matrix is not None and small._matrix is None
+    np.testing.assert_allclose(got_small, expect, rtol=1e-12)
+    np.testing.assert_array_equal(got_small, got_big)
+
+
+def test_sum_of_distances_cost_is_the_thesis_L():
+    P = np.array([[0.0, 0.0], [1.0, 0.0]])
+    F = np.array([[0.0, 3.0], [1.0, 4.0]])
+    c = sum_of_distances_cost(P, F)
+    assert isinstance(c, DistanceCost) and c.kind == "sum"
+    np.testing.assert_allclose(c(np.array([[0, 1], [1, 0]])), [7.0, math.sqrt(17) + math.sqrt(10)])
+    np.testing.assert_allclose(c(np.array([0, 1])), [7.0])
+    np.testing.assert_allclose(sum_of_distances_cost(P, F, offset=[0, -3])(np.array([[0, 1]])), [1.0])
+
+
+@pytest.mark.parametrize("bad", [np.array([[0, 2]]), np.array([[0.0, 1.0]]), np.array([[[0, 1]]]), np.array([[-1, 0]]), np.array([[0, 1, 1]])])
+def test_distance_cost_rejects_bad_permutations(bad):
+    c = sum_of_distances_cost([[0, 0], [1, 1]], [[0, 0], [1, 1]])
+    with pytest.raises(ValidationError) as info:
+        c(bad)
+    assert info.value.field == "perms"
+
+
+# ---------------------------------------------------------------------------
+# the mapper interface
+# ---------------------------------------------------------------------------
+
+
+def test_mapping_context_validates_and_defaults():
+    ctx = MappingContext([[0, 0], [1, 0]], [[0, 1], [1, 1], [2, 2]])
+    assert ctx.n == 2 and ctx.m == 3
+    assert isinstance(ctx.cost, DistanceCost)
+    with pytest.raises(ValidationError) as info:
+        MappingContext([[0, 0]], [[0, 1]], cost=3)
+    assert info.value.field == "cost"
+    with pytest.raises(ValidationError) as info:
+        MappingContext([[0, 0], [1, 0]], [[0, 1], [1, 1]], previous=[0, 0])
+    assert info.value.field == "previous"
+    with pytest.raises(ValidationError):
+        MappingContext([[0, 0], [1, 0]], [[0, 1]])
+
+
+def test_exact_mapper_solves_and_reports_the_context_cost():
+    P, F = rand_instance(3, 7)
+    sq = distance_cost(P, F, "sumsq")
+    m = ExactMapper("sum")
+    perm = m.step(MappingContext(P, F, cost=sq))
+    ref = assign(P, F, "sum")
+    assert perm.tolist() == ref.permutation.tolist()
+    # the reported cost is the context's (sum of squares), not the sum
+    assert m.last_cost == pytest.approx(float(np.sum(np.linalg.norm(F[perm] - P, axis=1) ** 2)))
+    assert m.stats.iterations == 1 and m.stats.cost_evaluations == 1
+    assert m.finished
+    res = ExactMapper("bottleneck").solve(P, F, cost=distance_cost(P, F, "bottleneck"))
+    assert res.cost == pytest.approx(brute(P, F, "bottleneck")[0])
+    assert res.rounds == 1 and res.converged
+
+
+def test_exact_mapper_free_translation_keeps_offset():
+    P, F = rand_instance(4, 5)
+    m = ExactMapper("sumsq", free_translation=True)
+    m.step(MappingContext(P, F))
+    np.testing.assert_allclose(m.last_result.offset, P.mean(axis=0) - F.mean(axis=0))
+
+
+def test_fixed_mapper_and_initial_sources():
+    P, F = rand_instance(9, 4)
+    m = FixedMapper()
+    ctx = MappingContext(P, F)
+    assert m.step(ctx).tolist() == [0, 1, 2, 3]  # identity by default
+    m.reset(initial=[3, 2, 1, 0])
+    assert m.step(ctx).tolist() == [3, 2, 1, 0]
+    assert m.stats.changes == 0 and m.stats.iterations == 1
+    m.reset()
+    assert m.step(MappingContext(P, F, previous=[1, 0, 3, 2])).tolist() == [1, 0, 3, 2]
+    with pytest.raises(ValidationError) as info:
+        m.reset(initial=[0, 0, 1, 2])
+        m.step(ctx)
+    assert info.value.field == "initial"
+    with pytest.raises(ValidationError) as info:
+        m.step("not a context")
+    assert info.value.field == "ctx"
+
+
+class Scripted(Mapper):
+    """A mapper whose costs follow a script, to test ``solve``'s stopping rule."""
+
+    name = "scripted"
+
+    def __init__(self, script):
+        self.script = list(script)
+        super().__init__()
+
+    def _step(self, ctx, current):
+        k = self.stats.iterations
+        value = self.script[k] if k < len(self.script) else self.script[-1]
+        perm = np.roll(current, 1) if k % 2 else current.copy()
+        return perm, value
+
+
+@pytest.mark.parametrize(
+    "script, patience, max_rounds, rounds, to_best, best, converged",
+    [
+        ([5, 4, 4, 4, 3, 3, 3, 3], 3, 100, 8, 5, 3, True),
+        ([5, 4, 4, 4, 3, 3, 3, 3], 2, 100, 4, 2, 4, True),
+        ([5, 4, 3, 2, 1, 0.5], 3, 4, 4, 4, 2, False),
+        ([1, 2, 3, 0.5, 0.5], 5, 100, 9, 4, 0.5, True),
+    ],
+)
+def test_solve_stops_after_patience_rounds_without_improvement(script, patience, max_rounds, rounds, to_best, best, converged):
+    m = Scripted(script)
+    res = m.solve([[0, 0], [1, 1], [2, 2]], [[0, 0], [1, 1], [2, 2]], patience=patience, max_rounds=max_rounds)
+    assert res.rounds == rounds
+    assert res.rounds_to_best == to_best
+    assert res.cost == best
+    assert res.converged is converged and res.capped is (not converged)
+    assert res.history.tolist() == [float(script[min(i, len(script) - 1)]) for i in range(rounds)]
+    assert res.stats.iterations == rounds
+    # the mapping changes on every odd round (np.roll), the test's own count
+    assert res.stats.changes == rounds // 2
+
+
+def test_cost_callable_must_return_one_finite_cost_per_candidate():
+    P, F = rand_instance(2, 3)
+    for bad in (lambda perms: np.zeros(len(perms) + 1), lambda perms: np.full(len(perms), np.nan)):
+        with pytest.raises(ValidationError) as info:
+            FixedMapper().step(MappingContext(P, F, cost=bad))
+        assert info.value.field == "cost"
+
+
+def test_make_mapper_builds_every_named_mapper():
+    from optformation.thesis import AdaptiveRandomMapper, Ch5RandomMapper, NearestMapper, RandomMapper
+
+    assert isinstance(make_mapper("exact", cost="bottleneck"), ExactMapper)
+    assert isinstance(make_mapper("fixed"), FixedMapper)
+    assert make_mapper("random", eta=7).eta == 7
+    a = make_mapper("adaptive", eta=2, kappa=3)
+    assert isinstance(a, AdaptiveRandomMapper) and (a.eta, a.kappa) == (2, 3)
+    assert isinstance(make_mapper("nearest"), NearestMapper)
+    c = make_mapper("ch5-random", kappa=4, r_min=2)
+    assert isinstance(c, Ch5RandomMapper) and (c.kappa, c.r_min) == (4, 2)
+    assert isinstance(make_mapper("random"), RandomMapper)
+    with pytest.raises(ValidationError):
+        make_mapper("genetic")
+    with pytest.raises(ValidationError):
+        make_mapper("nearest", kappa=3)
