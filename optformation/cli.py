@@ -18,7 +18,7 @@ from .errors import OptformationError
 COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("optformation.demo", "run the main job on an embedded default and write figures"),
     "run": ("optformation.runner", "solve or simulate a problem file"),
-    "compare-mapping": ("optformation.mapping_compare", "random and adaptive mapping against exact assignment"),
+    "compare-mapping": ("optformation.mapping_compare", "the thesis's random, adaptive, Chapter 5 and nearest mappers against exact assignment"),
     "bench": ("optformation.bench", "run every contender in solvers/ on the problems of its task"),
 }
 
