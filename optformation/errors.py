@@ -43,6 +43,9 @@ class ValidationError(OptformationError, ValueError):
         self.reason = reason
         super().__init__(f"{field}={_short_repr(value)}: {reason}")
 
+    def __reduce__(self):
+        return (type(self), (self.field, self.value, self.reason))
+
 
 class ProblemFileError(ValidationError):
     """A problem file is malformed; the message names the file and the key."""
@@ -57,6 +60,9 @@ class ProblemFileError(ValidationError):
         OptformationError.__init__(
             self, f"{self.path}: [{key}] = {_short_repr(value)}: {reason}"
         )
+
+    def __reduce__(self):
+        return (type(self), (self.path, self.key, self.value, self.reason))
 
 
 class SolverError(OptformationError, RuntimeError):
@@ -76,7 +82,11 @@ class SolverError(OptformationError, RuntimeError):
         text = f"{solver} failed with status {self.status!r}"
         if message:
             text += f": {message}"
+        self.message = message
         super().__init__(text)
+
+    def __reduce__(self):
+        return (type(self), (self.solver, self.status, self.message))
 
 
 class CollisionError(OptformationError):
@@ -88,7 +98,11 @@ class CollisionError(OptformationError):
         text = f"agents {i} and {j} overlap or touch (distance {distance:.3g})"
         if message:
             text += f": {message}"
+        self.message = message
         super().__init__(text)
+
+    def __reduce__(self):
+        return (type(self), (self.pair[0], self.pair[1], self.distance, self.message))
 
 
 def _short_repr(value: Any, limit: int = 80) -> str:

@@ -384,7 +384,8 @@ class EllipseArray:
     __slots__ = ("_centers", "_a", "_b", "_headings", "_q")
 
     def __init__(self, centers: Any, a: Any, b: Any, headings: Any = 0.0):
-        c = as_array("centers", centers)
+        # copy: freezing the caller's array (setflags below) would be a side effect
+        c = np.array(as_array("centers", centers), dtype=float, copy=True)
         if c.ndim == 1 and c.shape == (2,):
             c = c[None, :]
         if c.ndim != 2 or c.shape[1] != 2:

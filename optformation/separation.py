@@ -491,6 +491,10 @@ def _distance_scalar(c1, q1, c2, q2):
     B1 = d22 * rx * rx - 2.0 * d12 * rx * ry + d11 * ry * ry
     s1 = math.sqrt(a11 * rx * rx + 2 * a12 * rx * ry + a22 * ry * ry)
     s2 = math.sqrt(b11 * rx * rx + 2 * b12 * rx * ry + b22 * ry * ry)
+    if not s1 + s2 > 0.0:
+        # centre offset so small that its square underflows: as concentric
+        # (the vectorised kernel also reports these pairs as overlapping)
+        return 0.0, (x1, y1), (x1, y1), True, (1.0, 0.0)
     lam = s1 / (s1 + s2)
     lo, hi = 0.0, 1.0
     for _ in range(40):
@@ -914,24 +918,31 @@ class DistanceQP:
         clarabel's ``tol_gap_abs``, ``tol_gap_rel`` and ``tol_feas``
         (default 1e-10).
     backend : {"compiled", "cvxpy"}
+    max_iter : int
+        clarabel's iteration limit (default 200).
     retries : int
         When clarabel does not report ``Solved`` (it can stall with
         ``AlmostSolved``, ``InsufficientProgress`` or ``NumericalError`` on
         nearly touching or far-apart pairs), the same program is re-solved
         through the other backend, then with the tolerance relaxed tenfold,
-        up to ``retries`` times.  Only ``Solved`` is accepted; the tolerance
-        used is ``info["tol"]``.
+        up to ``retries`` times.  ``Solved`` is accepted; ``AlmostSolved`` only
+        when the certificate brackets the distance to within
+        ``max(1e-9, 10 tol) (1 + size)`` (``info["certified_gap"]``).  The
+        tolerance used is ``info["tol"]``.
 
     Raises
     ------
     SolverError
-        When no attempt reports ``Solved``; carries the last status.
+        When no attempt is accepted; carries the last status.
     """
 
-    def __init__(self, tol: float = 1e-10, backend: str = "compiled", retries: int = 2):
+    def __init__(self, tol: float = 1e-10, backend: str = "compiled", retries: int = 2, max_iter: int = 200):
         import cvxpy as cp
 
         self.tol = as_float("tol", tol, positive=True)
+        if isinstance(max_iter, bool) or not isinstance(max_iter, int) or max_iter < 1:
+            raise ValidationError("max_iter", max_iter, "must be an integer >= 1")
+        self.max_iter = max_iter
         self.backend = as_choice("backend", backend, ("compiled", "cvxpy"))
         if isinstance(retries, bool) or not isinstance(retries, int) or retries < 0:
             raise ValidationError("retries", retries, "must be an integer >= 0")
@@ -1022,7 +1033,7 @@ class DistanceQP:
         settings.tol_gap_abs = tol
         settings.tol_gap_rel = tol
         settings.tol_feas = tol
-        settings.max_iter = 200
+        settings.max_iter = self.max_iter
         # explicit zeros keep the sparsity pattern fixed across updates
         A = sp.csc_matrix((np.ones(M["rows"].size), (M["rows"], M["cols"])), shape=(m, n))
         A.data[:] = M["A_const"]
@@ -1047,8 +1058,16 @@ class DistanceQP:
                 attempts.append(f"{backend}@{tol:g}:{status}")
                 if sol is not None:
                     s, u, v, z, iters = sol
-                    return self._result(e1, e2, s + p[10], u, v, z, status, iters, tol, backend, attempts)
-            tol *= 10.0
+                    res = self._result(e1, e2, s + p[10], u, v, z, status, iters, tol, backend, attempts)
+                    if status in ("Solved", "optimal"):
+                        return res
+                    # not Solved, but the certificate brackets the distance tightly
+                    gap = res.info["upper"] - res.info["lower"]
+                    size = max(e1.a, e1.b, e2.a, e2.b)
+                    if gap <= max(1e-9, 10.0 * tol) * (1.0 + size):
+                        res.info["certified_gap"] = gap
+                        return res
+            tol = float(f"{tol * 10.0:.1e}")
         raise SolverError("clarabel", status, "minimum-distance program; attempts " + ", ".join(attempts))
 
     def _solve_compiled(self, p, tol):
@@ -1059,7 +1078,7 @@ class DistanceQP:
         solver.update(A=M["A_const"] + M["A_lin"] @ p, b=M["b_const"] + M["b_lin"] @ p)
         sol = solver.solve()
         status = str(sol.status)
-        if status != "Solved":
+        if status not in ("Solved", "AlmostSolved"):
             return status, None
         x = np.asarray(sol.x)
         u = x[M["u_col"] : M["u_col"] + 2].copy()
@@ -1076,11 +1095,13 @@ class DistanceQP:
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", UserWarning)
-                self.problem.solve(solver=cp.CLARABEL, tol_gap_abs=tol, tol_gap_rel=tol, tol_feas=tol)
+                self.problem.solve(
+                    solver=cp.CLARABEL, tol_gap_abs=tol, tol_gap_rel=tol, tol_feas=tol, max_iter=self.max_iter
+                )
         except cp.error.SolverError:
             return "SolverError", None
         status = self.problem.status
-        if status != cp.OPTIMAL:
+        if status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
             return status, None
         z = np.asarray(self.problem.constraints[0].dual_value[1], dtype=float).ravel()
         return status, (float(self._s.value), np.asarray(self._u.value).copy(), np.asarray(self._v.value).copy(), z, None)

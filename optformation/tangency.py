@@ -1,0 +1,533 @@
+r"""Common tangents of two disjoint ellipses, the collision angle and the midline.
+
+Two disjoint ellipses :math:`E_1, E_2` have four common tangent lines: two
+*inner* ("intersect", cross) tangents, which separate them, and two *outer*
+tangents, which leave both on the same side (thesis Figure 2.1, Section
+2.2.3).  Every line is written :math:`\{x : n\cdot x = o\}` with a unit
+normal :math:`n`.
+
+Math
+----
+With :math:`r = c_2 - c_1` and the support functions of the centred ellipses
+:math:`h_i'(n) = \sqrt{n^\top Q_i n}` (so :math:`h_i(n) = n\cdot c_i +
+h_i'(n)`):
+
+*Inner tangents* are the lines :math:`n\cdot x = h_1(n) = -h_2(-n)`: the
+line supports :math:`E_1` from the side :math:`n` points to and :math:`E_2`
+from the other side.  Their normals are the zeros of the dual function of
+:mod:`optformation.separation`,
+
+.. math::
+
+    g(n) = n\cdot r - h_1'(n) - h_2'(n),
+
+which is concave and positively homogeneous on :math:`\mathbb R^2`, so that
+:math:`\{g \ge 0\}` is a convex cone and on the unit circle
+:math:`n = (\cos\theta, \sin\theta)` the set :math:`\{g > 0\}` is one open
+arc containing the maximiser :math:`\theta^*` (the kernel's
+:attr:`~optformation.separation.DistanceBatch.normal`).  Because
+:math:`g(\theta^* \pm \pi) = -n^*\cdot r - h_1' - h_2' < 0`, each of the
+brackets :math:`[\theta^*, \theta^* + \pi]` and :math:`[\theta^* - \pi,
+\theta^*]` contains exactly one zero: the two ends of the arc of separating
+normals.  The tangent points are the support points :math:`s_1(n)` on
+:math:`E_1` and :math:`s_2(-n)` on :math:`E_2`.
+
+*Outer tangents* are the lines :math:`n\cdot x = h_1(n) = h_2(n)` (both
+ellipses on the side :math:`n\cdot x \le o`); their normals are the zeros of
+
+.. math::
+
+    f(n) = h_2(n) - h_1(n) = n\cdot r + h_2'(n) - h_1'(n).
+
+From :math:`g(n^*) > 0`: :math:`f(n^*) > h_1' + h_2' + h_2' - h_1' > 0` and
+:math:`f(-n^*) = -n^*\cdot r + h_2' - h_1' < -2h_1' < 0`.  Two disjoint
+strictly convex sets have exactly two outer common tangents, so :math:`f`
+has exactly two zeros on the circle, one in each of the same two brackets.
+The tangent points are :math:`s_1(n)` and :math:`s_2(n)`.
+
+All four zeros are found by a vectorised safeguarded Newton iteration in the
+angle (Newton steps kept inside a shrinking sign-change bracket, bisection
+otherwise; the derivatives :math:`\tfrac{d}{d\theta}h_i' = t^\top Q_i n /
+h_i'` with :math:`t = dn/d\theta` are exact), then verified: each residual
+:math:`|g|`, :math:`|f|` must be at round-off level of the pair's scale.
+
+Conventions (orientation of :math:`l_2`, :math:`l_3`)
+-----------------------------------------------------
+``inner[0]`` is the thesis's :math:`l_2`: its normal is the zero of
+:math:`g` in :math:`(\theta^*, \theta^* + \pi)`, the counter-clockwise end of
+the arc of separating normals.  ``inner[1]`` is :math:`l_3`, the zero in
+:math:`(\theta^* - \pi, \theta^*)`.  ``outer[0]`` and ``outer[1]`` are the
+zeros of :math:`f` in the same two brackets.  With the direction
+:math:`u = (p_2 - p_1)/|p_2 - p_1|` of each line (from its tangent point on
+:math:`E_1` to its tangent point on :math:`E_2`), one has for every disjoint
+pair
+
+.. math::
+
+    u = R(-\tfrac{\pi}{2})\, n \ \text{for } l_2 \text{ and } \texttt{outer[0]},
+    \qquad
+    u = R(+\tfrac{\pi}{2})\, n \ \text{for } l_3 \text{ and } \texttt{outer[1]},
+
+so, walking along :math:`u`, ``outer[0]`` has both ellipses on its right,
+``outer[1]`` both on its left, :math:`l_2` has :math:`E_1` on its right and
+:math:`E_2` on its left, :math:`l_3` the reverse (for two circles side by
+side, :math:`c_2` to the right of :math:`c_1`, :math:`l_2` touches
+:math:`E_1` above the centre line and :math:`E_2` below it).  The inner tangents cross at a point :math:`X`
+between the agents; :math:`u_2` and :math:`u_3` both run from :math:`X`
+into the wedge that contains :math:`E_2`, so the collision angle (2.23)
+
+.. math::
+
+    \psi = \angle(u_2, u_3) = \arccos\frac{u_2\cdot u_3}{|u_2||u_3|} \in (0, \pi)
+
+is the opening of that wedge (computed as :math:`\operatorname{atan2}(|u_2
+\times u_3|, u_2\cdot u_3)`, the same angle, accurate when it is tiny), and
+the midline (2.25) :math:`m = u_2/|u_2| + u_3/|u_3|` is its bisector, of
+length :math:`2\cos(\psi/2)`, pointing from :math:`E_1` towards :math:`E_2`.
+Swapping the two ellipses swaps the tangent points, negates the inner
+normals, exchanges ``outer[0]`` and ``outer[1]``, keeps :math:`\psi` and
+negates :math:`m`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .errors import SolverError, ValidationError
+from .geometry import Ellipse, EllipseArray
+from .separation import _distance_kernel, _dual_terms, _pair_arrays
+
+__all__ = [
+    "OverlapError",
+    "TangentLine",
+    "Tangents",
+    "TangentBatch",
+    "tangents",
+    "tangents_batch",
+]
+
+#: relative residual (of |g| or |f| against the pair's length scale) above
+#: which a computed tangent is rejected as unverified
+_VERIFY_RTOL = 1e-9
+
+
+class OverlapError(ValidationError):
+    """Two ellipses overlap or touch, so they have no (inner) common tangents.
+
+    Attributes
+    ----------
+    pair : tuple
+        The two ellipses.
+    distance : float
+        Their exact minimum distance (0).
+    """
+
+    def __init__(self, e1: Any, e2: Any, distance: float, what: str = "tangents"):
+        self.pair = (e1, e2)
+        self.distance = float(distance)
+        super().__init__(
+            "e1, e2",
+            (e1, e2),
+            f"the ellipses overlap or touch (distance {self.distance:.3g}); {what} exist only for disjoint ellipses",
+        )
+        # ValidationError shortens the value's repr; name both ellipses in full
+        self.args = (f"e1={e1!r}, e2={e2!r}: {self.reason}",)
+        self._what = what
+
+    def __reduce__(self):
+        return (type(self), (self.pair[0], self.pair[1], self.distance, self._what))
+
+    def __str__(self) -> str:
+        return self.args[0]
+
+
+@dataclass(frozen=True)
+class TangentLine:
+    """One common tangent line :math:`\\{x : n\\cdot x = o\\}` of two ellipses.
+
+    Attributes
+    ----------
+    point1, point2 : ndarray, shape (2,)
+        Tangent points on ``e1`` and ``e2``.
+    normal : ndarray, shape (2,)
+        Unit normal :math:`n`.  For an inner line ``e1`` lies in
+        :math:`n\\cdot x \\le o` and ``e2`` in :math:`n\\cdot x \\ge o`; for an
+        outer line both lie in :math:`n\\cdot x \\le o`.
+    offset : float
+        :math:`o`.
+    kind : str
+        ``"inner"`` (separates ``e1`` and ``e2``) or ``"outer"``.
+    """
+
+    point1: np.ndarray
+    point2: np.ndarray
+    normal: np.ndarray
+    offset: float
+    kind: str
+
+    @property
+    def direction(self) -> np.ndarray:
+        """Unit vector from ``point1`` to ``point2``."""
+        d = np.asarray(self.point2, dtype=float) - np.asarray(self.point1, dtype=float)
+        return d / math.hypot(d[0], d[1])
+
+    def signed_distance(self, points: Any) -> np.ndarray:
+        """:math:`n\\cdot x - o` for points of shape ``(..., 2)``."""
+        p = np.asarray(points, dtype=float)
+        return p[..., 0] * self.normal[0] + p[..., 1] * self.normal[1] - self.offset
+
+
+@dataclass(frozen=True)
+class Tangents:
+    """The four common tangents of two disjoint ellipses (see the module docstring).
+
+    Attributes
+    ----------
+    inner : tuple of TangentLine
+        The thesis's :math:`l_2, l_3` (Section 2.3.4), in that order.
+    outer : tuple of TangentLine
+    psi : float
+        Collision angle (2.23) in radians, in :math:`(0, \\pi)`.
+    midline : ndarray, shape (2,)
+        :math:`m_{ij}` of (2.25): the sum of the two unit inner directions
+        (``point1 -> point2``).
+    info : dict
+        Method details (``{"method": "exact"}``, or the search results of
+        :func:`optformation.thesis.search.search_tangents`).
+    """
+
+    inner: tuple
+    outer: tuple
+    psi: float
+    midline: np.ndarray
+    info: dict = field(default_factory=dict, compare=False)
+
+    @property
+    def lines(self) -> tuple:
+        """All four lines: ``inner + outer``."""
+        return tuple(self.inner) + tuple(self.outer)
+
+
+@dataclass(frozen=True)
+class TangentBatch:
+    """Common tangents of many pairs (see :func:`tangents_batch`).
+
+    Arrays are indexed ``[pair, line, ...]`` with ``line`` 0 for :math:`l_2` /
+    ``outer[0]`` and 1 for :math:`l_3` / ``outer[1]``.  Entries of pairs that
+    overlap or touch (``valid`` False) are NaN.
+
+    Attributes
+    ----------
+    inner_point1, inner_point2, inner_normal : ndarray, shape (n, 2, 2)
+    inner_offset : ndarray, shape (n, 2)
+    outer_point1, outer_point2, outer_normal : ndarray, shape (n, 2, 2)
+    outer_offset : ndarray, shape (n, 2)
+    psi : ndarray, shape (n,)
+    midline : ndarray, shape (n, 2)
+    valid : ndarray of bool, shape (n,)
+    distance : ndarray, shape (n,)
+        Exact minimum distance of each pair (0 where not valid).
+    """
+
+    inner_point1: np.ndarray
+    inner_point2: np.ndarray
+    inner_normal: np.ndarray
+    inner_offset: np.ndarray
+    outer_point1: np.ndarray
+    outer_point2: np.ndarray
+    outer_normal: np.ndarray
+    outer_offset: np.ndarray
+    psi: np.ndarray
+    midline: np.ndarray
+    valid: np.ndarray
+    distance: np.ndarray
+
+    def __len__(self) -> int:
+        return self.psi.shape[0]
+
+    def __getitem__(self, k: int) -> Tangents:
+        """The :class:`Tangents` of pair ``k`` (raises :class:`OverlapError` if not valid)."""
+        k = int(k)
+        if not self.valid[k]:
+            raise OverlapError(f"<pair {k}: e1>", f"<pair {k}: e2>", float(self.distance[k]))
+        return _tangents_from_batch(self, k)
+
+
+def _tangents_from_batch(tb: TangentBatch, k: int, info: dict | None = None) -> Tangents:
+    inner = tuple(
+        TangentLine(
+            tb.inner_point1[k, m].copy(), tb.inner_point2[k, m].copy(), tb.inner_normal[k, m].copy(),
+            float(tb.inner_offset[k, m]), "inner",
+        )
+        for m in (0, 1)
+    )
+    outer = tuple(
+        TangentLine(
+            tb.outer_point1[k, m].copy(), tb.outer_point2[k, m].copy(), tb.outer_normal[k, m].copy(),
+            float(tb.outer_offset[k, m]), "outer",
+        )
+        for m in (0, 1)
+    )
+    return Tangents(inner, outer, float(tb.psi[k]), tb.midline[k].copy(), info if info is not None else {"method": "exact"})
+
+
+# ---------------------------------------------------------------------------
+# Kernel
+# ---------------------------------------------------------------------------
+
+def _centred_support(nx, ny, q11, q12, q22):
+    r""":math:`h'(\theta) = \sqrt{n^\top Q n}` and :math:`dh'/d\theta = t^\top Q n / h'`."""
+    qx = q11 * nx + q12 * ny
+    qy = q12 * nx + q22 * ny
+    h = np.sqrt(nx * qx + ny * qy)
+    dh = (nx * qy - ny * qx) / h  # t = (-ny, nx)
+    return h, dh
+
+
+def _root_values(theta, rx, ry, a, b, s2):
+    """Value and derivative of ``n.r - h1'(n) + s2 h2'(n)`` at ``theta``: ``g`` for
+    ``s2 = -1`` (inner tangents), ``f`` for ``s2 = +1`` (outer tangents)."""
+    nx = np.cos(theta)
+    ny = np.sin(theta)
+    h1, d1 = _centred_support(nx, ny, *a)
+    h2, d2 = _centred_support(nx, ny, *b)
+    val = nx * rx + ny * ry - h1 + s2 * h2
+    der = nx * ry - ny * rx - d1 + s2 * d2
+    return val, der
+
+
+def _bracketed_newton(pos, neg, x0, rx, ry, a, b, s2, max_iter: int = 100):
+    r"""Zeros of ``g``/``f`` between angles ``pos`` (value > 0) and ``neg`` (value < 0).
+
+    Safeguarded Newton in the manner of ``rtsafe`` (Numerical Recipes) from
+    ``x0`` (inside the bracket): the Newton step is taken when it lands
+    strictly inside the current sign-change bracket and shrinks faster than
+    bisection would; otherwise the bracket is bisected.  The bracket always
+    contains the zero, so the iteration cannot escape it; near a simple zero
+    it converges quadratically.  An entry stops when its Newton correction
+    falls below round-off of the angle; converged entries are compacted away.
+    """
+    lo = np.array(pos, dtype=float)  # value > 0 end
+    hi = np.array(neg, dtype=float)  # value < 0 end
+    x = np.array(x0, dtype=float)
+    out = x.copy()
+    dxold = np.abs(hi - lo)
+    dx = dxold.copy()
+    idx = np.arange(x.shape[0])
+    w = [rx, ry, *a, *b, s2]
+    eps2 = 2.0 * np.finfo(float).eps
+    for _ in range(max_iter):
+        val, der = _root_values(x, w[0], w[1], tuple(w[2:5]), tuple(w[5:8]), w[8])
+        positive = val > 0
+        lo = np.where(positive, x, lo)
+        hi = np.where(positive, hi, x)
+        corr = val / der
+        step = x - corr
+        tiny = eps2 * np.maximum(1.0, np.abs(x))
+        left = np.minimum(lo, hi)
+        right = np.maximum(lo, hi)
+        finished = (val == 0.0) | (np.abs(corr) <= tiny) | (right - left <= tiny)
+        bisect = ~np.isfinite(step) | (step <= left) | (step >= right) | (np.abs(2.0 * val) > np.abs(dxold * der))
+        new = np.where(bisect, 0.5 * (lo + hi), step)
+        new = np.where(finished, np.where(np.isfinite(step) & (val != 0.0), step, x), new)
+        dxold = dx
+        dx = np.abs(new - x)
+        x = new
+        if np.any(finished):
+            out[idx[finished]] = x[finished]
+            keep = ~finished
+            if not np.any(keep):
+                return out
+            idx = idx[keep]
+            x, lo, hi, dx, dxold = x[keep], lo[keep], hi[keep], dx[keep], dxold[keep]
+            w = [v[keep] for v in w]
+    out[idx] = x
+    return out
+
+
+_TAN_CHUNK = 4096
+
+
+def _tangent_chunk(c1, a, c2, b, dist, nrm):
+    """Tangents of disjoint pairs (one cache-sized chunk); returns the four
+    lines' ``(P1, P2, N, offset)`` with shapes ``(m, 4, 2)`` / ``(m, 4)`` in the
+    order inner[0], inner[1], outer[0], outer[1]."""
+    m = c1.shape[0]
+    rx = c2[:, 0] - c1[:, 0]
+    ry = c2[:, 1] - c1[:, 1]
+    nx0, ny0 = nrm[:, 0], nrm[:, 1]
+    theta_star = np.arctan2(ny0, nx0)
+    # start for the inner zeros from the quadratic model of g at its maximum,
+    # g(theta* + s) ~ g* + g''(theta*) s^2 / 2 (exact in the limit of contact)
+    _, _, g2 = _dual_terms(nx0, ny0, rx, ry, *a, *b, a[0] + a[2], b[0] + b[2])
+    s0 = np.sqrt(2.0 * dist / np.where(g2 < 0, -g2, np.inf))
+    s0 = np.where(np.isfinite(s0) & (s0 > 0) & (s0 < 0.5 * np.pi), s0, 0.5 * np.pi)
+    # four problems per pair: (inner, ccw), (inner, cw), (outer, ccw), (outer, cw)
+    turn = np.repeat([1.0, -1.0, 1.0, -1.0], m)
+    T = np.tile(theta_star, 4)
+    x0 = T + turn * np.concatenate([s0, s0, np.full(2 * m, 0.5 * np.pi)])
+    s2 = np.repeat([-1.0, -1.0, 1.0, 1.0], m)
+    R4x, R4y = np.tile(rx, 4), np.tile(ry, 4)
+    A4 = tuple(np.tile(q, 4) for q in a)
+    B4 = tuple(np.tile(q, 4) for q in b)
+    theta = _bracketed_newton(T, T + turn * np.pi, x0, R4x, R4y, A4, B4, s2)
+    val, _ = _root_values(theta, R4x, R4y, A4, B4, s2)
+    # verification: residual at round-off level of the pair's length scale
+    scale = np.abs(R4x) + np.abs(R4y) + np.sqrt(A4[0] + A4[2]) + np.sqrt(B4[0] + B4[2])
+    bad = ~(np.abs(val) <= _VERIFY_RTOL * scale)
+    if np.any(bad):
+        k = int(np.nonzero(bad)[0][0])
+        raise SolverError(
+            "tangents",
+            "unverified",
+            f"common tangent residual {abs(val[k]):.3g} exceeds {_VERIFY_RTOL:g} x scale {scale[k]:.3g}",
+        )
+    nx = np.cos(theta)
+    ny = np.sin(theta)
+
+    def spt(c, q, sx, sy):
+        # support point s(n) = c + Q n / sqrt(n^T Q n)
+        qx = q[0] * sx + q[1] * sy
+        qy = q[1] * sx + q[2] * sy
+        h = np.sqrt(sx * qx + sy * qy)
+        return np.stack([c[:, 0] + qx / h, c[:, 1] + qy / h], -1)
+
+    P1 = spt(np.tile(c1, (4, 1)), A4, nx, ny)
+    P2 = spt(np.tile(c2, (4, 1)), B4, s2 * nx, s2 * ny)  # inner: s2(-n); outer: s2(n)
+    N = np.stack([nx, ny], -1)
+    off = 0.5 * (nx * (P1[:, 0] + P2[:, 0]) + ny * (P1[:, 1] + P2[:, 1]))
+
+    def per_pair(x):  # (4 m, ...) -> (m, 4, ...)
+        return np.moveaxis(x.reshape((4, m) + x.shape[1:]), 0, 1)
+
+    return per_pair(P1), per_pair(P2), per_pair(N), per_pair(off)
+
+
+def _tangent_kernel(c1, q1, c2, q2):
+    """All four tangents of equal-length arrays of pairs (no validation).
+
+    Returns a dict of the arrays of :class:`TangentBatch`.
+    """
+    n = c1.shape[0]
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        dist, _, _, ov, nrm = _distance_kernel(c1, q1, c2, q2)
+    valid = (~ov) & (dist > 0)
+    out = {
+        name: np.full(shape, np.nan)
+        for name, shape in (
+            ("inner_point1", (n, 2, 2)), ("inner_point2", (n, 2, 2)), ("inner_normal", (n, 2, 2)),
+            ("inner_offset", (n, 2)),
+            ("outer_point1", (n, 2, 2)), ("outer_point2", (n, 2, 2)), ("outer_normal", (n, 2, 2)),
+            ("outer_offset", (n, 2)),
+            ("psi", (n,)), ("midline", (n, 2)),
+        )
+    }
+    out["valid"] = valid
+    out["distance"] = np.where(valid, dist, 0.0)
+    iv = np.nonzero(valid)[0]
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        for s in range(0, iv.size, _TAN_CHUNK):
+            k = iv[s : s + _TAN_CHUNK]
+            P1, P2, N, off = _tangent_chunk(
+                c1[k], tuple(q[k] for q in q1), c2[k], tuple(q[k] for q in q2), dist[k], nrm[k]
+            )
+            for kind, sl in (("inner", slice(0, 2)), ("outer", slice(2, 4))):
+                out[f"{kind}_point1"][k] = P1[:, sl]
+                out[f"{kind}_point2"][k] = P2[:, sl]
+                out[f"{kind}_normal"][k] = N[:, sl]
+                out[f"{kind}_offset"][k] = off[:, sl]
+            u = P2[:, :2] - P1[:, :2]
+            u = u / np.sqrt((u * u).sum(-1))[..., None]
+            u2, u3 = u[:, 0], u[:, 1]
+            cross = u2[:, 0] * u3[:, 1] - u2[:, 1] * u3[:, 0]
+            dot = u2[:, 0] * u3[:, 0] + u2[:, 1] * u3[:, 1]
+            out["psi"][k] = np.arctan2(np.abs(cross), dot)  # (2.23)
+            out["midline"][k] = u2 + u3  # (2.25)
+    return out
+
+
+# ---------------------------------------------------------------------------
+# Public API
+# ---------------------------------------------------------------------------
+
+def tangents(e1: Ellipse, e2: Ellipse) -> Tangents:
+    r"""The four common tangents of two disjoint ellipses, exactly.
+
+    Parameters
+    ----------
+    e1, e2 : Ellipse
+        Disjoint ellipses (the thesis's :math:`E_i`, :math:`E_j`).
+
+    Returns
+    -------
+    Tangents
+        ``inner`` (:math:`l_2, l_3`), ``outer``, the collision angle
+        :math:`\psi` (2.23) and the midline :math:`m` (2.25).  Orientation and
+        sign conventions are in the module docstring of
+        :mod:`optformation.tangency`.
+
+    Raises
+    ------
+    ValidationError
+        If an argument is not an :class:`~optformation.geometry.Ellipse`.
+    OverlapError
+        (a :class:`ValidationError`) if the ellipses overlap or touch: they
+        have no inner tangents.  The message names both ellipses and the
+        distance.
+    SolverError
+        If a computed tangent fails verification (should not happen).
+
+    Notes
+    -----
+    Root finding on the support functions (see the module docstring), to
+    machine precision.  Thesis Section 2.2.3 finds the same lines by a search
+    (Algorithms 2-3), kept as the baseline
+    :func:`optformation.thesis.search.search_tangents`.
+
+    Examples
+    --------
+    >>> from optformation.geometry import Circle
+    >>> t = tangents(Circle((0, 0), 1.0), Circle((4, 0), 1.0))
+    >>> round(t.psi, 6) == round(2 * math.asin(0.5), 6)
+    True
+    """
+    for name, e in (("e1", e1), ("e2", e2)):
+        if not isinstance(e, Ellipse):
+            raise ValidationError(name, e, "must be an Ellipse")
+    A = EllipseArray.from_ellipses([e1])
+    B = EllipseArray.from_ellipses([e2])
+    out = _tangent_kernel(A.centers, A.q, B.centers, B.q)
+    if not out["valid"][0]:
+        raise OverlapError(e1, e2, float(out["distance"][0]))
+    tb = TangentBatch(**out)
+    return _tangents_from_batch(tb, 0, {"method": "exact", "distance": float(out["distance"][0])})
+
+
+def tangents_batch(e1s, e2s) -> TangentBatch:
+    """Common tangents of corresponding pairs of two arrays of ellipses, vectorised.
+
+    Parameters
+    ----------
+    e1s, e2s : EllipseArray, Ellipse or sequence of Ellipse
+        Of equal length, or one of length 1 (broadcast).
+
+    Returns
+    -------
+    TangentBatch
+        Pairs that overlap or touch have ``valid`` False and NaN entries
+        (no error is raised for them).
+
+    Raises
+    ------
+    ValidationError
+        For arguments that are not ellipses or of incompatible lengths.
+    SolverError
+        If a computed tangent fails verification.
+    """
+    A, B = _pair_arrays(e1s, e2s)
+    out = _tangent_kernel(A.centers, A.q, B.centers, B.q)
+    return TangentBatch(**out)
