@@ -28,6 +28,8 @@ from .separation import (
     pairwise_distances,
     relation,
 )
+from .tangency import OverlapError, TangentBatch, TangentLine, Tangents, tangents, tangents_batch
+from .neighbourhood import avoidance_graph, groups, proximity_pairs, sensing_graph
 from .assignment import (
     AssignmentResult,
     ExactMapper,
@@ -77,6 +79,16 @@ __all__ = [
     "DistanceBatch",
     "ContactResult",
     "DistanceQP",
+    "tangents",
+    "tangents_batch",
+    "Tangents",
+    "TangentLine",
+    "TangentBatch",
+    "OverlapError",
+    "sensing_graph",
+    "avoidance_graph",
+    "proximity_pairs",
+    "groups",
     "assign",
     "AssignmentResult",
     "Mapper",

@@ -217,6 +217,7 @@ def _pw_newton(coef, lam, lo, hi, iters: int):
     """
     A0, A1, A2, B0, B1 = coef
     prev = lam
+    done = np.zeros(lam.shape, dtype=bool)
     for _ in range(iters):
         N = lam * (1.0 - lam) * (B0 + B1 * lam)
         N1 = B0 + 2.0 * (B1 - B0) * lam - 3.0 * B1 * lam * lam
@@ -231,10 +232,11 @@ def _pw_newton(coef, lam, lo, hi, iters: int):
         step = lam - num1 * D / np.where(f2 < 0, f2, -1.0)
         ok = (f2 < 0) & (step >= lo) & (step <= hi)
         lam = np.where(ok, step, 0.5 * (lo + hi))
-        if np.all(np.abs(lam - prev) <= 1e-15):
+        done = np.abs(lam - prev) <= 1e-15
+        if np.all(done):
             break
         prev = lam
-    return lam, lo, hi
+    return lam, lo, hi, done
 
 
 def _pw_point(rx, ry, a11, a12, a22, dq, lam, coef):
@@ -258,7 +260,7 @@ def _pw_kernel(rx, ry, a11, a12, a22, b11, b12, b22, iters: int = 60):
     contact point :math:`c_1 + (1-\lambda^*) Q_1 w`.
     """
     coef, dq, lam = _pw_coefficients(rx, ry, a11, a12, a22, b11, b12, b22)
-    lam, _, _ = _pw_newton(coef, lam, np.zeros_like(lam), np.ones_like(lam), iters)
+    lam, _, _, _ = _pw_newton(coef, lam, np.zeros_like(lam), np.ones_like(lam), iters)
     F, wx, wy = _pw_point(rx, ry, a11, a12, a22, dq, lam, coef)
     return lam, F, wx, wy
 
@@ -292,7 +294,7 @@ def _dual_terms(nx, ny, rx, ry, a11, a12, a22, b11, b12, b22, ta, tb):
     return g, g1, g2
 
 
-def _dual_ascent(nx, ny, rx, ry, a11, a12, a22, b11, b12, b22, max_iter: int = 80):
+def _dual_ascent(nx, ny, rx, ry, a11, a12, a22, b11, b12, b22, max_iter: int = 80, handoff: int = 0):
     r"""Safeguarded Newton ascent of the dual :math:`g` from unit directions.
 
     The direction is updated as ``n <- normalise(n + s t)``, which matches a
@@ -300,9 +302,13 @@ def _dual_ascent(nx, ny, rx, ry, a11, a12, a22, b11, b12, b22, max_iter: int = 8
     :math:`s = -g'/g''` keeps quadratic convergence.  A candidate that does
     not increase :math:`g` is rejected and the step halved (the line search
     is folded into the iteration, so every iteration costs one evaluation).
-    Entries that have converged are compacted away.
+    Entries that have converged are compacted away; once no more than
+    ``handoff`` entries remain active, the iteration stops and flags them
+    (numpy's per-call overhead would dominate their last iterations; the
+    caller finishes them with the scalar kernel).
 
-    Returns the final unit directions and the dual values there.
+    Returns the final unit directions, the dual values there and the
+    boolean mask of entries handed off unfinished.
     """
     nx = np.array(nx, dtype=float)
     ny = np.array(ny, dtype=float)
@@ -313,6 +319,7 @@ def _dual_ascent(nx, ny, rx, ry, a11, a12, a22, b11, b12, b22, max_iter: int = 8
     out_x, out_y, out_g = nx, ny, g.copy()
     idx = np.arange(nx.shape[0])
     shrink = np.ones_like(nx)
+    pending = np.zeros(nx.shape[0], dtype=bool)
     # current working arrays (compacted as entries converge)
     w = [rx, ry, a11, a12, a22, b11, b12, b22, ta, tb, scale]
     for _ in range(max_iter):
@@ -323,6 +330,9 @@ def _dual_ascent(nx, ny, rx, ry, a11, a12, a22, b11, b12, b22, max_iter: int = 8
         active = (np.abs(s) > 1e-12) & (np.abs(g1) > 1e-15 * w[10]) & (shrink > 1e-6)
         n_act = int(np.count_nonzero(active))
         if n_act == 0:
+            break
+        if n_act <= handoff:
+            pending[idx[active]] = True
             break
         if n_act < 0.5 * active.shape[0]:
             out_x[idx] = nx
@@ -346,10 +356,13 @@ def _dual_ascent(nx, ny, rx, ry, a11, a12, a22, b11, b12, b22, max_iter: int = 8
         g1 = np.where(acc, g1c, g1)
         g2 = np.where(acc, g2c, g2)
         shrink = np.where(acc, 1.0, 0.5 * shrink)
+    else:
+        if idx.size:
+            pending[idx[active]] = True
     out_x[idx] = nx
     out_y[idx] = ny
     out_g[idx] = g
-    return out_x, out_y, out_g
+    return out_x, out_y, out_g, pending
 
 
 def _distance_kernel(c1, q1, c2, q2):
@@ -398,10 +411,13 @@ def _distance_chunk(c1, q1, c2, q2):
     rx = c2[:, 0] - c1[:, 0]
     ry = c2[:, 1] - c1[:, 1]
     m = rx.shape[0]
+    if m <= _SCALAR_BELOW:
+        return _scalar_rows(np.arange(m), c1, q1, c2, q2, (np.zeros(m), np.empty((m, 2)), np.empty((m, 2)),
+                                                          np.zeros(m, dtype=bool), np.empty((m, 2))))
     coef, dq, lam = _pw_coefficients(rx, ry, a11, a12, a22, b11, b12, b22)
     lo = np.zeros(m)
     hi = np.ones(m)
-    lam, lo, hi = _pw_newton(coef, lam, lo, hi, 4)
+    lam, lo, hi, _ = _pw_newton(coef, lam, lo, hi, 4)
     F, wx, wy = _pw_point(rx, ry, a11, a12, a22, dq, lam, coef)
     mu1 = (1.0 - lam) ** 2 * (a11 * wx * wx + 2.0 * a12 * wx * wy + a22 * wy * wy)
     mu2 = lam * lam * (b11 * wx * wx + 2.0 * b12 * wx * wy + b22 * wy * wy)
@@ -409,9 +425,12 @@ def _distance_chunk(c1, q1, c2, q2):
     # both scale factors <= 1: the contact point lies in both ellipses
     overlap = (mu1 <= 1.0) & (mu2 <= 1.0)
     unsure = np.nonzero(~(sep | overlap))[0]
+    scalar = np.zeros(m, dtype=bool)
     if unsure.size:
         cu = tuple(c[unsure] for c in coef)
-        lu, _, _ = _pw_newton(cu, lam[unsure], lo[unsure], hi[unsure], 60)
+        lu, _, _, conv = _pw_newton(cu, lam[unsure], lo[unsure], hi[unsure], 12)
+        # the slow tail of the contact function is finished by the scalar kernel
+        scalar[unsure[~conv]] = True
         Fu, wxu, wyu = _pw_point(
             rx[unsure], ry[unsure], a11[unsure], a12[unsure], a22[unsure],
             tuple(d[unsure] for d in dq), lu, cu,
@@ -422,6 +441,7 @@ def _distance_chunk(c1, q1, c2, q2):
         # borderline contact values (F within 1e-8 of 1) still go through the
         # dual ascent, which then decides; clear overlaps stop here
         overlap[unsure] = Fu <= 1.0 - 1e-8
+    overlap &= ~scalar
     dist = np.zeros(m)
     p1 = np.empty((m, 2))
     p2 = np.empty((m, 2))
@@ -442,11 +462,14 @@ def _distance_chunk(c1, q1, c2, q2):
         p1[io, 0] = p2[io, 0] = px
         p1[io, 1] = p2[io, 1] = py
 
-    idj = np.nonzero(~overlap)[0]
+    idj = np.nonzero(~overlap & ~scalar)[0]
     if idj.size:
         sub1 = (a11[idj], a12[idj], a22[idj])
         sub2 = (b11[idj], b12[idj], b22[idj])
-        vx, vy, g = _dual_ascent(normal[idj, 0], normal[idj, 1], rx[idj], ry[idj], *sub1, *sub2)
+        vx, vy, g, pend = _dual_ascent(
+            normal[idj, 0], normal[idj, 1], rx[idj], ry[idj], *sub1, *sub2, max_iter=40, handoff=_SCALAR_BELOW
+        )
+        scalar[idj[pend]] = True
         qax = sub1[0] * vx + sub1[1] * vy
         qay = sub1[1] * vx + sub1[2] * vy
         ha = np.sqrt(vx * qax + vy * qay)
@@ -467,7 +490,30 @@ def _distance_chunk(c1, q1, c2, q2):
             p1[j] = mid
             p2[j] = mid
             overlap[j] = True
-    return dist, p1, p2, overlap, normal
+    out = (dist, p1, p2, overlap, normal)
+    if np.any(scalar):
+        _scalar_rows(np.nonzero(scalar)[0], c1, q1, c2, q2, out)
+    return out
+
+
+#: batches (and unfinished tails) at most this long go through the scalar kernel
+_SCALAR_BELOW = 32
+
+
+def _scalar_rows(rows, c1, q1, c2, q2, out):
+    """Fill ``out = (dist, p1, p2, overlap, normal)`` at ``rows`` with :func:`_distance_scalar`."""
+    dist, p1, p2, overlap, normal = out
+    for k in rows.tolist():
+        d, a, b, ov, nrm = _distance_scalar(
+            (float(c1[k, 0]), float(c1[k, 1])), (float(q1[0][k]), float(q1[1][k]), float(q1[2][k])),
+            (float(c2[k, 0]), float(c2[k, 1])), (float(q2[0][k]), float(q2[1][k]), float(q2[2][k])),
+        )
+        dist[k] = d
+        p1[k] = a
+        p2[k] = b
+        overlap[k] = ov
+        normal[k] = nrm
+    return out
 
 
 def _distance_scalar(c1, q1, c2, q2):
@@ -551,20 +597,22 @@ def _distance_scalar(c1, q1, c2, q2):
               - (b11 + b22 - 2.0 * qb) / hb + pb * pb / (hb * qb))
         st = -g1 / g2 if g2 < 0 else math.copysign(0.25, g1)
         st = max(-0.5, min(0.5, st))
-        if abs(st) < 1e-15 or abs(g1) <= 1e-15 * scale:
+        # the convergence tests of the vectorised ascent (_dual_ascent)
+        if abs(st) <= 1e-12 or abs(g1) <= 1e-15 * scale:
             break
         tx, ty = -ny, nx
-        for _k in range(60):
+        accepted = False
+        for _k in range(20):
             cx, cy = nx + st * tx, ny + st * ty
             cn = math.hypot(cx, cy)
             cx, cy = cx / cn, cy / cn
-            if value(cx, cy) >= g:
+            if value(cx, cy) >= g - 4e-16 * scale:
+                accepted = True
                 break
             st *= 0.5
-            if abs(st) < 1e-16:
-                cx, cy = nx, ny
+            if abs(st) <= 1e-12:
                 break
-        if cx == nx and cy == ny:
+        if not accepted:
             break
         nx, ny = cx, cy
     ax, ay = a11 * nx + a12 * ny, a12 * nx + a22 * ny

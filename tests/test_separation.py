@@ -203,11 +203,17 @@ def test_fast_agrees_with_tight_qp(name):
             assert f.overlap and q.overlap and f.distance == 0.0 == q.distance
         if name in ("near", "aspect", "far"):
             assert not f.overlap
-        # the vectorised kernel gives the same numbers as the scalar path
-        b = distances(e1, e2)
-        assert abs(b.distance[0] - f.distance) <= 1e-12 * _scale(e1, e2) * (1 + f.distance)
-        assert bool(b.overlap[0]) == f.overlap
     assert worst <= 1e-8
+    # the vectorised kernel (a batch longer than the scalar cut-off) gives the
+    # same numbers as the scalar path of min_distance
+    reps = -(-40 // len(cases))
+    e1s = EllipseArray.from_ellipses([c[0] for c in cases] * reps)
+    e2s = EllipseArray.from_ellipses([c[1] for c in cases] * reps)
+    b = distances(e1s, e2s)
+    for k, (e1, e2, _) in enumerate(cases * reps):
+        f = min_distance(e1, e2)
+        assert abs(b.distance[k] - f.distance) <= 1e-12 * _scale(e1, e2) * (1 + f.distance)
+        assert bool(b.overlap[k]) == f.overlap
 
 
 def test_touching_circles_closed_form():
