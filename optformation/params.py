@@ -529,8 +529,10 @@ class SpecialNLPParams(_Params):
         thesis's :math:`\varepsilon` of Examples 2-3).
     free_headings : bool
         Optimise the headings too (the thesis keeps them).  Default False.
-    n_starts : int
-        Number of starting points of the NLP (>= 1).  Default 1.
+    n_starts : int or "auto"
+        Number of starting points of the NLP (>= 1), or ``"auto"`` (the
+        default: 4 for N <= 10, 2 for N <= 50, else 1; see
+        :func:`optformation.reconfiguration.special_formation`).
     max_iter : int
         Iteration limit of ipopt (>= 1).  Default 3000.
     tol : float
@@ -542,7 +544,7 @@ class SpecialNLPParams(_Params):
     objective: str = _p("sum")
     clearance: float = _p(0.2)
     free_headings: bool = _p(False)
-    n_starts: int = _p(1)
+    n_starts: int | str = _p("auto")
     max_iter: int = _p(3000)
     tol: float = _p(1e-8)
 
@@ -550,7 +552,8 @@ class SpecialNLPParams(_Params):
         _set(self, "objective", as_choice("objective", self.objective, ("sum", "sumsq", "makespan")))
         _set(self, "clearance", as_float("clearance", self.clearance, nonnegative=True))
         _set(self, "free_headings", _as_bool("free_headings", self.free_headings))
-        _set(self, "n_starts", as_int("n_starts", self.n_starts, low=1))
+        if self.n_starts != "auto":
+            _set(self, "n_starts", as_int("n_starts", self.n_starts, low=1))
         _set(self, "max_iter", as_int("max_iter", self.max_iter, low=1))
         _set(self, "tol", as_float("tol", self.tol, positive=True))
 
