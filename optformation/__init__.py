@@ -45,6 +45,7 @@ from .assignment import (
 )
 from .mapping_compare import compare_mapping
 from .thesis.mappers import AdaptiveRandomMapper, Ch5RandomMapper, NearestMapper, RandomMapper
+from .reconfiguration import SpecialFormationResult, expected_cost, special_formation
 from .problem import (
     Agents,
     Problem,
@@ -105,6 +106,9 @@ __all__ = [
     "NearestMapper",
     "Ch5RandomMapper",
     "compare_mapping",
+    "special_formation",
+    "SpecialFormationResult",
+    "expected_cost",
     "load_problem",
     "loads_problem",
     "dump_problem",

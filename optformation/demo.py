@@ -5,9 +5,10 @@ Runs, with no arguments and no files:
 1. ellipse separations: a handful of characteristic pairs, the exact fast
    kernel against the convex program and the thesis's search (Algorithm 1),
    with the contact function and the relation of each pair;
-2. (when available) the random-versus-exact mapping comparison at a few sizes;
-3. (when available) the Chapter 5 ellipse example solved by the NLP and by
-   the thesis's heuristic, side by side.
+2. the Chapter 5 ellipse example (Section 5.5, Example 3, agents located in
+   F^1) solved by the NLP and by the thesis's two-stage heuristic, side by
+   side with the positions the thesis printed (P_1(e));
+3. the thesis's random mappers against exact assignment at a few sizes.
 
 Prints short tables and writes figures to ``./optformation-out/`` (or
 ``--out``).
@@ -24,7 +25,7 @@ import numpy as np
 
 from .geometry import Ellipse
 
-__all__ = ["add_arguments", "run", "separation_demo"]
+__all__ = ["add_arguments", "run", "separation_demo", "special_formation_demo", "mapping_demo"]
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -104,10 +105,99 @@ def _plot_separations(path: Path) -> None:
     save(fig, path)
 
 
+#: Thesis Section 5.5, Example 3 (formations of Example 2; probabilities of Example 1)
+CH5_FORMATIONS = [
+    [(20, 16), (28, 16), (36, 16), (24, 8), (31, 8)],
+    [(-18, -32), (-12, -40), (-5, -48), (-4, -40), (-1, -32)],
+    [(-37, 15), (-33, 5), (-38, -2), (-29, -2), (-29, 15)],
+    [(21, -18), (27, -23), (30, -12), (34, -25), (23, -31)],
+]
+CH5_PROBABILITIES = [0.15, 0.3, 0.35, 0.2]
+#: [a, b, theta (deg)] of the five elliptical agents
+CH5_SHAPES = [(2, 1, 0), (4, 2, 127), (3, 1, 341), (5, 3, 76), (2, 1, 42)]
+#: P_1(e), the special formation the thesis printed for the agents located in F^1
+CH5_PRINTED_P1E = [(-11.15, -5.55), (-3.55, -6.75), (0.99, -12.85), (-7.00, -15.30), (-1.60, -18.50)]
+
+
+def special_formation_demo(out_dir: Path, *, seed: int = 0, verbose: bool = True) -> list[dict]:
+    """Chapter 5, Example 3 from F^1: NLP against the thesis; writes ``special_formation.png``."""
+    from .plotting import plt, save
+    from .plotting.reconfiguration import plot_special_formation
+    from .reconfiguration import expected_cost, special_formation
+    from .separation import pairwise_distances
+
+    a = np.array([s[0] for s in CH5_SHAPES], dtype=float)
+    b = np.array([s[1] for s in CH5_SHAPES], dtype=float)
+    h = np.radians([s[2] for s in CH5_SHAPES])
+    F = [np.asarray(f, dtype=float) for f in CH5_FORMATIONS]
+    agents = [Ellipse(F[0][j], a[j], b[j], h[j]) for j in range(5)]
+    rows = []
+    results = {}
+    for label, kwargs in (
+        ("NLP, sum (casadi + ipopt)", dict(method="nlp", objective="sum")),
+        ("NLP, makespan", dict(method="nlp", objective="makespan")),
+        ("thesis (Alg. 10 + Theorem 4)", dict(method="thesis")),
+    ):
+        res = special_formation(agents, F, CH5_PROBABILITIES, clearance=0.2, seed=seed, **kwargs)
+        results[label] = res
+        rows.append({"method": label, "positions": res.positions, "sum": res.costs["sum"],
+                     "makespan": res.costs["makespan"], "clearance": res.min_clearance, "time": res.solve_time,
+                     "status": res.status})
+    P = np.asarray(CH5_PRINTED_P1E)
+    from .geometry import EllipseArray
+
+    D = pairwise_distances(EllipseArray(P, a, b, h))
+    rows.append({"method": "thesis's printed P_1(e)", "positions": P,
+                 "sum": float(expected_cost(P, F, CH5_PROBABILITIES, "sum")),
+                 "makespan": float(expected_cost(P, F, CH5_PROBABILITIES, "makespan")),
+                 "clearance": float(D[np.triu_indices(5, 1)].min()), "time": float("nan"), "status": "printed"})
+    print("\nSpecial formation, thesis Section 5.5 Example 3 (five ellipses located in F^1, clearance 0.2)\n")
+    print("| method | expected total distance | expected makespan | min clearance | time | status |")
+    print("|---|---|---|---|---|---|")
+    for r in rows:
+        t = "-" if not np.isfinite(r["time"]) else f"{r['time']:.2f} s"
+        print(f"| {r['method']} | {r['sum']:.3f} | {r['makespan']:.3f} | {r['clearance']:.3f} | {t} | {r['status']} |")
+    fig, axes = plt.subplots(1, 3, figsize=(16, 5.5))
+    for ax, (label, res) in zip(axes, list(results.items())[:1] + list(results.items())[2:] + [("printed", None)]):
+        special = res.positions if res is not None else P
+        plot_special_formation(F, F[0], special, a=a, b=b, headings=h, current_headings=h, ax=ax,
+                               title=label if res is not None else "thesis's printed P_1(e)")
+    save(fig, out_dir / "special_formation.png")
+    if verbose:
+        print(f"\nfigure: {out_dir / 'special_formation.png'}")
+    return rows
+
+
+def mapping_demo(out_dir: Path, *, verbose: bool = True):
+    """The thesis's mappers against exact assignment, a few sizes; writes ``mapping.png``."""
+    from .mapping_compare import compare_mapping, plot_comparison
+
+    ns = (5, 10, 20, 50, 100)
+    res = compare_mapping(ns=ns, etas=(5,), seeds=3, patience=20, max_rounds=1000)
+    print("\nMapping: mean optimality gap of the thesis's mappers against exact assignment")
+    print("(total moving distance / exact - 1; eta = 5; 3 seeds; each run until 20 rounds without improvement)\n")
+    labels = list(dict.fromkeys(r["label"] for r in res.rows))
+    print("| mapper | " + " | ".join(f"n = {n}" for n in ns) + " |")
+    print("|---|" + "---|" * len(ns))
+    for lab in labels:
+        cells = []
+        for n in ns:
+            row = next((r for r in res.rows if r["label"] == lab and r["n"] == n), None)
+            cells.append("-" if row is None else f"{100 * row['gap_mean']:.1f}%")
+        print(f"| {lab} | " + " | ".join(cells) + " |")
+    print("\n(the full comparison, with the Table 2.1/2.2 analogues: optformation compare-mapping)")
+    plot_comparison(res, out_dir / "mapping.png")
+    if verbose:
+        print(f"figure: {out_dir / 'mapping.png'}")
+    return res
+
+
 def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     separation_demo(out, seed=args.seed, verbose=not args.quiet)
+    special_formation_demo(out, seed=args.seed, verbose=not args.quiet)
+    mapping_demo(out, verbose=not args.quiet)
     print(f"\ndone in {time.perf_counter() - t0:.1f} s; outputs in {out}/")
     return 0
