@@ -170,9 +170,17 @@ def _has_full_matching(mask: np.ndarray) -> bool:
     on source -> rows -> columns -> sink with unit capacities: that is the
     Hopcroft-Karp matching, and it was measured to run in a steady ~10 ms at
     N = 1000, whereas ``maximum_bipartite_matching`` took up to 2 s on the
-    near-critical graphs that a threshold search visits.
+    near-critical graphs that a threshold search visits.  Graphs of at most
+    4096 entries are tested by a 0/1 linear assignment instead (perfect iff
+    its cost is 0), which is much cheaper for the few agents of the thesis's
+    examples.
     """
     N, M = mask.shape
+    if N * M <= 4096:
+        # small graphs: a 0/1 assignment (cost 1 for a missing edge) is
+        # cheaper than building the flow network; perfect iff its cost is 0
+        rows_, cols_ = linear_sum_assignment(~mask)
+        return not bool(np.any(~mask[rows_, cols_]))
     r, c = np.nonzero(mask)
     if np.unique(r).size < N or np.unique(c).size < N:
         return False

@@ -172,11 +172,13 @@ def test_sum_optimum_equals_lp_relaxation_at_n30():
     assert res.cost == pytest.approx(lp.fun, rel=1e-9)
 
 
-@pytest.mark.parametrize("seed", [0, 1, 2])
-def test_bottleneck_certificate_at_n40(seed):
+@pytest.mark.parametrize("seed, n, m", [(0, 40, 45), (1, 40, 45), (2, 40, 45), (3, 80, 85)])
+def test_bottleneck_certificate(seed, n, m):
     # optimality proof: the answer uses only edges <= t, and the graph of the
-    # edges < t has no matching of all agents (networkx, independent of scipy)
-    P, F = rand_instance(seed, 40, 45)
+    # edges < t has no matching of all agents (networkx, independent of scipy);
+    # n*m above 4096 exercises the max-flow feasibility test, below it the 0/1
+    # assignment test
+    P, F = rand_instance(seed, n, m)
     res = assign(P, F, "bottleneck")
     check_result(res, P, F, "bottleneck")
     t = res.cost
