@@ -1,0 +1,1523 @@
+r"""Event-triggered, probability-driven formation control (thesis Chapter 4).
+
+Each agent :math:`E_i` has its own event sequence :math:`t_0^i, t_1^i,
+\dots`.  At an event it receives the others' states and velocities,
+recomputes its control (4.18), its collision time (4.8)-(4.12, Remark 4) and
+its deviation time (4.13)-(4.16, Remark 5), and sets its Timer (4.17);
+between events its control is held.  The simulation loop of
+:mod:`optformation.simulation` steps with the minimum time unit
+:math:`\Delta t`; :class:`EventTriggeredController` models every agent's
+event sequence inside that loop and reports the event instants through
+:meth:`~EventTriggeredController.info` and its :attr:`~EventTriggeredController.log`.
+
+The event scheme as implemented
+-------------------------------
+At step :math:`k` (time :math:`t = k\Delta t`):
+
+1. *Timer.*  Every Timer decreases by ``timer_decrement`` (the thesis's
+   :math:`dt`) per step since it was last set.
+2. *Trigger (4.17).*  Agent :math:`i` has an event when
+   :math:`Timer_i \le T_i^{ref}` (and at :math:`t_0`, every agent).  At most
+   one event per agent and step, so two events of one agent are at least
+   :math:`\Delta t` apart: the scheme is Zeno-free by construction (Section
+   4.3.2).
+3. *Control (4.18).*  With :math:`f_i^{F^s}` the agent's slot under the
+   current mapping, the nominal control is
+   :math:`u_i^0 = \gamma (f_i^{F^s} - p_i^c)`.  The agent is *stuck* when,
+   with :math:`u_i^0` and the others' velocities, some agent of its collision
+   set (moving directions crossed, eq. 4.8) would be met within the reference
+   time: :math:`\alpha\,\tau_i^{col} < T_i^{ref}` ("too close").  A stuck
+   agent draws :math:`\theta_i \sim U(-\theta_{max}, \theta_{max})` from the
+   seeded generator and uses :math:`u_i = \gamma R(\theta_i)(f_i^{F^s} -
+   p_i^c)`; otherwise :math:`\theta_i = 0`.
+4. *Timer (4.17).*  :math:`Timer_i = \min(\alpha\tau_i^{col}, t_i^{dev})`
+   with the new control, where :math:`\tau_i^{col}` is the collision time
+   (:func:`collision_times`, or :func:`time_of_impact` with
+   ``collision_time="toi"``) and :math:`t_i^{dev} = \beta
+   d_i^{dev}/|u_i|` (:func:`deviation_time`).  The next event is then the
+   first step at which the decreasing Timer reaches :math:`T_i^{ref}`:
+   after :math:`q_i = \max(1, \lceil (Timer_i - T_i^{ref}) /
+   dt\rceil)` steps, so :math:`T_i^{ref}` is the time margin kept before a
+   predicted collision or deviation.
+5. *Group update of (4.17).*  The agents without an event receive the new
+   controls (the event's communication) and refine their Timers with them:
+   :math:`Timer_j \leftarrow \min(Timer_j, \alpha\tau_{ji})` for the new
+   collision times :math:`\tau_{ji}` with the agents :math:`i` that just
+   changed their controls.  Their controls stay held; their next event is
+   advanced when a collision is now predicted sooner.
+6. *Theorem 2.*  The bound (4.28) on :math:`\gamma` is evaluated with
+   :math:`q_i` (:func:`theorem2_bound`) and recorded next to the
+   :math:`\gamma` used.
+
+Agents with an event at the same step decide together: the stuck test of
+each uses the others' held velocities and the nominal controls of the other
+agents with an event (the newest information), and the final collision times
+use everybody's final controls.
+
+``collision_time="toi"`` replaces (4.9)-(4.12) by the exact time of impact
+(:func:`time_of_impact`: conservative advancement with the exact distance,
+over every pair, with the heading rates of the step: with ``rotation``,
+Algorithm 9's increments of the agents with an event are evaluated by the
+controller first (:func:`optformation.thesis.rotation_ch4.algorithm9_increments`,
+handed to the rotation step through the cache) and enter as the rates
+:math:`\bar u_{\phi_i}(\zeta)/\Delta t` during the step).  With headings
+held, the two coincide for the pairs of the collision set; they differ by the
+set (4.8), which drops parallel controls, and by the heading rates.
+
+Collision geometry, exactly
+---------------------------
+Under a held relative velocity :math:`v = u_j - u_i` (of :math:`E_j`
+relative to :math:`E_i`), :math:`E_j + t v` meets :math:`E_i` iff
+:math:`t v \in K = E_i - E_j`, whose support function is
+:math:`h_K(n) = h_i(n) + h_j(-n)`.  Since :math:`t v \in K` iff
+:math:`t\,(n\cdot v) \le h_K(n)` for every unit :math:`n`,
+
+.. math::
+
+    t_{enter} = \max_{n\cdot v < 0} \frac{h_K(n)}{n\cdot v},\qquad
+    t_{exit} = \min_{n\cdot v > 0} \frac{h_K(n)}{n\cdot v}.
+
+With :math:`\hat v = v/|v|` and :math:`w \perp \hat v`, the first is
+:math:`-\min_\tau h_K(-\hat v + \tau w)/|v|`, a convex minimisation in
+:math:`\tau`; its optimality condition :math:`w\cdot s_K(n) = 0` (the support
+point :math:`s_K(n) = s_i(n) - s_j(-n)` lies on the line
+:math:`\mathbb R v`) is monotone in the angle of :math:`n` and is solved by a
+safeguarded Newton method on the support points of
+:mod:`optformation.geometry`.  At the optimum :math:`n^*` the points
+:math:`p_i = s_i(n^*)` and :math:`p_j = s_j(-n^*)` have parallel tangents
+(common normal :math:`n^*`) and :math:`p_i - p_j = t_{enter} v` is parallel to
+:math:`v`: they are exactly the points of eq. (4.9), and
+:math:`d^{col}_{ij} = t_{enter}|v|` is the collision distance (4.10).
+
+Thesis notes
+------------
+Thesis note: (4.9) as printed has typos: the quadratic forms read
+:math:`[x_i, y_i, 1] A_i [x_i, x_i, 1]^T` and :math:`[x_j, y_j, 1] A_j [y_j,
+y_j, 1]^T`; they are read as :math:`[x, y, 1] A [x, y, 1]^T = 0` (the point
+lies on the ellipse, eq. 4.1).  The system has several solutions (the
+entering and the leaving contact, and none when the line misses); the
+collision distance is the one of first contact, computed exactly as above.
+When the pair never collides along :math:`v` (the line :math:`\mathbb R v`
+misses :math:`K`, :math:`t_{exit} < 0`, i.e. the agents separate, or
+:math:`v = 0`) the collision distance and time are infinite; overlapping
+agents have collision distance and time 0.
+
+Thesis note: the collision set (4.8) keeps :math:`E_j` when
+:math:`0 < \varphi_{ij} < 180^\circ`, :math:`\varphi_{ij}` the angle between
+:math:`u_i` and :math:`u_j`: "moving directions crossed".  Read literally it
+drops agents moving exactly in parallel (same or opposite direction) and
+leaves the angle undefined when a control is zero.  The literal test is kept
+for parallel controls (it is what distinguishes the thesis's collision time
+from the exact time of impact, which tests every pair), and a standing agent
+(zero control) is in the collision set of every moving agent: it can be hit
+from any direction.
+
+Thesis note: Algorithm 7's loop condition (line 13) is printed
+:math:`\sum_{i=1}^{0} |d_s - p_i^c| > 0`; it is read as "while the total
+distance to the mapped formation (4.30) exceeds a tolerance"
+(:meth:`EventTriggeredController.converged`, the loop's ``tol``).
+
+Thesis note: the Timer decreases between events by the formula
+:math:`Timer - \frac{t - t_k^i}{\Delta t} dt`, i.e. by :math:`dt` per
+:math:`\Delta t` (Algorithm 7, line 29: ``Timer = Timer - dt``);
+:math:`dt` is ``timer_decrement`` (default :math:`\Delta t`, so that the Timer
+counts down the time left).  Lines 15-16 ("if Timer <= 0 then calculate the
+control") and 18-21 (recompute the times every iteration) would need the
+others' states between events, contradicting "agents only need to receive
+the state and velocity information in accordance with their own event
+sequence"; the trigger is (4.17) applied to the decreasing Timer, and the
+times are recomputed at events only (an agent's own, and, for the collision
+times, the events whose new controls it receives; next note).
+
+Thesis note: (4.17) compares :math:`\min(\tilde\tau_i^{col}, t_i^{dev})` with
+:math:`T_i^{ref}`, the agent's own entry of :math:`T^{ref}` (printed as the
+whole column :math:`T^{ref}`).  (4.17) is written at :math:`t_k^i` with the
+collision-time vector :math:`\tilde\tau^{col}(t_k^i)` of the whole group:
+at agent :math:`i`'s event the group's collision times change with
+:math:`u_i`, and the other agents, which receive :math:`u_i` with the event's
+communication, lower their Timers accordingly (step 5 of the scheme).
+Without it (``group_update=False``) an agent learns of another's new
+velocity only at its own next event: in Example 2 a fast agent then drives
+into a slow one that sees it coming but cannot escape it (a collision with
+seed 0).
+
+Thesis note: "stuck" is "when two or more agents are too close to each other
+and their moving directions are crossed" (Sections 4.1, 4.3.2).  "Crossed"
+is membership of the collision set (4.8); "too close" is read in the
+scheme's own unit, time: the scaled collision time under the nominal
+control is below the reference time, :math:`\alpha\tau_i^{col} <
+T_i^{ref}` (the trigger would fire again at once).  One angle is drawn per
+event (``stuck_draws = 1``), unchecked, as printed; a stuck agent keeps
+triggering every :math:`\Delta t` and so draws again at each step until it
+is free.  This random walk is not a guarantee: the time-triggered run of
+Example 1 (every agent re-plans every step with the same rule) collides;
+``stuck_draws > 1`` keeps the first angle that frees the agent.
+
+Thesis note: Theorem 2 states the bound with :math:`2p\Delta t\,C_a` in the
+denominator and defines a coefficient :math:`q` that the statement never
+uses; the proof (4.21), (4.28) has :math:`q = (t_{k+1}^i - t_k^i)/\Delta t`,
+so :math:`p` is read as :math:`q`.  See :func:`theorem2_bound` for the other
+readings (the sign of the :math:`\sin\theta` terms, the factor 2, the sum
+over agents).
+
+Thesis note: Section 4.4, Example 2 says "the mapping adaptive algorithm
+given in Algorithm 2"; Chapter 4's mapping algorithm is Algorithm 8
+(mapping ``"nearest"``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable, Sequence
+
+import numpy as np
+
+from .._validate import as_array, as_choice, as_float, as_int, as_rng
+from ..errors import ValidationError
+from ..geometry import EllipseArray, as_ellipse_array, support, support_points
+from ..params import Ch4Params
+from ..separation import distances
+from .base import AgentState, Controller, StepContext
+
+__all__ = [
+    "CollisionTimes",
+    "collision_times",
+    "TimeOfImpact",
+    "time_of_impact",
+    "disc_collision_times",
+    "collision_set",
+    "deviation_distance",
+    "deviation_time",
+    "theorem2_bound",
+    "theorem2_bounds_per_agent",
+    "EventTriggeredController",
+    "EventLog",
+    "TRIGGERS",
+    "VARIANTS",
+    "build_parts",
+    "run_problem",
+    "run_variant",
+    "compare_variants",
+    "format_table",
+    "event_summary",
+    "save_event_log",
+]
+
+#: how an agent's control updates are triggered
+TRIGGERS: tuple[str, ...] = ("event", "time")
+
+_HALF_PI = 0.5 * math.pi
+
+
+# ---------------------------------------------------------------------------
+# collision distance and time along the relative velocity (4.9)-(4.11)
+# ---------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class CollisionTimes:
+    r"""First contact of :math:`E_2 + t v` with :math:`E_1` (see :func:`collision_times`).
+
+    Attributes
+    ----------
+    time : ndarray, shape (n,)
+        Collision time :math:`t^* \ge 0` (4.11); ``inf`` when the pair never
+        collides along :math:`v`, 0 when it overlaps now.
+    distance : ndarray, shape (n,)
+        Collision distance :math:`d^{col} = t^*|v|` (4.10); ``inf`` / 0 as
+        ``time``.
+    t_enter, t_exit : ndarray, shape (n,)
+        Entering and leaving times of the whole line :math:`t\in\mathbb R`
+        (``+inf`` / ``-inf`` when the line misses).
+    point1, point2 : ndarray, shape (n, 2)
+        The points of eq. (4.9) on :math:`E_1` and :math:`E_2` at time 0
+        (parallel tangents, connecting segment parallel to :math:`v`); NaN
+        when the line misses.
+    normal : ndarray, shape (n, 2)
+        The common normal :math:`n^*` at first contact (outward from
+        :math:`E_1`); NaN when the line misses.
+    """
+
+    time: np.ndarray
+    distance: np.ndarray
+    t_enter: np.ndarray
+    t_exit: np.ndarray
+    point1: np.ndarray
+    point2: np.ndarray
+    normal: np.ndarray
+
+    def __len__(self) -> int:
+        return self.time.shape[0]
+
+
+def _pair_arrays(e1, e2) -> tuple[EllipseArray, EllipseArray]:
+    A = as_ellipse_array(e1, "e1")
+    B = as_ellipse_array(e2, "e2")
+    if len(A) != len(B):
+        if len(A) == 1:
+            A = EllipseArray(np.repeat(A.centers, len(B), 0), A.a[0], A.b[0], A.headings[0])
+        elif len(B) == 1:
+            B = EllipseArray(np.repeat(B.centers, len(A), 0), B.a[0], B.b[0], B.headings[0])
+        else:
+            raise ValidationError("e2", f"<{len(B)} ellipses>", f"must have the same length as e1 ({len(A)}) or length 1")
+    return A, B
+
+
+def _as_vectors(name: str, v: Any, n: int) -> np.ndarray:
+    arr = as_array(name, v)
+    if arr.shape == (2,):
+        arr = np.broadcast_to(arr, (n, 2))
+    if arr.shape != (n, 2):
+        raise ValidationError(name, v, f"must have shape (2,) or ({n}, 2), got {arr.shape}")
+    return np.asarray(arr, dtype=float)
+
+
+def _line_contact(A: EllipseArray, B: EllipseArray, a: np.ndarray, w: np.ndarray, max_iter: int = 100):
+    r"""Root of :math:`F(s) = w\cdot s_K(n(s))`, :math:`n(s) = \cos s\,a + \sin s\,w`.
+
+    :math:`K = A - B`, :math:`s_K(n) = s_A(n) - s_B(-n)`.  :math:`F` is
+    non-decreasing on :math:`[-\pi/2, \pi/2]` (it is the derivative of the
+    convex :math:`\tau \mapsto h_K(a + \tau w)` at :math:`\tau = \tan s`); a
+    root exists iff :math:`F(-\pi/2) = -h_K(-w) \le 0 \le h_K(w) =
+    F(\pi/2)`, i.e. iff the line :math:`\mathbb R a` meets :math:`K`.
+    Safeguarded Newton (bisection whenever a step leaves the bracket), started
+    from the answer for the discs of radius :math:`\sqrt{\mathrm{tr}\,Q/2}`.
+
+    Returns ``(hit, n, x)``: whether the line meets :math:`K`, the normal at
+    the root and :math:`x = s_K(n)` (on the line).
+    """
+    m = a.shape[0]
+    dc = A.centers - B.centers
+    a11, a12, a22 = A.q
+    b11, b12, b22 = B.q
+    # F(+-pi/2) = +-h_K(+-w)
+    hK_w = support(A, w) + support(B, -w)
+    hK_mw = support(A, -w) + support(B, w)
+    hit = (hK_w >= 0.0) & (hK_mw >= 0.0)
+    ax, ay, wx, wy = a[:, 0], a[:, 1], w[:, 0], w[:, 1]
+    wdc = wx * dc[:, 0] + wy * dc[:, 1]
+    R = np.sqrt(0.5 * (a11 + a22)) + np.sqrt(0.5 * (b11 + b22))
+    s = np.arcsin(np.clip(-wdc / R, -0.999, 0.999))
+    lo = np.full(m, -_HALF_PI)
+    hi = np.full(m, _HALF_PI)
+    active = hit.copy()
+    # wQ is constant: (w^T Q)
+    wqa_x, wqa_y = a11 * wx + a12 * wy, a12 * wx + a22 * wy
+    wqb_x, wqb_y = b11 * wx + b12 * wy, b12 * wx + b22 * wy
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for _ in range(max_iter):
+            if not active.any():
+                break
+            cs, sn = np.cos(s), np.sin(s)
+            nx, ny = cs * ax + sn * wx, cs * ay + sn * wy
+            dx, dy = -sn * ax + cs * wx, -sn * ay + cs * wy
+            qa_x, qa_y = a11 * nx + a12 * ny, a12 * nx + a22 * ny
+            qb_x, qb_y = b11 * nx + b12 * ny, b12 * nx + b22 * ny
+            ha = np.sqrt(nx * qa_x + ny * qa_y)
+            hb = np.sqrt(nx * qb_x + ny * qb_y)
+            wna = wqa_x * nx + wqa_y * ny
+            wnb = wqb_x * nx + wqb_y * ny
+            F = wdc + wna / ha + wnb / hb
+            dF = ((wqa_x * dx + wqa_y * dy) / ha - wna * (qa_x * dx + qa_y * dy) / ha**3
+                  + (wqb_x * dx + wqb_y * dy) / hb - wnb * (qb_x * dx + qb_y * dy) / hb**3)
+            pos = F > 0
+            hi = np.where(active & pos, s, hi)
+            lo = np.where(active & ~pos, s, lo)
+            step = F / dF
+            newton = s - step
+            ok = (dF > 0) & (newton >= lo) & (newton <= hi)
+            snew = np.where(ok, newton, 0.5 * (lo + hi))
+            snew = np.where(F == 0.0, s, snew)
+            done = (ok & (np.abs(step) <= 1e-15 * (1.0 + np.abs(s)))) | (F == 0.0) | (hi - lo <= 1e-15)
+            s = np.where(active, snew, s)
+            active &= ~done
+    cs, sn = np.cos(s), np.sin(s)
+    n = cs[:, None] * a + sn[:, None] * w
+    x = support_points(A, n) - support_points(B, -n)
+    return hit, n, x
+
+
+def collision_times(e1, e2, v, *, exit: bool = True) -> CollisionTimes:
+    r"""Collision distance and time of :math:`E_1` and :math:`E_2` along the
+    relative velocity :math:`v` (thesis eqs. 4.9-4.11), exactly.
+
+    :math:`E_2` moves relative to :math:`E_1` with the held velocity
+    :math:`v = u_2 - u_1` (the thesis's :math:`\Delta v_{ij} = u_j - u_i`).
+    The first contact is the ray cast of the Minkowski difference
+    :math:`K = E_1 - E_2` along :math:`v` (module docstring): the entering
+    time :math:`t_{enter} = \max_{n\cdot v<0} h_K(n)/(n\cdot v)` is found as
+    the root of the monotone optimality condition :math:`w\cdot s_K(n) = 0`.
+
+    Parameters
+    ----------
+    e1, e2 : Ellipse, EllipseArray or sequence of Ellipse
+        Of equal length, or one of them of length 1 (broadcast).
+    v : array_like, shape (2,) or (n, 2)
+        Velocity of :math:`E_2` relative to :math:`E_1`.
+    exit : bool
+        Compute ``t_exit`` for every pair (default); with False only where
+        it decides the answer (:math:`t_{enter} \le 0`); elsewhere it is
+        reported as ``inf`` (it exceeds :math:`t_{enter} > 0`).
+
+    Returns
+    -------
+    CollisionTimes
+        ``time`` :math:`t^*` (``inf`` when the pair never collides along
+        :math:`v`: the line misses :math:`K`, :math:`t_{exit} < 0`, or
+        :math:`v = 0` with disjoint agents; 0 when they overlap now),
+        ``distance`` :math:`t^*|v|` (4.10), the points of (4.9) and the
+        common normal.
+    """
+    A, B = _pair_arrays(e1, e2)
+    n = len(A)
+    V = _as_vectors("v", v, n)
+    speed = np.hypot(V[:, 0], V[:, 1])
+    moving = speed > 0
+    t_enter = np.full(n, np.inf)
+    t_exit = np.full(n, -np.inf)
+    p1 = np.full((n, 2), np.nan)
+    p2 = np.full((n, 2), np.nan)
+    nrm = np.full((n, 2), np.nan)
+    im = np.flatnonzero(moving)
+    if im.size:
+        Am, Bm = A[im], B[im]
+        vh = V[im] / speed[im, None]
+        w = np.stack([-vh[:, 1], vh[:, 0]], axis=1)
+        hit, n_e, x_e = _line_contact(Am, Bm, -vh, w)
+        te = np.einsum("ij,ij->i", vh, x_e) / speed[im]
+        tx = np.full(im.size, np.nan)
+        need = hit if exit else hit & (te <= 0.0)
+        if np.any(need):
+            k = np.flatnonzero(need)
+            _, _, x_x = _line_contact(Am[k], Bm[k], vh[k], w[k])
+            tx[k] = np.einsum("ij,ij->i", vh[k], x_x) / speed[im][k]
+        if not exit:
+            tx = np.where(hit & ~need, np.inf, tx)  # t_exit > t_enter > 0
+        t_enter[im] = np.where(hit, te, np.inf)
+        t_exit[im] = np.where(hit, tx, -np.inf)
+        ih = im[hit]
+        nh = n_e[hit]
+        p1[ih] = support_points(A[ih], nh)
+        p2[ih] = support_points(B[ih], -nh)
+        nrm[ih] = nh
+    time = np.full(n, np.inf)
+    fut = t_exit >= 0.0
+    time[fut] = np.maximum(t_enter[fut], 0.0)
+    standing = ~moving
+    if np.any(standing):
+        ov = distances(A[np.flatnonzero(standing)], B[np.flatnonzero(standing)]).overlap
+        time[np.flatnonzero(standing)] = np.where(ov, 0.0, np.inf)
+    with np.errstate(invalid="ignore"):
+        dist = np.where(np.isfinite(time), time * speed, np.inf)
+    dist = np.where(time == 0.0, 0.0, dist)
+    return CollisionTimes(time, dist, t_enter, t_exit, p1, p2, nrm)
+
+
+def disc_collision_times(c1, r1, c2, r2, v) -> np.ndarray:
+    r"""First contact time of two discs under relative velocity ``v`` (closed form).
+
+    :math:`|c_2 - c_1 + t v| = r_1 + r_2`; ``inf`` when they never meet in
+    the future, 0 when they overlap now.  With the bounding discs of two
+    ellipses (radius :math:`\max(a, b)`) it is a lower bound of their
+    collision time, also when they rotate about their centres.
+    """
+    c1 = np.asarray(c1, float)
+    c2 = np.asarray(c2, float)
+    v = np.asarray(v, float)
+    r = c2 - c1
+    R = np.asarray(r1, float) + np.asarray(r2, float)
+    vv = np.einsum("...i,...i->...", v, v)
+    rv = np.einsum("...i,...i->...", r, v)
+    rr = np.einsum("...i,...i->...", r, r)
+    c = rr - R * R
+    disc = rv * rv - vv * c
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (-rv - np.sqrt(np.maximum(disc, 0.0))) / vv
+    t = np.where((vv > 0) & (disc >= 0) & (t >= 0), t, np.inf)
+    # moving apart after the contact, or never meeting
+    t = np.where(c <= 0, 0.0, t)
+    return t
+
+
+# ---------------------------------------------------------------------------
+# exact time of impact (conservative advancement)
+# ---------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class TimeOfImpact:
+    """Result of :func:`time_of_impact`.
+
+    Attributes
+    ----------
+    time : ndarray, shape (n,)
+        A lower bound of the first contact time, within ``tol`` of contact
+        when ``converged``; ``inf`` when there is no contact before the
+        horizon.
+    iterations : ndarray of int, shape (n,)
+        Advancement steps taken.
+    converged : ndarray of bool, shape (n,)
+        False where ``max_iter`` was reached (``time`` is then still a lower
+        bound).
+    """
+
+    time: np.ndarray
+    iterations: np.ndarray
+    converged: np.ndarray
+
+
+def time_of_impact(
+    e1,
+    e2,
+    v1,
+    v2,
+    w1: Any = 0.0,
+    w2: Any = 0.0,
+    *,
+    horizon: Any = np.inf,
+    tol: float = 1e-6,
+    max_iter: int = 200,
+    rate_time: float = np.inf,
+    translation: str = "raycast",
+) -> TimeOfImpact:
+    r"""Exact time of impact of two moving, rotating ellipses (conservative advancement).
+
+    :math:`E_k(t)` has centre :math:`c_k + t v_k` and heading
+    :math:`\phi_k + \min(t, t_\omega)\,\omega_k` (held velocities; heading
+    rates held for :math:`t_\omega` = ``rate_time``, then headings held).  The
+    exact distance :math:`d(t)` (:func:`optformation.separation.distances`)
+    is Lipschitz in :math:`t` with constant
+
+    .. math::
+
+        L = |v_2 - v_1| + |\omega_1|\,\rho_1 + |\omega_2|\,\rho_2,
+        \qquad \rho_k = \max(a_k, b_k),
+
+    (no boundary point moves faster relative to the other body; after
+    :math:`t_\omega` the rotation terms drop out), so
+    :math:`t \leftarrow t + d(t)/L` never passes the first contact and
+    converges to it.  Without rotation, :math:`d(t)` is the distance from
+    the point :math:`t(v_1 - v_2)` to the convex set :math:`E_2 - E_1`, a
+    convex function of :math:`t`: once it increases between two iterates of
+    pure translation it increases for ever, and the pair is reported as never
+    colliding.
+
+    Parameters
+    ----------
+    e1, e2 : Ellipse, EllipseArray or sequence of Ellipse
+        Of equal length, or one of length 1.
+    v1, v2 : array_like, shape (2,) or (n, 2)
+        Velocities.
+    w1, w2 : float or array_like (n,)
+        Heading rates (rad per unit time).
+    horizon : float or array_like (n,)
+        Contacts later than this are reported as ``inf`` (> 0).
+    tol : float
+        Contact when the distance is ``<= tol`` (> 0).
+    max_iter : int
+        Cap on the advancement steps (>= 1).
+    rate_time : float
+        How long the heading rates last (> 0; default for ever).  The
+        event-triggered controller passes :math:`\Delta t`: Algorithm 9
+        turns a heading by its increment during the event's step.
+    translation : {"raycast", "ca"}
+        Once no ellipse rotates any more (from the start for pairs without
+        heading rates), finish with the exact ray cast of
+        :func:`collision_times` (``"raycast"``, default; exact) or keep
+        advancing conservatively (``"ca"``; a lower bound within ``tol``).
+    """
+    A, B = _pair_arrays(e1, e2)
+    n = len(A)
+    V1 = _as_vectors("v1", v1, n)
+    V2 = _as_vectors("v2", v2, n)
+    W1 = np.broadcast_to(as_array("w1", w1), (n,)).astype(float)
+    W2 = np.broadcast_to(as_array("w2", w2), (n,)).astype(float)
+    H = np.broadcast_to(as_array("horizon", horizon, finite=False), (n,)).astype(float)
+    if np.any(np.isnan(H)) or np.any(H <= 0):
+        raise ValidationError("horizon", horizon, "must be > 0")
+    tol = as_float("tol", tol, positive=True)
+    max_iter = as_int("max_iter", max_iter, low=1)
+    tw = float(rate_time)
+    if not tw > 0:
+        raise ValidationError("rate_time", rate_time, "must be > 0")
+    ray = as_choice("translation", translation, ("raycast", "ca")) == "raycast"
+    Lt = np.hypot(*(V2 - V1).T)
+    Lr = Lt + np.abs(W1) * A.bounding_radii + np.abs(W2) * B.bounding_radii
+    t = np.zeros(n)
+    out = np.full(n, np.inf)
+    iters = np.zeros(n, dtype=np.int64)
+    conv = np.ones(n, dtype=bool)
+    active = np.ones(n, dtype=bool)
+    still_rot = (W1 != 0) | (W2 != 0)
+    dprev = np.full(n, np.inf)
+    tprev = np.zeros(n)
+    for _ in range(max_iter):
+        idx = np.flatnonzero(active)
+        if idx.size == 0:
+            break
+        ti = t[idx]
+        tr = np.minimum(ti, tw)
+        Ak = EllipseArray(A.centers[idx] + ti[:, None] * V1[idx], A.a[idx], A.b[idx], A.headings[idx] + tr * W1[idx])
+        Bk = EllipseArray(B.centers[idx] + ti[:, None] * V2[idx], B.a[idx], B.b[idx], B.headings[idx] + tr * W2[idx])
+        d = distances(Ak, Bk).distance
+        iters[idx] += 1
+        contact = d <= tol
+        out[idx[contact]] = ti[contact]
+        L = np.where(still_rot[idx] & (ti < tw), Lr[idx], Lt[idx])
+        still = ~contact & (L > 0)
+        if ray:
+            # the rotation is over: the rest is a translation, ray-cast it exactly
+            hand = still & (~still_rot[idx] | (ti >= tw))
+            if np.any(hand):
+                h = np.flatnonzero(hand)
+                ct = collision_times(Ak[h], Bk[h], V2[idx[h]] - V1[idx[h]], exit=False).time
+                tt = ti[h] + ct
+                out[idx[h]] = np.where(tt <= H[idx[h]], tt, np.inf)
+                still &= ~hand
+        # pure translation since the previous iterate: d is convex there, so once it increases it always does
+        translating = ~still_rot[idx] | (tprev[idx] >= tw)
+        still &= ~(translating & (d > dprev[idx]))
+        dprev[idx] = d
+        tprev[idx] = ti
+        with np.errstate(divide="ignore"):
+            tn = ti + d / np.where(L > 0, L, 1.0)
+        late = still & (tn > H[idx])
+        still &= ~late
+        t[idx] = np.where(still, tn, ti)
+        active[idx[~still]] = False
+    left = np.flatnonzero(active)
+    if left.size:
+        out[left] = t[left]
+        conv[left] = False
+    return TimeOfImpact(out, iters, conv)
+
+
+# ---------------------------------------------------------------------------
+# collision set, deviation, Theorem 2
+# ---------------------------------------------------------------------------
+
+def collision_set(u: Any) -> np.ndarray:
+    r"""The collision sets (4.8) of all agents: ``M[i, j]`` iff :math:`E_j \in C_i`.
+
+    :math:`E_j \in C_i` when :math:`0 < \varphi_{ij} < 180^\circ`,
+    :math:`\varphi_{ij} = \arccos\frac{u_i\cdot u_j}{|u_i||u_j|}`: the
+    controls are not parallel (:math:`u_i \times u_j \ne 0`).  A standing
+    agent (zero control) is in the collision set of every moving agent and
+    has every moving agent in its own (see the module's Thesis note).
+    """
+    U = as_array("u", u, ndim=2)
+    if U.shape[1] != 2:
+        raise ValidationError("u", u, f"must have shape (N, 2), got {U.shape}")
+    cross = U[:, None, 0] * U[None, :, 1] - U[:, None, 1] * U[None, :, 0]
+    sp = np.hypot(U[:, 0], U[:, 1])
+    scale = sp[:, None] * sp[None, :]
+    crossed = np.abs(cross) > 1e-12 * scale
+    zero = sp == 0.0
+    standing = (zero[:, None] | zero[None, :]) & ~(zero[:, None] & zero[None, :])
+    M = crossed | standing
+    np.fill_diagonal(M, False)
+    return M
+
+
+def deviation_distance(p: Any, f: Any, u: Any) -> np.ndarray:
+    r"""Deviation distance (4.13)-(4.14): where the ray along :math:`u_i` leaves the deviation circle.
+
+    The deviation circle of :math:`E_i` has centre :math:`f_i^{F^s}` and
+    radius :math:`r_i = |f_i^{F^s} - p_i^c|` (matrix :math:`B_i`), so the
+    centre lies on it; the ray :math:`p_i^c + s e_i`, :math:`e_i =
+    u_i/|u_i|`, meets it again at
+
+    .. math::
+
+        d_i^{dev} = \max(0,\ 2\, e_i\cdot(f_i^{F^s} - p_i^c)),
+
+    0 when the control points out of the circle (or is zero).
+    """
+    P = np.atleast_2d(as_array("p", p))
+    Fp = np.atleast_2d(as_array("f", f))
+    U = np.atleast_2d(as_array("u", u))
+    sp = np.hypot(U[:, 0], U[:, 1])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        e = U / np.where(sp > 0, sp, 1.0)[:, None]
+    d = 2.0 * np.einsum("ij,ij->i", e, Fp - P)
+    return np.where(sp > 0, np.maximum(d, 0.0), 0.0)
+
+
+def deviation_time(p: Any, f: Any, u: Any, beta: float) -> np.ndarray:
+    r"""Deviation time (4.16): :math:`t_i^{dev} = \beta\, d_i^{dev}/|u_i|` (``inf`` for a zero control).
+
+    With :math:`\theta_i = 0` it is :math:`2\beta/\gamma` whatever the
+    distance (the agent would pass its slot and leave the circle at the
+    antipode); a rotated control gives :math:`2\beta\cos\theta_i/\gamma`.
+    """
+    beta = as_float("beta", beta, low=0.0, high=1.0, low_open=True, high_open=True)
+    U = np.atleast_2d(as_array("u", u))
+    sp = np.hypot(U[:, 0], U[:, 1])
+    d = deviation_distance(p, f, U)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(sp > 0, beta * d / np.where(sp > 0, sp, 1.0), np.inf)
+
+
+def _rot(theta: np.ndarray, x: np.ndarray) -> np.ndarray:
+    c, s = np.cos(theta), np.sin(theta)
+    return np.stack([c * x[:, 0] - s * x[:, 1], s * x[:, 0] + c * x[:, 1]], axis=1)
+
+
+def theorem2_bound(
+    positions: Any,
+    desired: Any,
+    desired_next: Any = None,
+    theta: Any = 0.0,
+    q: float = 1.0,
+    dt: float = 0.01,
+    *,
+    exact: bool = False,
+) -> float:
+    r"""The bound (4.28) of Theorem 2 on :math:`\gamma`.
+
+    With :math:`l_i = |f_i^{F^s}(t_k) - p_i^c(t_k)|`, :math:`f_i' =
+    f_i^{F^s}(t_{k+1})` (default: the same slots) and :math:`d_i = f_i^{F^s} -
+    p_i^c`,
+
+    .. math::
+
+        C_a = 2\sum_i l_i^2,\quad
+        C_b = -2\sum_i (f_i' - p_i^c)\cdot R(\theta_i)\,d_i,\quad
+        C_c = \sum_i \bigl(|p_i^c - f_i'|^2 - l_i^2\bigr),
+
+        0 < \gamma \le \frac{-C_b + \sqrt{C_b^2 - 4C_aC_c}}{2q\Delta t\,C_a}
+        \qquad (4.28).
+
+    Parameters
+    ----------
+    positions, desired, desired_next : array_like, shape (N, 2) or (2,)
+    theta : float or array_like (N,)
+        Probability rotation angles of the controls (radians).
+    q : float
+        :math:`q = (t_{k+1} - t_k)/\Delta t`, the event interval in steps (> 0).
+    dt : float
+        :math:`\Delta t` (> 0).
+    exact : bool
+        Return instead the largest :math:`\gamma` for which
+        :math:`\sum_i l_i^2(t_{k+1}) \le \sum_i l_i^2(t_k)` holds exactly:
+        the root of :math:`\tfrac12 C_a\eta^2 + C_b\eta + C_c` (twice the
+        thesis's bound when the slots do not change).
+
+    Returns
+    -------
+    float
+        The bound; ``inf`` when every :math:`l_i = 0`; NaN when no
+        :math:`\gamma > 0` satisfies it (negative discriminant or the
+        right-hand side :math:`\le 0`).
+
+    Notes
+    -----
+    Thesis note: the statement has :math:`2p\Delta t` in the denominator and
+    defines an unused :math:`q`; the proof's (4.28) has :math:`2q\Delta t`.
+
+    Thesis note: the printed :math:`C_b` carries the :math:`\sin\theta_i`
+    terms with the signs of :math:`R(-\theta_i)` (and one garbled factor,
+    read as :math:`(x_i^{F^s} - x_{i0})`); the expansion of
+    :math:`|f_i' - p_i - \eta R(\theta_i) d_i|^2` gives the signs above,
+    which agree with the printed ones for :math:`\theta_i = 0`.
+
+    Thesis note: the proof works with squared distances: (4.28) makes
+    :math:`C_a\eta^2 + C_b\eta + C_c \le 0`, which implies
+    :math:`\sum l_i^2(t_{k+1}) - \sum l_i^2(t_k) = \tfrac12 C_a\eta^2 + C_b\eta
+    + C_c \le -\tfrac12 C_a \eta^2 \le 0` (:math:`\eta = q\Delta t\gamma`):
+    a sufficient condition, and for the sum of squares rather than the sum of
+    distances the theorem states.  With unchanged slots it is
+    :math:`\gamma q\Delta t \le \cos\theta` (no overshoot of the slot).
+
+    Thesis note: the theorem sums over all agents but the event intervals
+    :math:`t_{k+1}^i - t_k^i` are per agent; the controller evaluates it per
+    agent at each event (``N = 1``), with that agent's :math:`q_i` and
+    :math:`\theta_i`: the per-agent conditions together imply the group's.
+    """
+    P = np.atleast_2d(as_array("positions", positions))
+    Fd = np.atleast_2d(as_array("desired", desired))
+    Fn = Fd if desired_next is None else np.atleast_2d(as_array("desired_next", desired_next))
+    if P.shape != Fd.shape or P.shape != Fn.shape or P.shape[1] != 2:
+        raise ValidationError("desired", desired, f"must have the shape of positions {P.shape}")
+    th = np.broadcast_to(as_array("theta", theta), (P.shape[0],)).astype(float)
+    q = as_float("q", q, positive=True)
+    dt = as_float("dt", dt, positive=True)
+    d = Fd - P
+    l2 = np.einsum("ij,ij->i", d, d)
+    Ca = 2.0 * l2.sum()
+    if Ca == 0.0:
+        return math.inf
+    Cb = -2.0 * float(np.einsum("ij,ij->", Fn - P, _rot(th, d)))
+    Cc = float(np.einsum("ij,ij->", P - Fn, P - Fn) - l2.sum())
+    a = 0.5 * Ca if exact else Ca
+    disc = Cb * Cb - 4.0 * a * Cc
+    if disc < 0:
+        return math.nan
+    eta = (-Cb + math.sqrt(disc)) / (2.0 * a)
+    if not eta > 0:
+        return math.nan
+    return eta / (q * dt)
+
+
+def theorem2_bounds_per_agent(positions, desired, theta, q, dt, *, exact: bool = False) -> np.ndarray:
+    r"""(4.28) for each agent alone (``N = 1`` sums), vectorised; slots unchanged.
+
+    Each entry equals ``theorem2_bound(positions[i], desired[i], None,
+    theta[i], q[i], dt, exact=exact)``; the formula's coefficients are
+    :math:`C_a = 2l_i^2`, :math:`C_b = -2 d_i\cdot R(\theta_i) d_i`,
+    :math:`C_c = 0`.
+    """
+    P = np.atleast_2d(np.asarray(positions, float))
+    Fd = np.atleast_2d(np.asarray(desired, float))
+    th = np.broadcast_to(np.asarray(theta, float), (P.shape[0],))
+    q = np.broadcast_to(np.asarray(q, float), (P.shape[0],))
+    d = Fd - P
+    l2 = np.einsum("ij,ij->i", d, d)
+    Ca = 2.0 * l2
+    Cb = -2.0 * np.einsum("ij,ij->i", d, _rot(th, d))
+    Cc = np.zeros_like(l2)
+    a = 0.5 * Ca if exact else Ca
+    disc = Cb * Cb - 4.0 * a * Cc
+    with np.errstate(divide="ignore", invalid="ignore"):
+        eta = (-Cb + np.sqrt(np.maximum(disc, 0.0))) / (2.0 * a)
+        out = eta / (q * float(dt))
+    out = np.where((disc < 0) | ~(eta > 0) | ~np.isfinite(q), np.nan, out)
+    return np.where(Ca == 0.0, np.inf, out)
+
+
+# ---------------------------------------------------------------------------
+# the controller
+# ---------------------------------------------------------------------------
+
+@dataclass
+class EventLog:
+    """Everything the controller decided, step by step and event by event.
+
+    Attributes
+    ----------
+    steps : list of int
+        The steps the controller was called at.
+    events : list of ndarray of bool (N,)
+        Which agents had an event at each step.
+    u : list of ndarray (N, 2)
+        The held controls after each step's events.
+    timer : list of ndarray (N,)
+        The Timers after each step's events (before the next decrement).
+    records : list of dict
+        One per event: ``step``, ``t``, ``agent``, ``u``, ``theta``,
+        ``stuck``, ``tau_col`` (the collision time; ``inf`` when no collision
+        within the time that matters), ``collision_distance``, ``partner``
+        (the agent that sets ``tau_col``, -1 if none), ``t_dev``,
+        ``timer``, ``q`` (steps to the planned next event), ``gamma``,
+        ``gamma_bound`` (Theorem 2, (4.28)) and ``gamma_bound_exact``.
+    """
+
+    steps: list = field(default_factory=list)
+    events: list = field(default_factory=list)
+    u: list = field(default_factory=list)
+    timer: list = field(default_factory=list)
+    records: list = field(default_factory=list)
+
+    def event_matrix(self) -> np.ndarray:
+        """``(T, N)`` bool: events per step and agent."""
+        return np.array(self.events, dtype=bool)
+
+    def event_counts(self) -> np.ndarray:
+        """Events per agent, ``(N,)``."""
+        return self.event_matrix().sum(axis=0) if self.events else np.zeros(0, dtype=int)
+
+    def event_steps(self, agent: int) -> np.ndarray:
+        """The steps at which ``agent`` had an event."""
+        E = self.event_matrix()
+        return np.asarray(self.steps)[E[:, agent]] if E.size else np.zeros(0, dtype=int)
+
+
+class EventTriggeredController(Controller):
+    r"""Event-triggered, probability-driven control of thesis Chapter 4 (Algorithm 7).
+
+    See the module docstring for the scheme and the Thesis notes.
+
+    Parameters
+    ----------
+    params : Ch4Params, optional
+        The method's parameters (default ``Ch4Params()``); ``**overrides``
+        replace fields (validated again, e.g. ``alpha=0.9``).
+    trigger : {"event", "time"}
+        ``"event"``: the event-triggered scheme; ``"time"``: every agent
+        updates its control at every step (the time-triggered baseline with
+        the same step), with the same control law and stuck rule.
+    seed : int or Generator, optional
+        Stream of the random rotation angles and of a drawn ``T_ref``;
+        ``None`` uses the run's generator passed to :meth:`reset`.
+    tol : float
+        Formation tolerance of :meth:`converged` (Algorithm 7, line 13).
+    stuck_draws : int
+        Angles drawn per event when stuck (>= 1): the first that frees the
+        agent is kept, else the one with the latest collision.  1 (default)
+        is the thesis: one angle, unchecked.
+    group_update : bool
+        At an event, the other agents refine their Timers with the new
+        controls ((4.17) read for the group; module docstring).  Default
+        True; False is the strictly per-agent reading.
+
+    Notes
+    -----
+    ``collision_time="thesis"`` uses the collision set (4.8) and the exact
+    collision distance along the relative velocity (:func:`collision_times`);
+    ``"toi"`` tests every pair with the exact time of impact under the held
+    velocities and heading rates (:func:`time_of_impact`).  Only collision
+    times that can matter are computed exactly: pairs whose bounding discs
+    do not meet before the horizon (:math:`T^{ref}_i/\alpha` for the stuck
+    test, :math:`t_i^{dev}/\alpha` for the Timer) are skipped, so a reported
+    ``tau_col`` of ``inf`` means "no collision before the deviation time".
+
+    The controller writes ``ctx.cache["ch4"]`` (events, controls, collision
+    sets) for :class:`optformation.thesis.rotation_ch4.Algorithm9Rotation`.
+    With ``params.rotation`` it also evaluates Algorithm 9 for the agents
+    with an event (``ctx.cache["ch4"]["algorithm9"]``), which the rotation
+    step then applies without recomputing it; pair the two (as
+    :func:`build_parts` does).
+
+    Examples
+    --------
+    >>> from optformation.problem import load_problem           # doctest: +SKIP
+    >>> pr = load_problem("problems/thesis/ch4-example1.toml")  # doctest: +SKIP
+    >>> result, ctrl = run_variant(pr, "thesis")                # doctest: +SKIP
+    >>> ctrl.event_counts(), result.collided                     # doctest: +SKIP
+
+    Attributes
+    ----------
+    log : EventLog
+        Events per step, held controls, Timers and one record per event
+        (with Theorem 2's bound).
+    T_ref : ndarray (N,)
+        The reference times in use (set by :meth:`reset`).
+    step_heading_rates : ndarray (N,)
+        The heading rates of the last step (Algorithm 9's increments over
+        :math:`\Delta t` of the agents with an event, 0 elsewhere), used by
+        ``collision_time="toi"``.
+    """
+
+    name = "event-triggered"
+    #: slots are absolute positions (the formation error is not taken up to translation)
+    displacement = False
+
+    def __init__(
+        self,
+        params: Ch4Params | None = None,
+        *,
+        trigger: str = "event",
+        seed: Any = None,
+        tol: float = 1e-3,
+        stuck_draws: int = 1,
+        group_update: bool = True,
+        **overrides,
+    ):
+        if params is None:
+            params = Ch4Params(**overrides)
+        elif not isinstance(params, Ch4Params):
+            raise ValidationError("params", params, "must be a Ch4Params")
+        elif overrides:
+            params = params.replace(**overrides)
+        self.params = params
+        self.trigger = as_choice("trigger", trigger, TRIGGERS)
+        if seed is not None:
+            as_rng(seed)
+        self._seed = seed
+        self.tol = as_float("tol", tol, positive=True)
+        self.stuck_draws = as_int("stuck_draws", stuck_draws, low=1)
+        if not isinstance(group_update, (bool, np.bool_)):
+            raise ValidationError("group_update", group_update, "must be True or False")
+        self.group_update = bool(group_update)
+        self.log = EventLog()
+        self._n = None
+        self.step_heading_rates: np.ndarray | None = None
+
+    # -- lifecycle ------------------------------------------------------------
+    def reset(self, state: AgentState, formation: np.ndarray, rng: np.random.Generator) -> None:
+        n = state.n
+        self._n = n
+        p = self.params
+        self.rng = as_rng(self._seed) if self._seed is not None else rng
+        self.T_ref = p.T_ref_array(n, self.rng if self._seed is None else self._seed)
+        self.u = np.zeros((n, 2))
+        self.theta = np.zeros(n)
+        self.timer = np.full(n, -np.inf)  # everybody triggers at t_0
+        self._timer0 = self.timer.copy()
+        self._timer_step = np.zeros(n, dtype=np.int64)
+        self.last_event = np.full(n, -1, dtype=np.int64)
+        self.step_heading_rates = np.zeros(n)
+        self._dt = None
+        self._step = None
+        self._events = np.zeros(n, dtype=bool)
+        self._counts = np.zeros(n, dtype=np.int64)
+        self._last_records: list = []
+        self.log = EventLog()
+
+    def _check(self, ctx: StepContext):
+        if self._n is None or ctx.state.n != self._n:
+            self.reset(ctx.state, ctx.formation, ctx.rng)
+
+    # -- Controller interface --------------------------------------------------
+    def desired(self, ctx: StepContext) -> np.ndarray:
+        """The mapped slots :math:`f_i^{F^s}` (4.6)."""
+        return np.asarray(ctx.formation, dtype=float)[np.asarray(ctx.mapping)]
+
+    def converged(self, ctx: StepContext, desired: np.ndarray) -> bool:
+        """Algorithm 7, line 13: :math:`\\sum_i |f_i^{F^s} - p_i^c| \\le` ``tol`` (eq. 4.30)."""
+        d = desired - ctx.state.positions
+        return bool(np.hypot(d[:, 0], d[:, 1]).sum() <= self.tol)
+
+    def control(self, ctx: StepContext, desired: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The held controls ``(u, u_phi)`` after this step's events (``u_phi`` is 0;
+        the heading rule is the rotation step)."""
+        self._check(ctx)
+        k = int(ctx.state.step)
+        if self._step == k:  # called twice in one step: same answer
+            return self.u.copy(), np.zeros(self._n)
+        self._dt = float(ctx.dt)
+        p = self.params
+        dec = p.timer_decrement
+        first = self._step is None
+        if not first:
+            # Timer(t) = Timer(t_ref) - (t - t_ref)/dt * dec, t_ref its last setting
+            self.timer = self._timer0 - dec * (k - self._timer_step)
+        self._step = k
+        if first or self.trigger == "time":
+            events = np.ones(self._n, dtype=bool)
+        else:
+            events = self.timer <= self.T_ref * (1.0 + 1e-12)
+        self._events = events
+        self._counts += events
+        self._last_records = []
+        ids = np.flatnonzero(events)
+        info = {}
+        if ids.size:
+            info = self._update(ctx, desired, ids)
+        ctx.cache["ch4"] = {
+            "events": events.copy(),
+            "u": self.u.copy(),
+            "collision_set": collision_set(self.u),
+            "params": p,
+            **info,
+        }
+        self.log.steps.append(k)
+        self.log.events.append(events.copy())
+        self.log.u.append(self.u.copy())
+        self.log.timer.append(self.timer.copy())
+        return self.u.copy(), np.zeros(self._n)
+
+    def info(self) -> dict[str, Any]:
+        """Diagnostics of the last step decided by :meth:`control`.
+
+        ``events`` (bool (N,)), ``n_events`` (events so far per agent),
+        ``timer``, ``theta``, ``tau_col`` and ``gamma_bound`` (NaN for agents
+        without an event), ``gamma``.  The simulation records ``info()`` at
+        each state before calling :meth:`control`, so its row ``k`` holds the
+        decisions of step ``k - 1``; :attr:`log` is aligned with the steps.
+        """
+        if self._n is None:
+            return {}
+        nan = np.full(self._n, np.nan)
+        bound = nan.copy()
+        tau = nan.copy()
+        for r in self._last_records:
+            bound[r["agent"]] = r["gamma_bound"]
+            tau[r["agent"]] = r["tau_col"]
+        return {
+            "events": self._events.copy(),
+            "n_events": self._counts.copy(),
+            "timer": self.timer.copy(),
+            "theta": self.theta.copy(),
+            "tau_col": tau,
+            "gamma": self.params.gamma,
+            "gamma_bound": bound,
+        }
+
+    # -- the event update --------------------------------------------------------
+    def _pair_times(self, state: AgentState, U: np.ndarray, ids: np.ndarray, horizon: np.ndarray,
+                    others: np.ndarray | None = None, rates: np.ndarray | None = None):
+        """Collision time of each agent of ``ids`` with the others under controls ``U``.
+
+        Returns ``(tau, partner, dcol)`` for ``ids``: the minimum over the
+        collision set (thesis) or all agents (toi) of the collision time, the
+        agent that sets it (-1: none) and its collision distance.  With
+        ``others`` (bool (N,)), only those agents are considered; ``rates``
+        are heading rates held for one step (``"toi"`` only).
+        """
+        p = self.params
+        n = state.n
+        E = state.ellipses()
+        I = np.repeat(ids, n)
+        J = np.tile(np.arange(n), ids.size)
+        keep = I != J
+        if others is not None:
+            keep &= np.asarray(others, dtype=bool)[J]
+        if p.collision_time == "thesis":
+            M = collision_set(U)
+            keep &= M[I, J]
+        I, J = I[keep], J[keep]
+        tau = np.full(ids.size, np.inf)
+        partner = np.full(ids.size, -1, dtype=np.int64)
+        dcol = np.full(ids.size, np.inf)
+        if I.size == 0:
+            return tau, partner, dcol
+        pos = {int(a): k for k, a in enumerate(ids)}
+        row = np.array([pos[int(a)] for a in I])
+        R = E.bounding_radii
+        V = U[J] - U[I]
+        tdisc = disc_collision_times(E.centers[I], R[I], E.centers[J], R[J], V)
+        # the bounding discs contain the ellipses, also when they rotate about their centres
+        cand = tdisc <= horizon[row]
+        w = np.zeros(n) if rates is None else np.asarray(rates, dtype=float)
+        if not np.any(cand):
+            return tau, partner, dcol
+        I, J, row, V = I[cand], J[cand], row[cand], V[cand]
+        if p.collision_time == "thesis":
+            ct = collision_times(E[I], E[J], V, exit=False)
+            t, d = ct.time, ct.distance
+        else:
+            toi = time_of_impact(E[I], E[J], U[I], U[J], w[I], w[J], horizon=horizon[row] * (1 + 1e-9) + 1e-12,
+                                 tol=1e-6 * max(1.0, float(np.max(R))), rate_time=self._dt)
+            t = toi.time
+            d = np.where(np.isfinite(t), t * np.hypot(V[:, 0], V[:, 1]), np.inf)
+        order = np.lexsort((t, row))
+        first = np.ones(order.size, dtype=bool)
+        first[1:] = row[order][1:] != row[order][:-1]
+        best = order[first]
+        tau[row[best]] = t[best]
+        partner[row[best]] = np.where(np.isfinite(t[best]), J[best], -1)
+        dcol[row[best]] = d[best]
+        return tau, partner, dcol
+
+    def _update(self, ctx: StepContext, desired: np.ndarray, ids: np.ndarray) -> dict:
+        p = self.params
+        st = ctx.state
+        P = st.positions
+        k = int(st.step)
+        dt = float(ctx.dt)
+        alpha, beta, gamma = p.alpha, p.beta, p.gamma
+        T = self.T_ref[ids]
+        d = desired[ids] - P[ids]
+        u0 = gamma * d
+        U = self.u.copy()
+        U[ids] = u0
+        # stuck test with the nominal controls (4.18 with theta = 0)
+        tau0, _, _ = self._pair_times(st, U, ids, T / alpha)
+        stuck = alpha * tau0 < T
+        theta = np.zeros(ids.size)
+        if p.theta_max > 0 and np.any(stuck):
+            for r in np.flatnonzero(stuck):
+                best, best_t = 0.0, -np.inf
+                for _ in range(self.stuck_draws):
+                    th = float(self.rng.uniform(-p.theta_max, p.theta_max))
+                    if self.stuck_draws == 1:
+                        best = th
+                        break
+                    Ut = U.copy()
+                    Ut[ids[r]] = _rot(np.array([th]), u0[r : r + 1])[0]
+                    tt, _, _ = self._pair_times(st, Ut, ids[r : r + 1], T[r : r + 1] / alpha)
+                    if tt[0] > best_t:
+                        best, best_t = th, tt[0]
+                    if not alpha * tt[0] < T[r]:
+                        break
+                theta[r] = best
+        unew = _rot(theta, u0)
+        U[ids] = unew
+        # Algorithm 9 (4.31)-(4.35) with the new controls, for the rotation step and the TOI
+        rates = np.zeros(st.n)
+        alg9 = None
+        if p.rotation:
+            from ..thesis.rotation_ch4 import algorithm9_increments
+
+            rho = np.asarray(p.rho, dtype=float)
+            inc, dmin9, chosen9 = algorithm9_increments(st.ellipses(), U, ids, rho, collision_set(U))
+            alg9 = {"u": U.copy(), "rho": rho, "increment": inc, "min_collision_distance": dmin9,
+                    "chosen_collision_distance": chosen9}
+            rates = inc / dt
+        self.step_heading_rates = rates
+        toi_rates = rates if p.collision_time == "toi" else None
+        tdev = deviation_time(P[ids], desired[ids], unew, beta)
+        horizon = np.where(np.isfinite(tdev), tdev / alpha, np.inf)
+        horizon = np.where(horizon > 0, horizon, np.finfo(float).tiny)
+        tau, partner, dcol = self._pair_times(st, U, ids, horizon, rates=toi_rates)
+        timer = np.minimum(alpha * tau, tdev)
+        self.u[ids] = unew
+        self.theta[ids] = theta
+        self.timer[ids] = timer
+        self._timer0[ids] = timer
+        self._timer_step[ids] = k
+        self.last_event[ids] = k
+        # (4.17) at t_k^i is the group's vector: the agents without an event
+        # receive the new controls and refine their Timers with them
+        rest = np.flatnonzero(~np.isin(np.arange(st.n), ids))
+        if rest.size and self.group_update and self.trigger == "event":
+            changed = np.zeros(st.n, dtype=bool)
+            changed[ids] = True
+            hz = np.where(np.isfinite(self.timer[rest]), self.timer[rest] / alpha, np.inf)
+            hz = np.where(hz > 0, hz, np.finfo(float).tiny)
+            tr, _, _ = self._pair_times(st, self.u, rest, hz, others=changed, rates=toi_rates)
+            lower = alpha * tr < self.timer[rest]
+            if np.any(lower):
+                r = rest[lower]
+                self.timer[r] = alpha * tr[lower]
+                self._timer0[r] = self.timer[r]
+                self._timer_step[r] = k
+        dec = p.timer_decrement
+        if self.trigger == "time":
+            q = np.ones(ids.size)
+        else:
+            with np.errstate(invalid="ignore"):
+                q = np.where(np.isfinite(timer), np.maximum(1.0, np.ceil((timer - T) / dec - 1e-12)), np.inf)
+        gbs = theorem2_bounds_per_agent(P[ids], desired[ids], theta, q, dt)
+        gbes = theorem2_bounds_per_agent(P[ids], desired[ids], theta, q, dt, exact=True)
+        n0 = len(self.log.records)
+        for r, i in enumerate(ids):
+            self.log.records.append({
+                "step": k,
+                "t": float(st.t),
+                "agent": int(i),
+                "u": unew[r].copy(),
+                "theta": float(theta[r]),
+                "stuck": bool(stuck[r]),
+                "tau_col": float(tau[r]),
+                "collision_distance": float(dcol[r]),
+                "partner": int(partner[r]),
+                "t_dev": float(tdev[r]),
+                "timer": float(timer[r]),
+                "q": float(q[r]),
+                "gamma": gamma,
+                "gamma_bound": float(gbs[r]),
+                "gamma_bound_exact": float(gbes[r]),
+            })
+        self._last_records = self.log.records[n0:]
+        out = {"stuck": ids[stuck].copy(), "tau_col": dict(zip(ids.tolist(), tau.tolist()))}
+        if alg9 is not None:
+            out["algorithm9"] = alg9
+        return out
+
+    # -- summaries ------------------------------------------------------------------
+    def event_counts(self) -> np.ndarray:
+        """Events per agent so far, ``(N,)``."""
+        return self._counts.copy() if self._n is not None else np.zeros(0, dtype=np.int64)
+
+    def gamma_report(self) -> dict[str, Any]:
+        """Theorem 2 over all events: the gamma used, the smallest bound (4.28) met,
+        and how many events had :math:`\\gamma` above it."""
+        b = np.array([r["gamma_bound"] for r in self.log.records], dtype=float)
+        be = np.array([r["gamma_bound_exact"] for r in self.log.records], dtype=float)
+        g = self.params.gamma
+        ok = np.isfinite(b)
+        oke = np.isfinite(be)
+        return {
+            "gamma": g,
+            "gamma_bound_min": float(b[ok].min()) if ok.any() else math.nan,
+            "gamma_bound_median": float(np.median(b[ok])) if ok.any() else math.nan,
+            "events_gamma_above_bound": int((g > b[ok]).sum()),
+            "events_gamma_above_exact_bound": int((g > be[oke]).sum()),
+            "events": int(b.size),
+        }
+
+
+# ---------------------------------------------------------------------------
+# problems -> parts -> runs, and the comparison of variants
+# ---------------------------------------------------------------------------
+
+#: variant name -> (description, changes to the problem's setup)
+VARIANTS: dict[str, dict[str, Any]] = {
+    "thesis": {"description": "as in the problem file (Algorithm 7, collision time 4.9-4.12)"},
+    "exact-toi": {"description": "collision time = exact time of impact", "collision_time": "toi"},
+    "exact-assignment": {"description": "mapping = exact assignment (instead of the file's)", "mapping": "exact"},
+    "time-triggered": {"description": "every agent updates its control at every step", "trigger": "time"},
+}
+
+
+def build_parts(
+    problem: Any,
+    *,
+    trigger: str = "event",
+    collision_time: str | None = None,
+    mapping: str | None = None,
+    controller_options: dict | None = None,
+) -> dict[str, Any]:
+    """The simulation parts of an ``event_triggered`` problem.
+
+    Parameters
+    ----------
+    problem : optformation.problem.Problem
+        Of kind ``"event_triggered"`` with method ``Ch4Params``.
+    trigger : {"event", "time"}
+        See :class:`EventTriggeredController`.
+    collision_time : {"thesis", "toi"}, optional
+        Replaces the method's ``collision_time``.
+    mapping : str, optional
+        Replaces the problem's mapping name (e.g. ``"exact"``); ``"fixed"``
+        means no mapper.
+    controller_options : dict, optional
+        Extra keywords of :class:`EventTriggeredController` (``stuck_draws``,
+        ``group_update``).
+
+    Returns
+    -------
+    dict
+        ``controller``, ``mapper``, ``rotation``, ``params``, ``dt``,
+        ``mapping_name``.
+    """
+    kind = getattr(problem, "kind", None)
+    if kind != "event_triggered":
+        raise ValidationError("problem.kind", kind, "must be 'event_triggered'")
+    params = problem.method
+    if not isinstance(params, Ch4Params):
+        raise ValidationError("problem.method", params, "must be Ch4Params (method 'thesis-ch4')")
+    if collision_time is not None:
+        params = params.replace(collision_time=collision_time)
+    # T_ref of the right length, checked here so that the error names it
+    params.T_ref_array(problem.n, problem.seed)
+    controller = EventTriggeredController(params, trigger=trigger, seed=problem.seed, tol=problem.stop.tol,
+                                          **(controller_options or {}))
+    mp = problem.mapping
+    name = mp.name if mapping is None else mapping
+    mapper = None
+    if name != "fixed":
+        from ..assignment import make_mapper
+
+        same = name == mp.name
+        mapper = make_mapper(name, eta=mp.eta if same else None, kappa=mp.kappa if same else None, seed=problem.seed)
+    rotation = None
+    if params.rotation:
+        from ..thesis.rotation_ch4 import Algorithm9Rotation
+
+        rotation = Algorithm9Rotation(params, controller=controller)
+    return {"controller": controller, "mapper": mapper, "rotation": rotation, "params": params,
+            "dt": float(params.dt), "mapping_name": name}
+
+
+def run_variant(problem: Any, variant: str = "thesis", *, progress: bool = False, max_steps: int | None = None,
+                meta: dict | None = None, controller_options: dict | None = None):
+    """Run ``problem`` as one of :data:`VARIANTS`; return ``(result, controller)``.
+
+    ``result`` is the :class:`optformation.simulation.SimulationResult` (with
+    its collision audit); ``controller.log`` holds the event sequences.
+    ``controller_options`` go to :class:`EventTriggeredController`.
+    """
+    import warnings
+
+    from ..simulation import CollisionWarning, Simulation
+
+    variant = as_choice("variant", variant, tuple(VARIANTS))
+    spec = {k: v for k, v in VARIANTS[variant].items() if k != "description"}
+    parts = build_parts(problem, **spec, controller_options=controller_options)
+    n = problem.n
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", CollisionWarning)
+        sim = Simulation(
+            problem.agents.ellipses(),
+            problem.formation,
+            controller=parts["controller"],
+            mapper=parts["mapper"],
+            avoidance=None,
+            rotation=parts["rotation"],
+            dt=parts["dt"],
+            max_steps=problem.stop.max_steps if max_steps is None else max_steps,
+            tol=problem.stop.tol,
+            max_time=problem.stop.max_time,
+            initial_mapping=problem.mapping.initial_array(n),
+            seed=problem.seed,
+            progress=progress,
+            displacement=False,
+            meta={"problem": problem.name, "method": problem.method_name, "variant": variant,
+                  "mapping_name": parts["mapping_name"], **(meta or {})},
+        )
+        result = sim.run()
+    return result, parts["controller"]
+
+
+def event_summary(result: Any, controller: EventTriggeredController) -> dict[str, Any]:
+    """The Chapter 4 numbers of one run (JSON-ready).
+
+    ``events_per_agent`` (list), ``events_total``, ``events_mean``, ``steps``,
+    ``converged``, ``collided``, ``distance_start`` / ``distance_end`` (the
+    total distance to the mapped formation (4.30) at the first and last
+    state), ``min_clearance`` (exact minimum pairwise distance over the
+    states), ``min_clearance_audit`` (smallest distance the between-steps
+    audit sampled), ``stuck_events``, and Theorem 2's report
+    (:meth:`EventTriggeredController.gamma_report`).
+    """
+    counts = controller.event_counts()
+    audit = result.audit_min_distance
+    out = {
+        "variant": result.meta.get("variant"),
+        "trigger": controller.trigger,
+        "collision_time": controller.params.collision_time,
+        "mapping": result.meta.get("mapping_name"),
+        "steps": int(result.steps),
+        "time": float(result.t[-1]),
+        "converged": bool(result.converged),
+        "collided": bool(result.collided),
+        "n_collisions": len(result.collisions),
+        "events_per_agent": [int(c) for c in counts],
+        "events_total": int(counts.sum()),
+        "events_mean": float(counts.mean()) if counts.size else 0.0,
+        "distance_start": float(result.formation_error[0]),
+        "distance_end": float(result.formation_error[-1]),
+        "min_clearance": float(result.min_clearance),
+        "min_clearance_audit": float(np.min(audit)) if audit.size else math.inf,
+        "stuck_events": int(sum(r["stuck"] for r in controller.log.records)),
+    }
+    out.update(controller.gamma_report())
+    return out
+
+
+def compare_variants(
+    problems: Iterable[Any],
+    variants: Sequence[str] = tuple(VARIANTS),
+    *,
+    progress: bool = False,
+    print_table: bool = True,
+    keep_runs: bool = False,
+    controller_options: dict | None = None,
+) -> list[dict[str, Any]]:
+    """Run every problem under every variant and tabulate (the Chapter 4 comparison).
+
+    Parameters
+    ----------
+    problems : iterable of Problem or path
+        ``event_triggered`` problems (e.g. ``problems/thesis/ch4-example1.toml``).
+    variants : sequence of str
+        Names of :data:`VARIANTS`.
+    print_table : bool
+        Print :func:`format_table` of the rows.
+    keep_runs : bool
+        Add ``"_result"`` and ``"_controller"`` to each row.
+    controller_options : dict, optional
+        Extra keywords of :class:`EventTriggeredController` for every run
+        (e.g. ``{"stuck_draws": 8}``).
+
+    Returns
+    -------
+    list of dict
+        One row per (problem, variant): :func:`event_summary` plus
+        ``problem`` and ``events_vs_time_triggered`` (this variant's mean
+        events per agent over the time-triggered run's, when it ran).
+    """
+    from ..problem import load_problem
+
+    rows = []
+    for pr in problems:
+        if isinstance(pr, (str, Path)):
+            pr = load_problem(pr)
+        block = []
+        for v in variants:
+            res, ctrl = run_variant(pr, v, progress=progress, controller_options=controller_options)
+            row = {"problem": pr.name, **event_summary(res, ctrl)}
+            row["variant"] = v
+            if keep_runs:
+                row["_result"], row["_controller"] = res, ctrl
+            block.append(row)
+        tt = next((r for r in block if r["variant"] == "time-triggered"), None)
+        for r in block:
+            r["time_triggered_events_mean"] = tt["events_mean"] if tt else None
+            r["events_vs_time_triggered"] = (r["events_mean"] / tt["events_mean"]) if tt and tt["events_mean"] else None
+        rows.extend(block)
+    if print_table:
+        print(format_table(rows))
+    return rows
+
+
+def format_table(rows: Sequence[dict[str, Any]]) -> str:
+    """A plain-text table of :func:`compare_variants` rows."""
+    head = ("problem", "variant", "events/agent", "vs time-trig.", "dist start", "dist end", "min clearance",
+            "steps", "converged", "collisions", "gamma>bound")
+    lines = []
+    for r in rows:
+        ev = r["events_per_agent"]
+        ratio = r.get("events_vs_time_triggered")
+        lines.append((
+            str(r["problem"]), str(r["variant"]),
+            f"{r['events_mean']:.1f} [{min(ev)}-{max(ev)}]" if ev else "-",
+            f"{100 * ratio:.1f}%" if ratio is not None else "-",
+            f"{r['distance_start']:.2f}", f"{r['distance_end']:.2e}", f"{r['min_clearance']:.3f}",
+            str(r["steps"]), "yes" if r["converged"] else "no", str(r["n_collisions"]),
+            f"{r['events_gamma_above_bound']}/{r['events']}",
+        ))
+    widths = [max(len(h), *(len(l[k]) for l in lines)) if lines else len(h) for k, h in enumerate(head)]
+    fmt = "  ".join("{:<%d}" % w for w in widths)
+    out = [fmt.format(*head), fmt.format(*("-" * w for w in widths))]
+    out += [fmt.format(*l) for l in lines]
+    return "\n".join(out)
+
+
+def run_problem(problem: Any, out_dir: str | Path, *, progress: bool = True, animate: bool = False,
+                baseline: bool = True) -> dict:
+    """Run an ``event_triggered`` problem and write its outputs (the runner of ``optformation run``).
+
+    Runs the problem as written (:func:`run_variant`, variant ``"thesis"``)
+    and, with ``baseline``, the time-triggered run with the same step, and
+    writes into ``out_dir``: ``result.json`` (the simulation's summary plus
+    :func:`event_summary` and the comparison with the time-triggered run),
+    ``trajectory.npz``, ``events.npz`` (the event matrix, held controls,
+    Timers and per-event records) and the figures of
+    :func:`optformation.plotting.event_triggered.save_figures` (like thesis
+    Figures 4.2-4.12).
+
+    Returns
+    -------
+    dict
+        The summary; ``"collided": True`` when the audit found a collision.
+    """
+    import sys
+
+    kind = getattr(problem, "kind", None)
+    if kind != "event_triggered":
+        raise ValidationError("problem.kind", kind, "must be 'event_triggered'")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    result, ctrl = run_variant(problem, "thesis", progress=progress)
+    ev = event_summary(result, ctrl)
+    base = None
+    if baseline:
+        bres, bctrl = run_variant(problem, "time-triggered", progress=progress)
+        base = event_summary(bres, bctrl)
+        ev["time_triggered"] = {k: base[k] for k in ("steps", "converged", "collided", "events_per_agent",
+                                                      "events_total", "events_mean", "distance_end", "min_clearance")}
+        ev["communication_saved"] = (1.0 - ev["events_total"] / base["events_total"]) if base["events_total"] else None
+    save_event_log(ctrl, out / "events.npz")
+    from ..plotting.event_triggered import save_figures
+
+    ref = getattr(getattr(problem, "reference", None), "distance", None)
+    figures = save_figures(result, ctrl, out, title=getattr(problem, "title", "") or problem.name,
+                           reference_distance=ref, baseline=(bres, bctrl) if baseline else None, animate=animate)
+    extra = {"figures": [p.name for p in figures], "event_triggered": ev}
+    result.save(out, extra=extra)
+    summary = result.summary()
+    summary.update({k: v for k, v in ev.items() if k in ("events_total", "events_mean", "distance_start",
+                                                           "distance_end", "communication_saved", "stuck_events",
+                                                           "gamma_bound_min", "events_gamma_above_bound")})
+    summary["events_per_agent"] = ev["events_per_agent"]
+    summary["event_triggered"] = ev
+    summary["figures"] = extra["figures"]
+    if result.collided:
+        s, i, j, d = result.collisions[0]
+        print(f"WARNING: COLLISION in {problem.name}: {len(result.collisions)} collision(s); first: agents "
+              f"{i + 1} and {j + 1} during step {s} (distance {d:.3g})", file=sys.stderr)
+    return summary
+
+
+def save_event_log(controller: EventTriggeredController, path: str | Path) -> Path:
+    """Write the controller's :class:`EventLog` to ``path`` (``.npz``)."""
+    log = controller.log
+    recs = log.records
+    keys = ("step", "agent", "theta", "stuck", "tau_col", "collision_distance", "partner", "t_dev", "timer", "q",
+            "gamma_bound", "gamma_bound_exact")
+    arrays = {
+        "steps": np.asarray(log.steps, dtype=np.int64),
+        "events": log.event_matrix(),
+        "u": np.asarray(log.u, dtype=float),
+        "timer": np.asarray(log.timer, dtype=float),
+        "T_ref": np.asarray(controller.T_ref, dtype=float),
+    }
+    for k in keys:
+        arrays["record_" + k] = np.asarray([r[k] for r in recs], dtype=float)
+    path = Path(path)
+    np.savez_compressed(path, **arrays)
+    return path

@@ -1,0 +1,1416 @@
+r"""One formation-simulation loop with pluggable parts, records and a collision audit.
+
+The loop
+--------
+Agents are ellipses :math:`E_i` (centre :math:`p_i`, heading :math:`\phi_i`,
+semi-axes :math:`a_i, b_i`) with the single-integrator dynamics of eq. (2.7),
+
+.. math::
+
+    \dot p_i = u_i,\qquad \dot\phi_i = u_{\phi_i},
+
+integrated by the explicit Euler step :math:`p_i \leftarrow p_i + \Delta t\,
+u_i`, :math:`\phi_i \leftarrow \phi_i + \Delta t\, u_{\phi_i}` with the
+controls held over the step (exact for piecewise-constant controls).  At each
+state :math:`k = 0, 1, \dots` (time :math:`t_k = k\Delta t`):
+
+1. the *mapper* (:class:`optformation.assignment.Mapper`, optional) chooses
+   the mapping :math:`\pi` (agent ``i`` -> slot ``perm[i]``) with the cost of
+   :meth:`Controller.mapping_cost`; without a mapper the mapping stays the
+   initial one (the thesis's fixed mapping);
+2. the *controller* gives the desired positions :math:`g_i`; the state is
+   recorded and the stopping tests applied: the run has *converged* (and
+   stops) when :meth:`Controller.converged` says so or the
+   :func:`formation_error` is at most ``tol``; it has *stalled* (and stops)
+   when, short of that, the stop error :math:`\sum_i |g_i - p_i|` (the
+   thesis's :math:`L`, eqs. 2.22/3.21, the quantity of
+   :class:`~optformation.params.StopParams`) is at most ``tol``: the agents
+   are at their desired positions, a fixed point of the controller (e.g. the
+   displacement controllers of Chapters 2-3 with a sensing graph that is not
+   connected);
+3. otherwise the controller gives the nominal controls
+   :math:`(u, u_\phi)`, the *avoidance step* corrects them and the *rotation
+   step* sets the heading rates (see :mod:`optformation.control.base`);
+4. the state is integrated and the step audited (below).
+
+Per-step cache
+--------------
+Every part sees a :class:`~optformation.control.base.StepContext` whose
+``cache`` holds, under ``"proximity"``, a :class:`ProximityCache` of the
+current state: a k-d tree (:class:`scipy.spatial.cKDTree`) on the centres
+with the bounding radii :math:`r_i = \max(a_i, b_i)`, and memoised exact
+distances (:func:`optformation.separation.distances`).
+``cache["proximity"].query(R)`` returns every pair whose exact distance is at
+most :math:`R` with its closest points and separating normal, evaluating the
+exact kernel only on the pairs whose bounding discs come within :math:`R`
+(:math:`|c_i - c_j| - r_i - r_j \le R`), so that a step costs
+:math:`O(N \log N)` for bounded densities instead of :math:`O(N^2)`.  The
+cache of state :math:`k+1` is built by the audit of step :math:`k` and
+handed on, so distances are never computed twice for the same state.
+``cache["ellipses"]`` is the :class:`~optformation.geometry.EllipseArray` of
+the state.  An avoidance step that has already evaluated the next state may
+leave ``cache["next_state"] = {"u", "u_phi", "pairs"}`` (a
+:class:`PairDistances` of the next state); the audit reuses those distances
+when the controls finally applied are exactly ``u`` and ``u_phi``.
+
+The audit (always on)
+---------------------
+*At every state*, the exact distance of each agent to its nearest neighbour
+(:meth:`ProximityCache.nearest`; exact, not sampled) is recorded; the
+minimum over the agents is the exact minimum pairwise distance.
+
+*Between states*, with the controls held over :math:`[t_k, t_k + \Delta t]`,
+every boundary point of :math:`E_i` moves at speed at most
+:math:`v_i = |u_i| + r_i |u_{\phi_i}|` (a translation plus a rotation about
+the centre), so the distance of a pair is Lipschitz in time with constant
+:math:`V_{ij} = v_i + v_j`.  On an interval of length :math:`h` with exact
+end-point distances :math:`d_a, d_b`,
+
+.. math::
+
+    \min_{s} d_{ij}(s) \;\ge\; \tfrac12\,(d_a + d_b - V_{ij}\, h),
+
+the meeting point of the two Lipschitz cones.  Only pairs whose swept
+bounding discs meet (disc of centre :math:`p_i + \tfrac12\Delta t\,u_i` and
+radius :math:`r_i + \tfrac12\Delta t\,|u_i|`) are examined; each interval
+whose bound does not exceed the contact tolerance :math:`\tau` is bisected
+and the exact distance evaluated at the midpoint, recursively.  A pair is
+reported as colliding when a sampled distance is :math:`\le \tau`, or when an
+interval of length :math:`h` with :math:`V_{ij} h \le \tau` (the
+*resolution*: on it the distance varies by at most :math:`\tau`) or at depth
+``audit_depth`` is still not certified.  So a pair not reported stayed
+farther than :math:`\tau` apart during the whole step, and a pair reported
+came within about :math:`1.5\,\tau` of contact (or overlapped).  The default
+:math:`\tau` is :data:`optformation.problem.CONTACT_TOL` (1e-9), the same
+tolerance that rejects touching agents in problem files.
+
+A colliding run says so: ``summary()["collided"]`` is True, the collisions
+are listed as ``(step, i, j, distance)`` (0-based agents; ``step`` is the
+index of the step :math:`k \to k+1` during which the pair came within
+:math:`\tau`, end points included), a :class:`CollisionWarning` is issued,
+:func:`run_problem` prints a warning line on standard error and
+``optformation run`` exits with status 3.
+
+Formation error
+---------------
+:func:`formation_error`: with the mapping :math:`\pi`,
+
+.. math::
+
+    e = \sum_i \bigl|p_i - f_{\pi(i)} - t\bigr|,\qquad
+    t = \begin{cases} \frac1N\sum_i (p_i - f_{\pi(i)}) & \text{displacement formation (eq. 2.11)}\\
+    0 & \text{absolute slots,}\end{cases}
+
+i.e. the sum of distances to the mapped slots after the least-squares
+translation for displacement-based problems (the thesis's controllers of
+Chapters 2-3), and the plain sum of distances to the mapped slots
+otherwise.  It is zero exactly when the agents form the formation.
+
+Thesis notes
+------------
+Thesis note: Algorithm 6 applies :math:`p_i^c \leftarrow p_i^c + u_i^d` once
+per iteration (line 23), i.e. an Euler step with :math:`\Delta t = 1` (the
+``dt`` of :class:`~optformation.params.Ch2Params`).  It does so inside the
+loop over the agents, so that later agents see the earlier agents' new
+positions only through the already computed controls (the controls of all
+agents are computed before any moves in lines 12-16); the loop here moves all
+agents at once after all controls are known (a Jacobi update), which is what
+the dynamics (2.7) describe.
+
+Thesis note: the thesis counts "communication times" (Figure 2.22) without
+defining them beyond "communication among agents only happens when the
+mapping decision is changed"; the records count, at each state, the number
+of agents whose slot changed (each broadcasts its identity and new slot).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ._validate import as_array, as_float, as_int, as_permutation, as_points, as_rng
+from .control.base import AgentState, AvoidanceStep, Controller, RotationStep, StepContext
+from .errors import OptformationError, ValidationError
+from .geometry import EllipseArray, as_ellipse_array
+from .separation import distances
+
+__all__ = [
+    "CONTACT_TOL",
+    "Simulation",
+    "SimulationResult",
+    "ProximityCache",
+    "PairDistances",
+    "InitialOverlapError",
+    "CollisionWarning",
+    "ComponentUnavailable",
+    "formation_error",
+    "swept_pairs",
+    "sweep_min_distance",
+    "load_result",
+    "build_components",
+    "run_problem",
+]
+
+#: Two agents at most this far apart (exact distance) count as touching (a collision).
+CONTACT_TOL = 1e-9
+
+
+class InitialOverlapError(ValidationError):
+    """Assumption 3 violated: two agents overlap or touch in the initial state.
+
+    A :class:`~optformation.errors.ValidationError` (hence a ``ValueError``):
+    bad input, not a failure of the run.  ``pair`` holds the 0-based agents
+    and ``distance`` their exact minimum distance.
+    """
+
+    def __init__(self, i: int, j: int, distance: float, tol: float):
+        self.pair = (int(i), int(j))
+        self.distance = float(distance)
+        super().__init__(
+            "agents",
+            [int(i), int(j)],
+            f"agents {i} and {j} (identities {i + 1} and {j + 1}) overlap or touch in the initial state: "
+            f"exact minimum distance {distance:.3g} <= {tol:.3g}; Assumption 3 requires a positive distance",
+        )
+
+
+class CollisionWarning(UserWarning):
+    """A simulation run reported a collision (see :attr:`SimulationResult.collisions`)."""
+
+
+class ComponentUnavailable(OptformationError, ImportError):
+    """A part named by a problem's method or mapping is not available (not written or not installed)."""
+
+
+# ---------------------------------------------------------------------------
+# proximity: k-d tree culling + memoised exact distances
+# ---------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class PairDistances:
+    """Exact distances of a set of pairs ``i < j`` (see :meth:`ProximityCache.query`).
+
+    Attributes
+    ----------
+    i, j : ndarray of int, shape (P,)
+        The pairs, ``i < j``, in lexicographic order.
+    distance : ndarray, shape (P,)
+        Exact minimum distances (0 for overlapping pairs).
+    point1, point2 : ndarray, shape (P, 2)
+        Closest points on :math:`E_i` and :math:`E_j`.
+    normal : ndarray, shape (P, 2)
+        Unit normal of the optimal separating line, from :math:`E_i` to
+        :math:`E_j`.
+    overlap : ndarray of bool, shape (P,)
+    """
+
+    i: np.ndarray
+    j: np.ndarray
+    distance: np.ndarray
+    point1: np.ndarray
+    point2: np.ndarray
+    normal: np.ndarray
+    overlap: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.i.shape[0])
+
+    @property
+    def pairs(self) -> np.ndarray:
+        """``(P, 2)`` array of the pairs."""
+        return np.stack([self.i, self.j], axis=1)
+
+    def subset(self, mask) -> "PairDistances":
+        """The pairs selected by a boolean mask or an index array."""
+        return PairDistances(*(getattr(self, f)[mask] for f in _PD_FIELDS))
+
+    @staticmethod
+    def empty() -> "PairDistances":
+        z = np.zeros(0, dtype=np.int64)
+        return PairDistances(z, z.copy(), np.zeros(0), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0, dtype=bool))
+
+
+_PD_FIELDS = ("i", "j", "distance", "point1", "point2", "normal", "overlap")
+
+
+def _empty_pairs() -> np.ndarray:
+    return np.zeros((0, 2), dtype=np.int64)
+
+
+def _sorted_pairs(pairs: np.ndarray) -> np.ndarray:
+    if len(pairs) == 0:
+        return _empty_pairs()
+    pairs = np.sort(np.asarray(pairs, dtype=np.int64), axis=1)
+    order = np.lexsort((pairs[:, 1], pairs[:, 0]))
+    return pairs[order]
+
+
+class ProximityCache:
+    r"""Neighbour culling and memoised exact distances for one state.
+
+    Parameters
+    ----------
+    ellipses : EllipseArray
+        The agents at this state.
+
+    Notes
+    -----
+    A pair can be within distance :math:`R` only if its bounding discs are:
+    :math:`d(E_i, E_j) \ge |c_i - c_j| - r_i - r_j` with
+    :math:`r_i = \max(a_i, b_i)`.  :meth:`candidate_pairs` finds the pairs
+    with :math:`|c_i - c_j| - r_i - r_j \le R` from a k-d tree on the
+    centres (query radius :math:`R + 2\max_k r_k`); only those get the exact
+    kernel.  Every exact result computed for this state (distance, closest
+    points, normal) is remembered and reused by :meth:`query`,
+    :meth:`pair_data`, :meth:`pair_distance` and :meth:`nearest`, and parts
+    may hand in results they computed (:meth:`remember`).
+    """
+
+    #: neighbours (by centre distance) examined first by :meth:`nearest`
+    K_NEAREST = 6
+
+    def __init__(self, ellipses: EllipseArray):
+        self.ellipses = as_ellipse_array(ellipses)
+        self.n = len(self.ellipses)
+        self.centers = np.asarray(self.ellipses.centers, dtype=float)
+        self.radii = np.asarray(self.ellipses.bounding_radii, dtype=float)
+        self.rmax = float(self.radii.max()) if self.n else 0.0
+        self._tree = None
+        self._reach = -math.inf
+        self._within = PairDistances.empty()
+        self._memo = PairDistances.empty()
+        self._keys = np.zeros(0, dtype=np.int64)
+        self._nearest: tuple[np.ndarray, np.ndarray] | None = None
+        #: number of exact pair distances evaluated for this state
+        self.evaluations = 0
+
+    @property
+    def tree(self):
+        """The k-d tree on the centres (built on first use)."""
+        if self._tree is None:
+            from scipy.spatial import cKDTree
+
+            self._tree = cKDTree(self.centers)
+        return self._tree
+
+    # -- culling -------------------------------------------------------------
+    def candidate_pairs(self, reach: float) -> np.ndarray:
+        """Pairs ``(P, 2)``, ``i < j``, whose bounding discs come within ``reach``."""
+        reach = float(reach)
+        if self.n < 2:
+            return _empty_pairs()
+        pairs = self.tree.query_pairs(reach + 2.0 * self.rmax, output_type="ndarray")
+        if len(pairs) == 0:
+            return _empty_pairs()
+        pairs = _sorted_pairs(pairs)
+        i, j = pairs[:, 0], pairs[:, 1]
+        cd = np.hypot(*(self.centers[i] - self.centers[j]).T)
+        return pairs[cd - self.radii[i] - self.radii[j] <= reach]
+
+    # -- exact distances, memoised --------------------------------------------
+    def remember(self, pd: PairDistances) -> None:
+        """Add exact results for pairs of this state (``pd.i < pd.j``) to the memory."""
+        if len(pd) == 0:
+            return
+        keys = np.concatenate([self._keys, pd.i * self.n + pd.j])
+        both = PairDistances(*(np.concatenate([getattr(self._memo, f), getattr(pd, f)]) for f in _PD_FIELDS))
+        keys, idx = np.unique(keys, return_index=True)
+        self._keys, self._memo = keys, both.subset(idx)
+
+    def pair_data(self, pairs: np.ndarray) -> PairDistances:
+        """Exact results for pairs ``(P, 2)`` (``i != j``), in the given order with ``i < j``
+        swapped in where needed (``point1`` then lies on the lower-numbered agent)."""
+        pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+        if len(pairs) == 0:
+            return PairDistances.empty()
+        lo = np.minimum(pairs[:, 0], pairs[:, 1])
+        hi = np.maximum(pairs[:, 0], pairs[:, 1])
+        keys = lo * self.n + hi
+        if len(self._keys):
+            pos = np.minimum(np.searchsorted(self._keys, keys), len(self._keys) - 1)
+            known = self._keys[pos] == keys
+        else:
+            known = np.zeros(len(keys), dtype=bool)
+        if not np.all(known):
+            miss = np.unique(keys[~known])
+            i, j = miss // self.n, miss % self.n
+            E = self.ellipses
+            res = distances(E[i], E[j])
+            self.evaluations += miss.size
+            self.remember(PairDistances(i, j, res.distance, res.point1, res.point2, res.normal, res.overlap))
+        pos = np.searchsorted(self._keys, keys)
+        return self._memo.subset(pos)
+
+    def pair_distance(self, pairs: np.ndarray) -> np.ndarray:
+        """Exact distances of pairs ``(P, 2)`` (``i != j``, either order)."""
+        return self.pair_data(pairs).distance
+
+    def query(self, reach: float) -> PairDistances:
+        """Every pair whose exact distance is at most ``reach`` (>= 0), with closest points and normals."""
+        reach = float(reach)
+        if reach <= self._reach:
+            return self._within.subset(self._within.distance <= reach)
+        pd = self.pair_data(self.candidate_pairs(reach))
+        pd = pd.subset(pd.distance <= reach)
+        self._within, self._reach = pd, reach
+        return pd
+
+    def nearest(self) -> tuple[np.ndarray, np.ndarray]:
+        r"""Exact distance of each agent to its nearest neighbour, and that neighbour.
+
+        Returns ``(distance (N,), index (N,))``; ``inf`` and ``-1`` when there
+        is no other agent.  Exact: the distances to the :attr:`K_NEAREST`
+        agents with the nearest centres give an upper bound :math:`D_i`; an
+        agent :math:`j` not among them has :math:`|c_i - c_j| \ge \rho_i`
+        (the K-th centre distance), hence :math:`d_{ij} \ge \rho_i - r_i -
+        \max_k r_k`.  When that does not exceed :math:`D_i`, every agent with
+        :math:`|c_i - c_j| \le D_i + r_i + \max_k r_k` is examined too.
+        """
+        if self._nearest is not None:
+            return self._nearest
+        N = self.n
+        dist = np.full(N, math.inf)
+        idx = np.full(N, -1, dtype=np.int64)
+        if N >= 2:
+            k = min(N, self.K_NEAREST + 1)
+            cd, nn = self.tree.query(self.centers, k=k)
+            agent = np.repeat(np.arange(N), k)
+            other = nn.ravel()
+            keep = other != agent
+            agent, other = agent[keep], other[keep]
+            d = self.pair_distance(np.stack([agent, other], axis=1))
+            self._scatter_min(dist, idx, agent, other, d)
+            if k < N:
+                rho = cd[:, -1]
+                unsure = np.flatnonzero(rho - self.radii - self.rmax <= dist)
+                if unsure.size:
+                    lists = self.tree.query_ball_point(self.centers[unsure], dist[unsure] + self.radii[unsure] + self.rmax)
+                    sizes = np.fromiter((len(x) for x in lists), dtype=np.int64, count=len(lists))
+                    ag = np.repeat(unsure, sizes)
+                    ot = np.fromiter((v for x in lists for v in x), dtype=np.int64, count=int(sizes.sum()))
+                    keep = ot != ag
+                    ag, ot = ag[keep], ot[keep]
+                    d = self.pair_distance(np.stack([ag, ot], axis=1))
+                    self._scatter_min(dist, idx, ag, ot, d)
+        dist.setflags(write=False)
+        idx.setflags(write=False)
+        self._nearest = (dist, idx)
+        return self._nearest
+
+    @staticmethod
+    def _scatter_min(dist, idx, agent, other, d) -> None:
+        """``dist[a] = min(dist[a], d)`` over the entries of each agent (ties: lowest index)."""
+        if len(d) == 0:
+            return
+        order = np.lexsort((other, d, agent))
+        agent, other, dd = agent[order], other[order], d[order]
+        first = np.ones(agent.size, dtype=bool)
+        first[1:] = agent[1:] != agent[:-1]
+        a, o, v = agent[first], other[first], dd[first]
+        better = (v < dist[a]) | ((v == dist[a]) & (o < idx[a]))
+        dist[a[better]] = v[better]
+        idx[a[better]] = o[better]
+
+
+# ---------------------------------------------------------------------------
+# the between-steps audit
+# ---------------------------------------------------------------------------
+
+def swept_pairs(centers: np.ndarray, u: np.ndarray, radii: np.ndarray, dt: float, *, margin: float = 0.0) -> np.ndarray:
+    r"""Pairs whose swept bounding discs meet during a step (a superset of the pairs that can come within ``margin``).
+
+    With the control :math:`u_i` held over :math:`[0, \Delta t]`, agent
+    :math:`i` (translating and rotating about its centre) stays inside the
+    disc of centre :math:`c_i + \tfrac12\Delta t\,u_i` and radius
+    :math:`r_i + \tfrac12\Delta t\,|u_i|`.
+    """
+    n = centers.shape[0]
+    if n < 2:
+        return _empty_pairs()
+    from scipy.spatial import cKDTree
+
+    mid = centers + 0.5 * dt * u
+    R = radii + 0.5 * dt * np.hypot(u[:, 0], u[:, 1])
+    pairs = cKDTree(mid).query_pairs(2.0 * float(R.max()) + margin, output_type="ndarray")
+    if len(pairs) == 0:
+        return _empty_pairs()
+    pairs = _sorted_pairs(pairs)
+    i, j = pairs[:, 0], pairs[:, 1]
+    cd = np.hypot(*(mid[i] - mid[j]).T)
+    return pairs[cd <= R[i] + R[j] + margin]
+
+
+def sweep_min_distance(
+    centers: np.ndarray,
+    headings: np.ndarray,
+    a: np.ndarray,
+    b: np.ndarray,
+    u: np.ndarray,
+    u_phi: np.ndarray,
+    dt: float,
+    pairs: np.ndarray,
+    d_start: np.ndarray,
+    d_end: np.ndarray,
+    *,
+    tol: float = CONTACT_TOL,
+    max_depth: int = 60,
+) -> dict[str, np.ndarray]:
+    r"""Certify, or refute, that pairs stay farther than ``tol`` apart during one step.
+
+    The motion is :math:`c_i(s) = c_i + s u_i`, :math:`\phi_i(s) = \phi_i + s
+    u_{\phi_i}`, :math:`s \in [0, \Delta t]`.  Interval bound (see the module
+    docstring): :math:`\min d \ge \tfrac12 (d_a + d_b - V h)` with
+    :math:`V = |u_i| + |u_j| + r_i|u_{\phi_i}| + r_j|u_{\phi_j}|`; uncertified
+    intervals are bisected with exact distances at the midpoints.
+
+    Returns
+    -------
+    dict
+        ``"collided"`` (P,) bool: a sampled distance :math:`\le` ``tol``, or an
+        interval still uncertified at the resolution :math:`V h \le` ``tol``
+        or at ``max_depth``; ``"distance"`` (P,): the smallest sampled
+        distance; ``"s"`` (P,): the time offset of that sample;
+        ``"evaluations"``: the number of exact distances evaluated.
+    """
+    pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    P = pairs.shape[0]
+    d_start = np.asarray(d_start, dtype=float)
+    d_end = np.asarray(d_end, dtype=float)
+    dmin = np.minimum(d_start, d_end)
+    smin = np.where(d_start <= d_end, 0.0, dt)
+    collided = dmin <= tol
+    evaluations = 0
+    if P == 0:
+        return {"collided": collided, "distance": dmin, "s": smin, "evaluations": 0}
+    i, j = pairs[:, 0], pairs[:, 1]
+    r = np.maximum(a, b)
+    speed = np.hypot(u[:, 0], u[:, 1]) + r * np.abs(u_phi)
+    V = speed[i] + speed[j]
+    # work list of intervals
+    k = np.flatnonzero(~collided)
+    s0 = np.zeros(k.size)
+    s1 = np.full(k.size, float(dt))
+    da = d_start[k]
+    db = d_end[k]
+    depth = 0
+    while k.size:
+        h = s1 - s0
+        ok = 0.5 * (da + db - V[k] * h) > tol
+        keep = ~ok & ~collided[k]
+        k, s0, s1, da, db, h = k[keep], s0[keep], s1[keep], da[keep], db[keep], h[keep]
+        if not k.size:
+            break
+        floor = (V[k] * h <= tol) | (depth >= max_depth)
+        if np.any(floor):
+            collided[k[floor]] = True
+            k, s0, s1, da, db = k[~floor], s0[~floor], s1[~floor], da[~floor], db[~floor]
+            if not k.size:
+                break
+        sm = 0.5 * (s0 + s1)
+        ik, jk = i[k], j[k]
+        E1 = EllipseArray(centers[ik] + sm[:, None] * u[ik], a[ik], b[ik], headings[ik] + sm * u_phi[ik])
+        E2 = EllipseArray(centers[jk] + sm[:, None] * u[jk], a[jk], b[jk], headings[jk] + sm * u_phi[jk])
+        dm = distances(E1, E2).distance
+        evaluations += k.size
+        # record the smallest sample per pair
+        order = np.lexsort((dm, k))
+        ko, dmo, smo = k[order], dm[order], sm[order]
+        first = np.ones(ko.size, dtype=bool)
+        first[1:] = ko[1:] != ko[:-1]
+        kf, df, sf = ko[first], dmo[first], smo[first]
+        better = df < dmin[kf]
+        dmin[kf[better]] = df[better]
+        smin[kf[better]] = sf[better]
+        collided[kf[df <= tol]] = True
+        live = ~collided[k]
+        k, s0, s1, sm, da, db, dm = k[live], s0[live], s1[live], sm[live], da[live], db[live], dm[live]
+        k = np.concatenate([k, k])
+        s0, s1 = np.concatenate([s0, sm]), np.concatenate([sm, s1])
+        da, db = np.concatenate([da, dm]), np.concatenate([dm, db])
+        depth += 1
+    return {"collided": collided, "distance": dmin, "s": smin, "evaluations": evaluations}
+
+
+# ---------------------------------------------------------------------------
+# formation error
+# ---------------------------------------------------------------------------
+
+def formation_error(positions: Any, formation: Any, mapping: Any, *, displacement: bool = False) -> float:
+    r"""Distance of the agents to the formation under a mapping.
+
+    .. math::
+
+        e = \sum_i \bigl|p_i - f_{\pi(i)} - t\bigr|,\qquad
+        t = \tfrac1N \textstyle\sum_i (p_i - f_{\pi(i)}) \text{ if displacement, else } 0.
+
+    Parameters
+    ----------
+    positions : array_like, shape (N, 2)
+    formation : array_like, shape (M, 2)
+    mapping : array_like of int, shape (N,)
+        Agent ``i`` -> slot ``mapping[i]`` (0-based).
+    displacement : bool
+        The formation is defined up to a translation (eq. 2.11): measure the
+        residual after the least-squares translation :math:`t`.
+
+    Returns
+    -------
+    float
+        Zero exactly when the agents are at the (translated) slots.
+    """
+    p = as_points("positions", positions)
+    f = as_points("formation", formation)
+    perm = as_permutation("mapping", mapping, p.shape[0], m=f.shape[0])
+    e = p - f[perm]
+    if displacement:
+        e = e - e.mean(axis=0)
+    return float(np.hypot(e[:, 0], e[:, 1]).sum())
+
+
+def _formation_errors(positions: np.ndarray, formation: np.ndarray, mapping: np.ndarray, displacement: bool) -> np.ndarray:
+    """Vectorised :func:`formation_error` over states ``(T, N, 2)``, mappings ``(T, N)``."""
+    e = positions - formation[mapping]
+    if displacement:
+        e = e - e.mean(axis=1, keepdims=True)
+    return np.hypot(e[..., 0], e[..., 1]).sum(axis=1)
+
+
+# ---------------------------------------------------------------------------
+# results
+# ---------------------------------------------------------------------------
+
+def _jsonable(v: Any) -> Any:
+    if isinstance(v, dict):
+        return {str(k): _jsonable(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_jsonable(x) for x in v]
+    if isinstance(v, np.ndarray):
+        return _jsonable(v.tolist())
+    if isinstance(v, (bool, np.bool_)):
+        return bool(v)
+    if isinstance(v, (int, np.integer)):
+        return int(v)
+    if isinstance(v, (float, np.floating)):
+        x = float(v)
+        return x if math.isfinite(x) else None
+    if isinstance(v, Path):
+        return str(v)
+    return v
+
+
+_STATE_ARRAYS = ("t", "positions", "headings", "mapping", "desired", "min_distance", "nearest",
+                 "formation_error", "stop_error", "communications")
+_STEP_ARRAYS = ("controls", "heading_rates", "nominal_controls", "nominal_heading_rates", "audit_min_distance")
+
+
+@dataclass
+class SimulationResult:
+    r"""Records of one run.
+
+    State records have one row per recorded state :math:`k = 0..T-1`
+    (:math:`T` = ``steps + 1``); step records one row per step
+    :math:`k \to k+1` (``steps`` rows).
+
+    Attributes
+    ----------
+    t : ndarray (T,)
+        Times :math:`t_k = k\Delta t`.
+    positions : ndarray (T, N, 2)
+    headings : ndarray (T, N)
+        Radians, not wrapped.
+    mapping : ndarray of int (T, N)
+        The mapping chosen at state ``k`` (used for the step from it).
+    desired : ndarray (T, N, 2)
+        The controller's desired positions :math:`g_i` at state ``k``.
+    min_distance : ndarray (T, N)
+        Exact distance of each agent to its nearest neighbour (``inf`` for a
+        single agent).
+    nearest : ndarray of int (T, N)
+        That neighbour (``-1`` if none).
+    formation_error : ndarray (T,)
+        :func:`formation_error` at each state.
+    stop_error : ndarray (T,)
+        :math:`\sum_i |g_i - p_i|`, the quantity compared with ``tol``.
+    communications : ndarray of int (T,)
+        Agents whose slot changed when the mapping of state ``k`` was chosen.
+    controls, heading_rates : ndarray (S, N, 2), (S, N)
+        The controls applied over step ``k`` (after avoidance and rotation).
+    nominal_controls, nominal_heading_rates : ndarray (S, N, 2), (S, N)
+        The controller's controls before avoidance and rotation.
+    audit_min_distance : ndarray (S,)
+        Smallest exact distance sampled by the audit during step ``k`` (end
+        points and sub-steps of the examined pairs; ``inf`` if none).
+    a, b : ndarray (N,)
+        Semi-axes.
+    formation : ndarray (M, 2)
+    collisions : list of (step, i, j, distance)
+        Pairs that came within the contact tolerance during step ``step``.
+    collision_times : ndarray (K,)
+        The time of the closest sample of each collision.
+    converged : bool
+        The formation was reached (module docstring).
+    stalled : bool
+        The run stopped at a fixed point of the controller short of the
+        formation (:math:`\sum_i |g_i - p_i| \le` ``tol``).
+    dt, tol : float
+    displacement : bool
+        Whether :attr:`formation_error` is measured up to translation.
+    timing : dict
+        Seconds: ``total``, ``setup``, ``mapper``, ``controller``,
+        ``avoidance``, ``rotation``, ``audit``, ``records``.
+    meta : dict
+        Names of the parts, seed, contact tolerance, mapper stats, ...
+    info : dict of ndarray
+        Stacked per-state (controller) or per-step (avoidance, rotation)
+        diagnostics, keys ``"<part>.<key>"``.
+    """
+
+    t: np.ndarray
+    positions: np.ndarray
+    headings: np.ndarray
+    mapping: np.ndarray
+    desired: np.ndarray
+    min_distance: np.ndarray
+    nearest: np.ndarray
+    formation_error: np.ndarray
+    stop_error: np.ndarray
+    communications: np.ndarray
+    controls: np.ndarray
+    heading_rates: np.ndarray
+    nominal_controls: np.ndarray
+    nominal_heading_rates: np.ndarray
+    audit_min_distance: np.ndarray
+    a: np.ndarray
+    b: np.ndarray
+    formation: np.ndarray
+    collisions: list = field(default_factory=list)
+    collision_times: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    converged: bool = False
+    stalled: bool = False
+    dt: float = 1.0
+    tol: float = 1e-3
+    displacement: bool = False
+    timing: dict = field(default_factory=dict)
+    meta: dict = field(default_factory=dict)
+    info: dict = field(default_factory=dict)
+
+    # -- derived -------------------------------------------------------------
+    @property
+    def steps(self) -> int:
+        """Number of steps taken (``len(t) - 1``)."""
+        return int(self.t.shape[0]) - 1
+
+    @property
+    def n(self) -> int:
+        return int(self.positions.shape[1])
+
+    @property
+    def collided(self) -> bool:
+        return len(self.collisions) > 0
+
+    @property
+    def min_clearance(self) -> float:
+        """Exact minimum pairwise distance over all recorded states."""
+        return float(np.min(self.min_distance)) if self.min_distance.size else math.inf
+
+    @property
+    def path_lengths(self) -> np.ndarray:
+        """Length of each agent's centre path, ``(N,)``."""
+        if self.steps == 0:
+            return np.zeros(self.n)
+        d = np.diff(self.positions, axis=0)
+        return np.hypot(d[..., 0], d[..., 1]).sum(axis=0)
+
+    def ellipses(self, k: int = -1) -> EllipseArray:
+        """The agents at recorded state ``k``."""
+        return EllipseArray(self.positions[k], self.a, self.b, self.headings[k])
+
+    def targets(self, k: int = -1) -> np.ndarray:
+        """Formation slots of the agents at state ``k`` (translated by the least-squares
+        translation for displacement formations), ``(N, 2)``."""
+        slots = self.formation[self.mapping[k]]
+        if self.displacement:
+            slots = slots + (self.positions[k] - slots).mean(axis=0)
+        return slots
+
+    def summary(self) -> dict:
+        """The run in numbers (JSON-ready): see the keys below.
+
+        ``converged``, ``stalled``, ``steps``, ``time`` (final :math:`t`), ``dt``,
+        ``n_agents``, ``formation_error`` (final, :func:`formation_error`),
+        ``formation_error_kind`` (``"displacement"`` or ``"absolute"``),
+        ``stop_error``, ``tol``, ``time_to_formation`` (final time if
+        converged, else None), ``min_clearance`` (exact minimum pairwise
+        distance over the states), ``min_clearance_step``,
+        ``min_clearance_audit`` (including the audit's sub-step samples),
+        ``collided``, ``n_collisions``, ``collided_pairs``, ``collisions``
+        (the first 100 as ``[step, i, j, distance]``), ``communication``
+        (total of :attr:`communications`), ``mapping_changes`` (states whose
+        mapping changed), ``path_length`` (total), ``path_length_max``,
+        ``timing`` (seconds, with ``per_step``), and the ``meta`` entries.
+        """
+        md = self.min_distance.min(axis=1) if self.min_distance.size else np.zeros(0)
+        finite = md[np.isfinite(md)]
+        min_clear = float(finite.min()) if finite.size else None
+        min_step = int(np.argmin(md)) if finite.size else None
+        audit = self.audit_min_distance[np.isfinite(self.audit_min_distance)]
+        audit_min = min([x for x in (min_clear, float(audit.min()) if audit.size else None) if x is not None], default=None)
+        pl = self.path_lengths
+        timing = dict(self.timing)
+        timing["per_step"] = timing.get("total", 0.0) / max(self.steps, 1)
+        out = {
+            "converged": bool(self.converged),
+            "stalled": bool(self.stalled),
+            "steps": self.steps,
+            "time": float(self.t[-1]),
+            "dt": float(self.dt),
+            "n_agents": self.n,
+            "formation_error": float(self.formation_error[-1]),
+            "formation_error_kind": "displacement" if self.displacement else "absolute",
+            "stop_error": float(self.stop_error[-1]),
+            "tol": float(self.tol),
+            "time_to_formation": float(self.t[-1]) if self.converged else None,
+            "min_clearance": min_clear,
+            "min_clearance_step": min_step,
+            "min_clearance_audit": audit_min,
+            "collided": self.collided,
+            "n_collisions": len(self.collisions),
+            "collided_pairs": len({(int(c[1]), int(c[2])) for c in self.collisions}),
+            "collisions": [[int(s), int(i), int(j), float(d)] for s, i, j, d in self.collisions[:100]],
+            "communication": int(self.communications.sum()),
+            "mapping_changes": int(np.count_nonzero(self.communications)),
+            "path_length": float(pl.sum()),
+            "path_length_max": float(pl.max()) if pl.size else 0.0,
+            "timing": timing,
+        }
+        for k, v in self.meta.items():
+            out.setdefault(k, v)
+        return _jsonable(out)
+
+    # -- persistence ---------------------------------------------------------
+    def save(self, out_dir: str | Path, *, extra: dict | None = None) -> dict[str, Path]:
+        """Write ``trajectory.npz`` (every array) and ``result.json`` (:meth:`summary`
+        plus ``extra``) into ``out_dir`` (created); return their paths."""
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        arrays = {name: getattr(self, name) for name in _STATE_ARRAYS + _STEP_ARRAYS}
+        arrays.update(a=self.a, b=self.b, formation=self.formation)
+        coll = np.array([[s, i, j, d] for s, i, j, d in self.collisions], dtype=float).reshape(-1, 4)
+        arrays["collisions"] = coll
+        arrays["collision_times"] = np.asarray(self.collision_times, dtype=float)
+        for k, v in self.info.items():
+            arrays["info__" + k] = v
+        npz = out / "trajectory.npz"
+        np.savez_compressed(npz, **arrays)
+        summary = self.summary()
+        summary["_result"] = _jsonable({"dt": self.dt, "tol": self.tol, "displacement": self.displacement,
+                                        "converged": self.converged, "stalled": self.stalled,
+                                        "timing": self.timing, "meta": self.meta})
+        if extra:
+            summary.update(_jsonable(extra))
+        js = out / "result.json"
+        js.write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n", encoding="utf-8")
+        return {"trajectory": npz, "result": js}
+
+
+def load_result(out_dir: str | Path) -> SimulationResult:
+    """Read a :class:`SimulationResult` written by :meth:`SimulationResult.save`."""
+    out = Path(out_dir)
+    npz = out / "trajectory.npz"
+    js = out / "result.json"
+    if not npz.is_file() or not js.is_file():
+        raise ValidationError("out_dir", str(out), "must contain trajectory.npz and result.json")
+    summary = json.loads(js.read_text(encoding="utf-8"))
+    extra = summary.get("_result", {})
+    with np.load(npz) as data:
+        arrays = {k: data[k] for k in data.files}
+    coll = arrays.pop("collisions")
+    collisions = [(int(s), int(i), int(j), float(d)) for s, i, j, d in coll]
+    info = {k[len("info__"):]: arrays.pop(k) for k in list(arrays) if k.startswith("info__")}
+    return SimulationResult(
+        **{k: arrays[k] for k in _STATE_ARRAYS + _STEP_ARRAYS + ("a", "b", "formation")},
+        collisions=collisions,
+        collision_times=arrays.get("collision_times", np.zeros(0)),
+        converged=bool(extra.get("converged", summary.get("converged", False))),
+        stalled=bool(extra.get("stalled", summary.get("stalled", False))),
+        dt=float(extra.get("dt", summary.get("dt", 1.0))),
+        tol=float(extra.get("tol", summary.get("tol", 1e-3))),
+        displacement=bool(extra.get("displacement", False)),
+        timing=dict(extra.get("timing", {})),
+        meta=dict(extra.get("meta", {})),
+        info=info,
+    )
+
+
+# ---------------------------------------------------------------------------
+# the loop
+# ---------------------------------------------------------------------------
+
+def _check_controls(part: str, u: Any, u_phi: Any, n: int) -> tuple[np.ndarray, np.ndarray]:
+    u = as_array(f"{part}: u", u, shape=(n, 2))
+    u_phi = as_array(f"{part}: u_phi", u_phi, shape=(n,))
+    return np.array(u, dtype=float), np.array(u_phi, dtype=float)
+
+
+def _stack_info(rows: list[dict], length: int) -> dict[str, np.ndarray]:
+    """Stack per-row diagnostics; keys whose values are not numbers/arrays of one shape are dropped."""
+    keys: dict[str, None] = {}
+    for r in rows:
+        for k in r:
+            keys.setdefault(k, None)
+    out = {}
+    for k in keys:
+        vals = []
+        shape = None
+        good = True
+        for r in rows:
+            v = r.get(k)
+            if v is None:
+                vals.append(None)
+                continue
+            try:
+                arr = np.asarray(v, dtype=float)
+            except (TypeError, ValueError):
+                good = False
+                break
+            if shape is None:
+                shape = arr.shape
+            elif arr.shape != shape:
+                good = False
+                break
+            vals.append(arr)
+        if not good or shape is None:
+            continue
+        filled = [np.full(shape, np.nan) if v is None else v for v in vals]
+        if len(filled) < length:
+            filled += [np.full(shape, np.nan)] * (length - len(filled))
+        out[k] = np.stack(filled[:length])
+    return out
+
+
+class Simulation:
+    r"""The formation-simulation loop (see the module docstring).
+
+    Parameters
+    ----------
+    agents : EllipseArray (or Ellipse sequence)
+        Initial agents (centres, semi-axes, headings).
+    formation : array_like, shape (N, 2)
+        The formation slots :math:`F` (as many as agents).
+    controller : Controller
+        Nominal controller (e.g. :class:`~optformation.control.proportional.ProportionalController`,
+        ``Ch2Controller``).
+    mapper : Mapper, optional
+        Chooses the mapping each state; ``None`` keeps ``initial_mapping``.
+    avoidance : AvoidanceStep, optional
+        Corrects the nominal controls (thesis Algorithm 5, eqs. 3.7-3.11, or
+        :class:`~optformation.control.safety_filter.SafetyFilter`).
+    rotation : RotationStep, optional
+        Sets the heading rates.  Must be ``None`` with an avoidance step that
+        has to see the final controls (``requires_last = True``, the safety
+        filter), since a rotation step after it would void its guarantee.
+    dt : float
+        Time step (> 0).
+    max_steps : int
+        Maximum number of steps (>= 1).
+    tol : float
+        Tolerance (> 0) of the stopping tests: converged when the
+        :func:`formation_error` is at most ``tol`` (or the controller says
+        so), stalled when :math:`\sum_i |g_i - p_i| \le` ``tol`` short of
+        that.
+    initial_mapping : array_like of int, optional
+        0-based permutation (default the identity).
+    seed : int or Generator
+        Seeds every random choice of the run (mapper and parts).
+    progress : bool
+        Show a progress bar (:mod:`optformation.progress`).
+    max_time : float, optional
+        Stop when :math:`t \ge` ``max_time``.
+    displacement : bool, optional
+        Measure :func:`formation_error` up to translation; default the
+        controller's ``displacement`` attribute if it has one, else True for
+        the thesis's controllers (``name`` starting ``"thesis"``), else False.
+    contact_tol : float
+        Contact tolerance :math:`\tau` of the audit (>= 0).
+    audit_depth : int
+        Maximum bisection depth of the between-steps audit (>= 1).
+    meta : dict, optional
+        Extra entries for the summary.
+
+    Raises
+    ------
+    ValidationError
+        For a formation with a different number of points than agents, a
+        non-positive ``dt``/``tol``, ``max_steps < 1``, a mapping that is not
+        a permutation, parts of the wrong type.
+    InitialOverlapError
+        (a ``ValidationError``) when two agents overlap or touch initially
+        (Assumption 3), naming the pair and their distance.
+    """
+
+    def __init__(
+        self,
+        agents: Any,
+        formation: Any,
+        *,
+        controller: Controller,
+        mapper: Any = None,
+        avoidance: AvoidanceStep | None = None,
+        rotation: RotationStep | None = None,
+        dt: float,
+        max_steps: int,
+        tol: float,
+        initial_mapping: Any = None,
+        seed: Any = 0,
+        progress: bool = False,
+        max_time: float | None = None,
+        displacement: bool | None = None,
+        contact_tol: float = CONTACT_TOL,
+        audit_depth: int = 60,
+        meta: dict | None = None,
+    ):
+        t0 = time.perf_counter()
+        self.agents = as_ellipse_array(agents, "agents")
+        n = len(self.agents)
+        if n < 1:
+            raise ValidationError("agents", agents, "must contain at least one agent")
+        self.n = n
+        self.formation = np.array(as_points("formation", formation), dtype=float)
+        if self.formation.shape[0] != n:
+            raise ValidationError(
+                "formation", f"<{self.formation.shape[0]} points>",
+                f"must have one point per agent ({n} agents), got {self.formation.shape[0]}",
+            )
+        if not isinstance(controller, Controller):
+            raise ValidationError("controller", controller, "must be an optformation.control.Controller")
+        if avoidance is not None and not isinstance(avoidance, AvoidanceStep):
+            raise ValidationError("avoidance", avoidance, "must be an optformation.control.AvoidanceStep or None")
+        if rotation is not None and not isinstance(rotation, RotationStep):
+            raise ValidationError("rotation", rotation, "must be an optformation.control.RotationStep or None")
+        if avoidance is not None and rotation is not None and getattr(avoidance, "requires_last", False):
+            raise ValidationError(
+                "rotation", rotation,
+                f"must be None with the avoidance step {getattr(avoidance, 'name', avoidance)!r}, which must see the final controls",
+            )
+        if mapper is not None and not (callable(getattr(mapper, "step", None)) and callable(getattr(mapper, "reset", None))):
+            raise ValidationError("mapper", mapper, "must be a Mapper (with reset() and step()) or None")
+        self.controller, self.mapper, self.avoidance, self.rotation = controller, mapper, avoidance, rotation
+        self.dt = as_float("dt", dt, positive=True)
+        self.max_steps = as_int("max_steps", max_steps, low=1)
+        self.tol = as_float("tol", tol, positive=True)
+        self.max_time = None if max_time is None else as_float("max_time", max_time, positive=True)
+        if initial_mapping is None:
+            self.initial_mapping = np.arange(n, dtype=np.int64)
+        else:
+            self.initial_mapping = as_permutation("initial_mapping", initial_mapping, n)
+        as_rng(seed)  # validate
+        self.seed = seed
+        self.progress = bool(progress)
+        if displacement is None:
+            displacement = getattr(controller, "displacement", None)
+            if displacement is None:
+                displacement = str(getattr(controller, "name", "")).startswith("thesis")
+        self.displacement = bool(displacement)
+        self.contact_tol = as_float("contact_tol", contact_tol, nonnegative=True)
+        self.audit_depth = as_int("audit_depth", audit_depth, low=1)
+        self.meta = dict(meta or {})
+        # Assumption 3
+        self._prox0 = ProximityCache(self.agents)
+        d, j = self._prox0.nearest()
+        if n >= 2:
+            i = int(np.argmin(d))
+            if d[i] <= self.contact_tol:
+                a_, b_ = sorted((i, int(j[i])))
+                raise InitialOverlapError(a_, b_, float(d[i]), self.contact_tol)
+        self._setup_time = time.perf_counter() - t0
+
+    def _mapping_context(self, positions, cost, previous):
+        try:
+            from .assignment import MappingContext
+        except ImportError as exc:  # pragma: no cover - the assignment module is part of the package
+            raise ComponentUnavailable(f"a mapper needs optformation.assignment.MappingContext ({exc})") from None
+        return MappingContext(positions, self.formation, cost=cost, previous=previous)
+
+    def run(self) -> SimulationResult:
+        """Run the loop until convergence, ``max_steps`` or ``max_time``; return the records."""
+        t_start = time.perf_counter()
+        N, dt = self.n, self.dt
+        rng = as_rng(self.seed)
+        mapper_rng = rng.spawn(1)[0]
+        a = np.array(self.agents.a, dtype=float)
+        b = np.array(self.agents.b, dtype=float)
+        radii = np.maximum(a, b)
+        F = self.formation
+        F.setflags(write=False)
+        p = np.array(self.agents.centers, dtype=float)
+        phi = np.array(self.agents.headings, dtype=float)
+        v = np.zeros((N, 2))
+        for arr in (p, phi, v, a, b):
+            arr.setflags(write=False)
+        perm = self.initial_mapping.copy()
+        perm.setflags(write=False)
+        prox = self._prox0
+        timing = dict.fromkeys(("mapper", "controller", "avoidance", "rotation", "audit", "records"), 0.0)
+
+        state0 = AgentState(0.0, 0, p, phi, a, b, v)
+        self.controller.reset(state0, F, rng)
+        if self.avoidance is not None:
+            self.avoidance.reset(state0, rng)
+        if self.rotation is not None:
+            self.rotation.reset(state0, rng)
+        if self.mapper is not None:
+            self.mapper.reset(initial=np.array(perm), seed=mapper_rng)
+
+        rec: dict[str, list] = {k: [] for k in _STATE_ARRAYS + _STEP_ARRAYS}
+        ctrl_info, avo_info, rot_info = [], [], []
+        collisions: list[tuple[int, int, int, float]] = []
+        coll_times: list[float] = []
+        converged = stalled = False
+
+        from .progress import progress as _progress
+
+        bar = _progress(total=self.max_steps, enabled=self.progress, desc="simulating", unit="step")
+        try:
+            for k in range(self.max_steps + 1):
+                t = k * dt
+                state = AgentState(t, k, p, phi, a, b, v)
+                ctx = StepContext(state, F, perm, dt, rng, cache={"proximity": prox, "ellipses": prox.ellipses})
+                # 1. mapping
+                changed = 0
+                if self.mapper is not None:
+                    t0 = time.perf_counter()
+                    cost = self.controller.mapping_cost(ctx)
+                    mctx = self._mapping_context(p, cost, perm)
+                    new = as_permutation(f"{getattr(self.mapper, 'name', 'mapper')}.step()", self.mapper.step(mctx), N)
+                    changed = int(np.count_nonzero(new != perm))
+                    perm = new
+                    perm.setflags(write=False)
+                    ctx.mapping = perm
+                    timing["mapper"] += time.perf_counter() - t0
+                # 2. desired positions, stopping test
+                t0 = time.perf_counter()
+                g = as_array(f"{self.controller.name}.desired()", self.controller.desired(ctx), shape=(N, 2))
+                g = np.array(g, dtype=float)
+                done = bool(self.controller.converged(ctx, g))
+                timing["controller"] += time.perf_counter() - t0
+                t0 = time.perf_counter()
+                nd, ni = prox.nearest()
+                timing["audit"] += time.perf_counter() - t0
+                t0 = time.perf_counter()
+                dg = g - p
+                stop_err = float(np.hypot(dg[:, 0], dg[:, 1]).sum())
+                rec["t"].append(t)
+                rec["positions"].append(p)
+                rec["headings"].append(phi)
+                rec["mapping"].append(perm)
+                rec["desired"].append(g)
+                rec["min_distance"].append(nd)
+                rec["nearest"].append(ni)
+                rec["stop_error"].append(stop_err)
+                rec["communications"].append(changed)
+                ctrl_info.append(dict(self.controller.info() or {}))
+                timing["records"] += time.perf_counter() - t0
+                fe = float(_formation_errors(p[None], F, perm[None], self.displacement)[0])
+                if done or fe <= self.tol:
+                    converged = True
+                    break
+                if stop_err <= self.tol:
+                    stalled = True  # g = p: a fixed point of the controller short of the formation
+                    break
+                if k == self.max_steps or (self.max_time is not None and t >= self.max_time * (1 - 1e-12)):
+                    break
+                # 3. controls
+                t0 = time.perf_counter()
+                u, w = _check_controls(f"{self.controller.name}.control()", *self.controller.control(ctx, g), N)
+                timing["controller"] += time.perf_counter() - t0
+                u_nom, w_nom = u.copy(), w.copy()
+                if self.avoidance is not None:
+                    t0 = time.perf_counter()
+                    u, w = _check_controls(f"{self.avoidance.name}.apply()", *self.avoidance.apply(ctx, u, w, g), N)
+                    avo_info.append(dict(self.avoidance.info() or {}))
+                    timing["avoidance"] += time.perf_counter() - t0
+                if self.rotation is not None:
+                    t0 = time.perf_counter()
+                    w = as_array(f"{self.rotation.name}.apply()", self.rotation.apply(ctx, u, w), shape=(N,))
+                    w = np.array(w, dtype=float)
+                    rot_info.append(dict(self.rotation.info() or {}))
+                    timing["rotation"] += time.perf_counter() - t0
+                rec["controls"].append(u)
+                rec["heading_rates"].append(w)
+                rec["nominal_controls"].append(u_nom)
+                rec["nominal_heading_rates"].append(w_nom)
+                # 4. integrate and audit
+                t0 = time.perf_counter()
+                p1 = p + dt * u
+                phi1 = phi + dt * w
+                for arr in (p1, phi1, u):
+                    arr.setflags(write=False)
+                new_prox = ProximityCache(EllipseArray(p1, a, b, phi1))
+                handed = ctx.cache.get("next_state")
+                if handed is not None and np.array_equal(handed["u"], u) and np.array_equal(handed["u_phi"], w):
+                    new_prox.remember(handed["pairs"])
+                step_min = math.inf
+                if N >= 2:
+                    cands = swept_pairs(p, u, radii, dt, margin=self.contact_tol)
+                    if len(cands):
+                        d0 = prox.pair_distance(cands)
+                        d1 = new_prox.pair_distance(cands)
+                        res = sweep_min_distance(p, phi, a, b, u, w, dt, cands, d0, d1,
+                                                 tol=self.contact_tol, max_depth=self.audit_depth)
+                        step_min = float(res["distance"].min())
+                        for q in np.flatnonzero(res["collided"]):
+                            collisions.append((k, int(cands[q, 0]), int(cands[q, 1]), float(res["distance"][q])))
+                            coll_times.append(t + float(res["s"][q]))
+                rec["audit_min_distance"].append(step_min)
+                timing["audit"] += time.perf_counter() - t0
+                p, phi, v, prox = p1, phi1, u, new_prox
+                bar.update(1)
+                if k % 10 == 0:
+                    bar.set_postfix(error=f"{stop_err:.3g}", clearance=f"{float(np.min(nd)):.3g}" if N > 1 else "-")
+        finally:
+            bar.close()
+
+        # the final state's nearest distances were recorded in the last iteration
+        T = len(rec["t"])
+        S = T - 1
+        positions = np.array(rec["positions"], dtype=float).reshape(T, N, 2)
+        mapping = np.array(rec["mapping"], dtype=np.int64).reshape(T, N)
+        result = SimulationResult(
+            t=np.array(rec["t"], dtype=float),
+            positions=positions,
+            headings=np.array(rec["headings"], dtype=float).reshape(T, N),
+            mapping=mapping,
+            desired=np.array(rec["desired"], dtype=float).reshape(T, N, 2),
+            min_distance=np.array(rec["min_distance"], dtype=float).reshape(T, N),
+            nearest=np.array(rec["nearest"], dtype=np.int64).reshape(T, N),
+            formation_error=_formation_errors(positions, F, mapping, self.displacement),
+            stop_error=np.array(rec["stop_error"], dtype=float),
+            communications=np.array(rec["communications"], dtype=np.int64),
+            controls=np.array(rec["controls"], dtype=float).reshape(S, N, 2),
+            heading_rates=np.array(rec["heading_rates"], dtype=float).reshape(S, N),
+            nominal_controls=np.array(rec["nominal_controls"], dtype=float).reshape(S, N, 2),
+            nominal_heading_rates=np.array(rec["nominal_heading_rates"], dtype=float).reshape(S, N),
+            audit_min_distance=np.array(rec["audit_min_distance"], dtype=float).reshape(S),
+            a=np.array(a),
+            b=np.array(b),
+            formation=np.array(F),
+            collisions=collisions,
+            collision_times=np.array(coll_times, dtype=float),
+            converged=converged,
+            stalled=stalled,
+            dt=dt,
+            tol=self.tol,
+            displacement=self.displacement,
+        )
+        info = {}
+        for part, rows, length in (("controller", ctrl_info, T), ("avoidance", avo_info, S), ("rotation", rot_info, S)):
+            if rows:
+                for key, arr in _stack_info(rows, length).items():
+                    info[f"{part}.{key}"] = arr
+        result.info = info
+        meta = {
+            "controller": getattr(self.controller, "name", type(self.controller).__name__),
+            "mapper": None if self.mapper is None else getattr(self.mapper, "name", type(self.mapper).__name__),
+            "avoidance": None if self.avoidance is None else getattr(self.avoidance, "name", type(self.avoidance).__name__),
+            "rotation": None if self.rotation is None else getattr(self.rotation, "name", type(self.rotation).__name__),
+            "seed": self.seed if isinstance(self.seed, (int, np.integer)) else None,
+            "contact_tol": self.contact_tol,
+        }
+        stats = getattr(self.mapper, "stats", None)
+        if stats is not None:
+            meta["mapper_stats"] = stats.as_dict() if hasattr(stats, "as_dict") else dict(vars(stats))
+        for part in (self.avoidance,):
+            if part is not None and hasattr(part, "summary"):
+                meta[f"{part.name}_stats"] = part.summary()
+        meta.update(self.meta)
+        result.meta = _jsonable(meta)
+        timing["setup"] = self._setup_time
+        timing["total"] = time.perf_counter() - t_start + self._setup_time
+        result.timing = timing
+        if result.collided:
+            s, i, j, d = collisions[0]
+            warnings.warn(
+                CollisionWarning(
+                    f"COLLISION: {len(collisions)} collision(s); first: agents {i + 1} and {j + 1} "
+                    f"(0-based {i}, {j}) during step {s} (distance {d:.3g})"
+                ),
+                stacklevel=2,
+            )
+        return result
+
+
+# ---------------------------------------------------------------------------
+# problems -> components -> run
+# ---------------------------------------------------------------------------
+
+def _import(module: str, name: str, why: str):
+    import importlib
+
+    try:
+        mod = importlib.import_module(module)
+    except ModuleNotFoundError as exc:
+        raise ComponentUnavailable(f"{why} needs {module}.{name}, which is not available ({exc})") from None
+    obj = getattr(mod, name, None)
+    if obj is None:
+        raise ComponentUnavailable(f"{why} needs {module}.{name}, which is not available yet")
+    return obj
+
+
+def _nominal_controller(name: str, params: Any, tol: float, why: str):
+    if name == "proportional":
+        from .control.proportional import ProportionalController
+
+        return ProportionalController(params), False
+    if name == "thesis-ch2":
+        return _import("optformation.control.displacement", "Ch2Controller", why)(params, tol=tol), True
+    if name == "thesis-ch3":
+        return _import("optformation.control.displacement", "Ch3Controller", why)(params, tol=tol), True
+    raise ValidationError("method.nominal", name, "must be 'proportional', 'thesis-ch2' or 'thesis-ch3'")
+
+
+def build_components(problem: Any) -> dict[str, Any]:
+    """The parts of a ``formation`` problem, by the names of its method and mapping.
+
+    ============================  =================================================================
+    method                        parts
+    ============================  =================================================================
+    ``"thesis-ch2"``              ``Ch2Controller`` + ``CollisionAngleAvoidance`` (Algorithm 5)
+                                  + ``SelfCentreRotation`` (Section 2.3.5, when ``rotation``)
+    ``"thesis-ch3"``              ``Ch3Controller`` + ``AdaptiveAvoidance`` (eqs. 3.7-3.12)
+                                  + ``SelfCentreRotation`` (when ``rotation``)
+    ``"safety-filter"``           the nominal controller (``proportional``, ``thesis-ch2`` or
+                                  ``thesis-ch3``, without their avoidance) + :class:`SafetyFilter`
+    ``"proportional"``            :class:`ProportionalController` alone
+    ============================  =================================================================
+
+    The mapping: ``"fixed"`` -> no mapper (the initial mapping throughout);
+    the others -> :func:`optformation.assignment.make_mapper` (``"exact"``
+    with ``free_translation`` for displacement formations).
+
+    Returns
+    -------
+    dict
+        ``controller``, ``mapper``, ``avoidance``, ``rotation``, ``dt``,
+        ``displacement``.
+
+    Raises
+    ------
+    ComponentUnavailable
+        When a part's module is not available.
+    """
+    m = problem.method
+    name = type(m).method_name
+    tol = float(problem.stop.tol)
+    why = f"method {name!r}"
+    avoidance = rotation = None
+    if name == "thesis-ch2":
+        controller, displacement = _nominal_controller("thesis-ch2", m, tol, why)
+        avoidance = _import("optformation.thesis.avoidance", "CollisionAngleAvoidance", why)(m)
+        if m.rotation:
+            rotation = _import("optformation.thesis.rotation", "SelfCentreRotation", why)(m)
+        dt = m.dt
+    elif name == "thesis-ch3":
+        controller, displacement = _nominal_controller("thesis-ch3", m, tol, why)
+        avoidance = _import("optformation.thesis.avoidance", "AdaptiveAvoidance", why)(m)
+        if m.rotation:
+            rotation = _import("optformation.thesis.rotation", "SelfCentreRotation", why)(m)
+        dt = m.dt
+    elif name == "safety-filter":
+        from .control.safety_filter import SafetyFilter
+
+        controller, displacement = _nominal_controller(m.nominal, m.nominal_params, tol, why + f" (nominal {m.nominal!r})")
+        avoidance = SafetyFilter(m)
+        dt = m.dt
+    elif name == "proportional":
+        from .control.proportional import ProportionalController
+
+        controller, displacement = ProportionalController(m), False
+        dt = float(getattr(m, "dt", 0.1))
+    else:
+        raise ValidationError("method.name", name, "is not a formation method ('thesis-ch2', 'thesis-ch3', 'safety-filter')")
+    mp = problem.mapping
+    mapper = None
+    if mp.name != "fixed":
+        make_mapper = _import("optformation.assignment", "make_mapper", f"mapping {mp.name!r}")
+        options = {"free_translation": displacement} if mp.name == "exact" else {}
+        try:
+            mapper = make_mapper(mp.name, eta=mp.eta, kappa=mp.kappa, seed=problem.seed, **options)
+        except (ImportError, AttributeError) as exc:
+            raise ComponentUnavailable(f"mapping {mp.name!r} is not available ({exc})") from None
+    return {"controller": controller, "mapper": mapper, "avoidance": avoidance, "rotation": rotation,
+            "dt": float(dt), "displacement": bool(displacement)}
+
+
+def run_problem(problem: Any, out_dir: str | Path, *, progress: bool = True, animate: bool = False) -> dict:
+    """Simulate a ``formation`` problem and write its outputs (the runner of ``optformation run``).
+
+    Builds the parts with :func:`build_components`, runs :class:`Simulation`
+    with the problem's stop rules, initial mapping and seed, and writes into
+    ``out_dir``: ``result.json`` (the summary), ``trajectory.npz``, the PNG
+    figures of :func:`optformation.plotting.formation.save_figures` and, with
+    ``animate``, ``animation.gif``.
+
+    Returns
+    -------
+    dict
+        The summary (also in ``result.json``) with ``problem``, ``method``,
+        ``mapping`` and ``figures``.  A run that collided has
+        ``"collided": True``; a warning line is printed on standard error and
+        ``optformation run`` exits with status 3.
+    """
+    kind = getattr(problem, "kind", None)
+    if kind != "formation":
+        raise ValidationError("problem.kind", kind, "must be 'formation' for optformation.simulation.run_problem")
+    comps = build_components(problem)
+    agents = problem.agents.ellipses()
+    n = problem.n
+    meta = {"problem": problem.name, "method": problem.method_name, "mapping_name": problem.mapping.name}
+    d_safe = getattr(problem.method, "d_safe", None)
+    if d_safe is not None:
+        meta["d_safe"] = float(d_safe)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", CollisionWarning)  # reported below, once
+        sim = Simulation(
+            agents,
+            problem.formation,
+            controller=comps["controller"],
+            mapper=comps["mapper"],
+            avoidance=comps["avoidance"],
+            rotation=comps["rotation"],
+            dt=comps["dt"],
+            max_steps=problem.stop.max_steps,
+            tol=problem.stop.tol,
+            max_time=problem.stop.max_time,
+            initial_mapping=problem.mapping.initial_array(n),
+            seed=problem.seed,
+            progress=progress,
+            displacement=comps["displacement"],
+            meta=meta,
+        )
+        result = sim.run()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    from .plotting.formation import save_figures
+
+    figures = save_figures(result, out, animate=animate, title=getattr(problem, "title", "") or problem.name)
+    extra = {"figures": [p.name for p in figures]}
+    result.save(out, extra=extra)
+    summary = result.summary()
+    summary.update(extra)
+    if result.collided:
+        s, i, j, d = result.collisions[0]
+        print(
+            f"WARNING: COLLISION in {problem.name}: {len(result.collisions)} collision(s) "
+            f"between {summary['collided_pairs']} pair(s); first: agents {i + 1} and {j + 1} during step {s} "
+            f"(distance {d:.3g})",
+            file=sys.stderr,
+        )
+    return summary

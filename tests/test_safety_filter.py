@@ -1,0 +1,205 @@
+"""The QP safety filter (optformation.control.safety_filter)."""
+
+from __future__ import annotations
+
+import math
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from optformation.control.base import AgentState, StepContext
+from optformation.control.proportional import ProportionalController
+from optformation.control.safety_filter import SafetyFilter, barrier_rows
+from optformation.errors import SolverError, ValidationError
+from optformation.geometry import EllipseArray
+from optformation.params import ProportionalParams, SafetyFilterParams
+from optformation.separation import distances, pairwise_distances
+from optformation.simulation import CollisionWarning, ProximityCache, Simulation
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _run(E, F, *, avoidance=None, gain=1.0, dt=0.1, max_steps=400, **kw):
+    sim = Simulation(E, F, controller=ProportionalController(ProportionalParams(gain=gain)), avoidance=avoidance,
+                     dt=dt, max_steps=max_steps, tol=1e-3, **kw)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", CollisionWarning)
+        return sim.run()
+
+
+def _min_pair_distance_per_state(res):
+    """Independent check: brute-force exact pairwise distances at every recorded state."""
+    n = res.n
+    iu = np.triu_indices(n, 1)
+    return np.array([pairwise_distances(res.ellipses(k))[iu].min() for k in range(res.steps + 1)])
+
+
+SWAP = (EllipseArray([[-6.0, 0.0], [6.0, 0.05]], [1.5, 1.2], [0.6, 0.8], [0.2, 1.3]), np.array([[6.0, 0.0], [-6.0, 0.05]]))
+
+
+def _crossing():
+    E = EllipseArray([[-7.0, 0.0], [7.0, 0.0], [0.0, -7.0], [0.0, 7.0]], [1.6, 1.2, 1.0, 1.4], [0.6, 0.5, 0.7, 0.5],
+                     np.radians([0, 30, 60, 90]))
+    F = np.array([[7.0, 0.0], [-7.0, 0.0], [0.0, 7.0], [0.0, -7.0]])
+    return E, F
+
+
+@pytest.mark.parametrize("scenario", ["swap", "crossing"])
+@pytest.mark.parametrize("omega_deg", [0.0, 30.0])
+def test_filter_keeps_d_safe_where_the_nominal_collides(scenario, omega_deg):
+    E, F = SWAP if scenario == "swap" else _crossing()
+    nominal = _run(E, F, max_steps=200)
+    assert nominal.collided  # the nominal controller alone collides
+    d_safe = 0.3
+    prm = SafetyFilterParams(d_safe=d_safe, gamma=2.0, u_max=1.0, omega_max=math.radians(omega_deg), dt=0.1)
+    res = _run(E, F, avoidance=SafetyFilter(prm), max_steps=400)
+    assert not res.collided
+    dmin = _min_pair_distance_per_state(res)
+    assert np.all(dmin >= d_safe)
+    assert res.summary()["min_clearance"] >= d_safe
+    if omega_deg == 0.0:
+        np.testing.assert_array_equal(res.heading_rates, 0.0)
+
+
+def test_filter_equals_nominal_when_no_constraint_is_active():
+    # close enough for barrier rows, but moving apart: no row binds
+    E = EllipseArray([[0.0, 0.0], [3.5, 0.0], [0.0, 3.5]], 1.0, 0.6, [0.0, 0.4, 1.0])
+    F = E.centers * 1.5
+    filt = SafetyFilter(SafetyFilterParams(d_safe=0.2, gamma=1.0, u_max=5.0, dt=0.1))
+    res = _run(E, F, avoidance=filt, gain=0.5, max_steps=30)
+    assert res.info["avoidance.rows"][0] > 0  # rows were built ...
+    assert np.all(res.info["avoidance.qp"] == 0)  # ... but the nominal satisfied them
+    np.testing.assert_array_equal(res.controls, res.nominal_controls)
+    np.testing.assert_array_equal(res.heading_rates, res.nominal_heading_rates)
+
+
+def test_filter_respects_the_speed_limits():
+    E, F = _crossing()
+    u_max, omega = 0.7, math.radians(20.0)
+    filt = SafetyFilter(SafetyFilterParams(d_safe=0.2, gamma=1.0, u_max=u_max, omega_max=omega, dt=0.1))
+    res = _run(E, F, avoidance=filt, gain=5.0, max_steps=300)
+    assert np.abs(res.nominal_controls).max() > 5 * u_max  # the nominal asks for much more
+    assert np.abs(res.controls).max() <= u_max
+    assert np.abs(res.heading_rates).max() <= omega
+    assert np.any(res.info["avoidance.qp"] == 1)
+    assert not res.collided and res.converged
+
+
+def _one_step_context(E, dt=0.1):
+    n = len(E)
+    state = AgentState(0.0, 0, E.centers, E.headings, E.a, E.b, np.zeros((n, 2)))
+    return StepContext(state, np.zeros((n, 2)), np.arange(n), dt, np.random.default_rng(0),
+                       cache={"proximity": ProximityCache(E)})
+
+
+def test_backends_agree():
+    rng = np.random.default_rng(4)
+    E = EllipseArray([[0.0, 0.0], [2.6, 0.4], [1.0, 2.7], [3.6, 3.0], [-2.2, 1.4]], [1.0, 0.9, 1.1, 0.8, 1.0],
+                     [0.5, 0.6, 0.4, 0.5, 0.6], rng.uniform(0, np.pi, 5))
+    prm = SafetyFilterParams(d_safe=0.3, gamma=5.0, u_max=2.0, omega_max=math.radians(40.0), dt=0.1)
+    u = -2.0 * (E.centers - E.centers.mean(axis=0))  # everybody heads for the middle
+    w = np.zeros(5)
+    outs = []
+    for backend in ("cvxpy", "clarabel"):
+        filt = SafetyFilter(prm, backend=backend)
+        ctx = _one_step_context(E)
+        outs.append(filt.apply(ctx, u, w, None))
+        assert filt.info()["qp"] == 1 and filt.info()["active"] >= 1
+    np.testing.assert_allclose(outs[0][0], outs[1][0], atol=1e-5)
+    np.testing.assert_allclose(outs[0][1], outs[1][1], atol=1e-5)
+    assert not np.allclose(outs[0][0], np.clip(u, -2, 2))  # the filter did change the controls
+
+
+def test_barrier_gradient_matches_finite_differences():
+    rng = np.random.default_rng(8)
+    n = 30
+    c1 = rng.uniform(-3, 3, (n, 2))
+    c2 = c1 + rng.uniform(3.0, 5.0, (n, 1)) * np.stack([np.cos(t := rng.uniform(0, 2 * np.pi, n)), np.sin(t)], 1)
+    a1, b1, a2, b2 = rng.uniform(0.8, 1.5, n), rng.uniform(0.3, 0.7, n), rng.uniform(0.8, 1.5, n), rng.uniform(0.3, 0.7, n)
+    p1, p2 = rng.uniform(0, np.pi, n), rng.uniform(0, np.pi, n)
+    E1, E2 = EllipseArray(c1, a1, b1, p1), EllipseArray(c2, a2, b2, p2)
+    r = distances(E1, E2)
+    assert np.all(r.distance > 0)
+    centers = np.concatenate([c1, c2])
+    i, j = np.arange(n), np.arange(n, 2 * n)
+    Gi, Gj = barrier_rows(centers, i, j, r.point1, r.point2, r.normal)
+    eps = 1e-6
+
+    def fd(dc1=(0, 0), dp1=0.0, dc2=(0, 0), dp2=0.0):
+        plus = distances(EllipseArray(c1 + eps * np.array(dc1), a1, b1, p1 + eps * dp1),
+                         EllipseArray(c2 + eps * np.array(dc2), a2, b2, p2 + eps * dp2)).distance
+        minus = distances(EllipseArray(c1 - eps * np.array(dc1), a1, b1, p1 - eps * dp1),
+                          EllipseArray(c2 - eps * np.array(dc2), a2, b2, p2 - eps * dp2)).distance
+        return (plus - minus) / (2 * eps)
+
+    np.testing.assert_allclose(Gi[:, 0], fd(dc1=(1, 0)), atol=1e-6)
+    np.testing.assert_allclose(Gi[:, 1], fd(dc1=(0, 1)), atol=1e-6)
+    np.testing.assert_allclose(Gi[:, 2], fd(dp1=1.0), atol=1e-6)
+    np.testing.assert_allclose(Gj[:, 0], fd(dc2=(1, 0)), atol=1e-6)
+    np.testing.assert_allclose(Gj[:, 1], fd(dc2=(0, 1)), atol=1e-6)
+    np.testing.assert_allclose(Gj[:, 2], fd(dp2=1.0), atol=1e-6)
+
+
+def test_infeasible_barrier_falls_back_without_approaching():
+    # the pair starts closer than d_safe and the speed limit is too small to restore it in one step
+    E = EllipseArray([[0.0, 0.0], [2.05, 0.0]], 1.0, 1.0, 0.0)
+    prm = SafetyFilterParams(d_safe=0.5, gamma=10.0, u_max=0.01, omega_max=0.0, dt=0.1)
+    u = np.array([[1.0, 0.0], [-1.0, 0.0]])  # head-on
+    filt = SafetyFilter(prm)
+    ctx = _one_step_context(E)
+    uf, wf = filt.apply(ctx, u, np.zeros(2), None)
+    assert filt.summary()["fallbacks"] == 1
+    d0 = distances(E[[0]], E[[1]]).distance[0]
+    d1 = distances(E[[0]].moved(0.1 * uf[:1]), E[[1]].moved(0.1 * uf[1:])).distance[0]
+    assert d1 >= d0  # a pair inside d_safe does not come closer
+    with pytest.raises(SolverError) as exc:
+        SafetyFilter(prm, on_failure="raise").apply(_one_step_context(E), u, np.zeros(2), None)
+    assert exc.value.status and "nfeasible" in exc.value.status
+
+
+def test_gamma_dt_above_one_is_an_error():
+    E = EllipseArray([[0.0, 0.0], [5.0, 0.0]], 1.0, 1.0, 0.0)
+    filt = SafetyFilter(SafetyFilterParams(gamma=1.0, dt=0.1))
+    with pytest.raises(ValidationError) as exc:
+        filt.apply(_one_step_context(E, dt=2.0), np.zeros((2, 2)), np.zeros(2), None)
+    assert exc.value.field == "gamma"
+    with pytest.raises(ValidationError):
+        SafetyFilter(SafetyFilterParams(), backend="osqp")
+
+
+THESIS = sorted((ROOT / "problems" / "thesis").glob("ch[23]-*.toml"))
+
+
+@pytest.mark.parametrize("path", THESIS, ids=[p.stem for p in THESIS])
+def test_thesis_examples_with_the_filter_never_collide(path, tmp_path):
+    from optformation.problem import load_problem
+    from optformation.simulation import run_problem
+
+    p = load_problem(path, method="safety-filter")
+    assert p.kind == "formation"
+    summary = run_problem(p, tmp_path, progress=False)
+    assert summary["collided"] is False and summary["converged"] is True
+    from optformation.simulation import load_result
+
+    res = load_result(tmp_path)
+    assert np.all(_min_pair_distance_per_state(res) >= p.method.d_safe)
+
+
+@pytest.mark.parametrize("path", THESIS, ids=[p.stem for p in THESIS])
+def test_thesis_examples_with_the_thesis_nominal_and_the_filter_never_collide(path):
+    # the thesis's own controller (2.18-2.19 / 3.5-3.6) and mapping, with the filter instead of Algorithm 5
+    from optformation.problem import load_problem
+    from optformation.simulation import build_components
+
+    base = load_problem(path)
+    p = load_problem(path, method="safety-filter", overrides=[f'method.nominal="{base.method_name}"', "stop.max_steps=150"])
+    parts = build_components(p)
+    assert parts["controller"].name == base.method_name and parts["avoidance"].name == "safety-filter"
+    sim = Simulation(p.agents.ellipses(), p.formation, controller=parts["controller"], mapper=parts["mapper"],
+                     avoidance=parts["avoidance"], dt=parts["dt"], max_steps=p.stop.max_steps, tol=p.stop.tol,
+                     initial_mapping=p.mapping.initial_array(p.n), seed=p.seed, displacement=True)
+    res = sim.run()
+    assert not res.collided
+    assert np.all(_min_pair_distance_per_state(res) >= p.method.d_safe)
