@@ -148,7 +148,11 @@ def run(args: argparse.Namespace) -> int:
         return EXIT_UNAVAILABLE
     out.mkdir(parents=True, exist_ok=True)
     dump_problem(problem, out / "problem.toml")
-    summary = runner(problem, out_dir=out, progress=not args.quiet, animate=bool(args.animate))
+    try:
+        summary = runner(problem, out_dir=out, progress=not args.quiet, animate=bool(args.animate))
+    except ImportError as exc:  # a part named by the method is not available (e.g. ComponentUnavailable)
+        print(f"optformation run: {exc}", file=sys.stderr)
+        return EXIT_UNAVAILABLE
     if summary is None:
         summary = {}
     result = out / "result.json"

@@ -88,10 +88,21 @@ class StepContext:
     rng : numpy.random.Generator
         The run's random stream (seeded).
     cache : dict
-        Per-step shared results, e.g. ``"pairs"`` (candidate pairs from the
-        k-d tree), ``"distances"`` (exact distances of those pairs),
-        ``"sensing_graph"``, ``"avoidance_graph"``.  Parts add what they
-        compute and reuse what is there.
+        Per-step shared results.  The loop provides ``"proximity"`` (an
+        :class:`optformation.simulation.ProximityCache`: k-d tree on the
+        centres with bounding radii, memoised exact distances, closest points
+        and normals); a part that verifies the next state (the safety filter)
+        may leave ``"next_state"`` for the audit.  Parts add what they compute
+        (e.g. ``"sensing_graph"``, ``"avoidance_graph"``, ``"tangents"``) and
+        reuse what is there.
+
+    Notes
+    -----
+    Optional attributes the loop honours on the parts: ``requires_last``
+    (an avoidance step that must see the final controls, so no rotation step
+    may follow it) and ``displacement`` (a controller whose formation is
+    defined up to translation, so the formation error is measured after the
+    best translation).
     """
 
     state: AgentState
