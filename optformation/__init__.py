@@ -46,6 +46,10 @@ from .assignment import (
 from .mapping_compare import compare_mapping
 from .thesis.mappers import AdaptiveRandomMapper, Ch5RandomMapper, NearestMapper, RandomMapper
 from .reconfiguration import SpecialFormationResult, expected_cost, special_formation
+from .simulation import Simulation, SimulationResult, formation_error, load_result
+from .control.proportional import ProportionalController
+from .control.safety_filter import SafetyFilter
+from .control.event_triggered import EventTriggeredController
 from .problem import (
     Agents,
     Problem,
@@ -109,6 +113,13 @@ __all__ = [
     "special_formation",
     "SpecialFormationResult",
     "expected_cost",
+    "Simulation",
+    "SimulationResult",
+    "formation_error",
+    "load_result",
+    "ProportionalController",
+    "SafetyFilter",
+    "EventTriggeredController",
     "load_problem",
     "loads_problem",
     "dump_problem",
