@@ -887,6 +887,8 @@ def apply_overrides(data: dict, *, method: str | None = None, overrides: Iterabl
         0-based), ``VALUE`` a TOML value (``0.7``, ``true``, ``[1, 2]``,
         ``"text"``; a bare word that is not TOML is taken as a string).
         Missing tables are created; the result is validated as a file would be.
+        Setting ``mapping.name`` drops the file's ``eta``/``kappa`` when the
+        new mapping does not use them.
     """
     import copy
 
@@ -939,7 +941,25 @@ def apply_overrides(data: dict, *, method: str | None = None, overrides: Iterabl
             if child is None:
                 break
             node = child
+    _drop_unused_mapping_keys(data, overrides)
     return data
+
+
+def _drop_unused_mapping_keys(data: dict, overrides: Iterable[str]) -> None:
+    """After ``--set mapping.name=...``, drop the file's ``eta``/``kappa`` the new mapping does not use.
+
+    Keys set explicitly on the command line are kept (and validated).
+    """
+    keys = {str(item).partition("=")[0].strip() for item in overrides}
+    mapping = data.get("mapping")
+    if "mapping.name" not in keys or not isinstance(mapping, dict):
+        return
+    defaults = P._MAPPING_DEFAULTS.get(mapping.get("name"))
+    if defaults is None:
+        return  # unknown name: validation reports it
+    for fname, default in zip(("eta", "kappa"), defaults):
+        if default is None and fname in mapping and f"mapping.{fname}" not in keys:
+            del mapping[fname]
 
 
 # ---------------------------------------------------------------------------

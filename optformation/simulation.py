@@ -23,8 +23,7 @@ state :math:`k = 0, 1, \dots` (time :math:`t_k = k\Delta t`):
    stops) when :meth:`Controller.converged` says so or the
    :func:`formation_error` is at most ``tol``; it has *stalled* (and stops)
    when, short of that, the stop error :math:`\sum_i |g_i - p_i|` (the
-   thesis's :math:`L`, eqs. 2.22/3.21, the quantity of
-   :class:`~optformation.params.StopParams`) is at most ``tol``: the agents
+   thesis's :math:`L`, eqs. 2.22/3.21) is at most ``stall_tol``: the agents
    are at their desired positions, a fixed point of the controller (e.g. the
    displacement controllers of Chapters 2-3 with a sensing graph that is not
    connected);
@@ -157,6 +156,7 @@ __all__ = [
     "load_result",
     "build_components",
     "run_problem",
+    "simulate_problem",
 ]
 
 #: Two agents at most this far apart (exact distance) count as touching (a collision).
@@ -924,8 +924,13 @@ class Simulation:
     tol : float
         Tolerance (> 0) of the stopping tests: converged when the
         :func:`formation_error` is at most ``tol`` (or the controller says
-        so), stalled when :math:`\sum_i |g_i - p_i| \le` ``tol`` short of
-        that.
+        so).
+    stall_tol : float, optional
+        The run has stalled (and stops) when :math:`\sum_i |g_i - p_i| \le`
+        ``stall_tol`` short of the formation (default ``1e-3 * tol``: the
+        consensus controllers of Chapters 2-3 drive this sum to zero together
+        with the formation error, so the fixed-point test must be much
+        stricter than the formation tolerance not to stop them early).
     initial_mapping : array_like of int, optional
         0-based permutation (default the identity).
     seed : int or Generator
@@ -972,6 +977,7 @@ class Simulation:
         seed: Any = 0,
         progress: bool = False,
         max_time: float | None = None,
+        stall_tol: float | None = None,
         displacement: bool | None = None,
         contact_tol: float = CONTACT_TOL,
         audit_depth: int = 60,
@@ -1006,6 +1012,7 @@ class Simulation:
         self.dt = as_float("dt", dt, positive=True)
         self.max_steps = as_int("max_steps", max_steps, low=1)
         self.tol = as_float("tol", tol, positive=True)
+        self.stall_tol = 1e-3 * self.tol if stall_tol is None else as_float("stall_tol", stall_tol, positive=True)
         self.max_time = None if max_time is None else as_float("max_time", max_time, positive=True)
         if initial_mapping is None:
             self.initial_mapping = np.arange(n, dtype=np.int64)
@@ -1116,20 +1123,24 @@ class Simulation:
                 rec["nearest"].append(ni)
                 rec["stop_error"].append(stop_err)
                 rec["communications"].append(changed)
-                ctrl_info.append(dict(self.controller.info() or {}))
                 timing["records"] += time.perf_counter() - t0
                 fe = float(_formation_errors(p[None], F, perm[None], self.displacement)[0])
                 if done or fe <= self.tol:
                     converged = True
+                    ctrl_info.append(dict(self.controller.info() or {}))
                     break
-                if stop_err <= self.tol:
+                if stop_err <= self.stall_tol:
                     stalled = True  # g = p: a fixed point of the controller short of the formation
+                    ctrl_info.append(dict(self.controller.info() or {}))
                     break
                 if k == self.max_steps or (self.max_time is not None and t >= self.max_time * (1 - 1e-12)):
+                    ctrl_info.append(dict(self.controller.info() or {}))
                     break
                 # 3. controls
                 t0 = time.perf_counter()
                 u, w = _check_controls(f"{self.controller.name}.control()", *self.controller.control(ctx, g), N)
+                # the controller's diagnostics of this state, after it chose its controls
+                ctrl_info.append(dict(self.controller.info() or {}))
                 timing["controller"] += time.perf_counter() - t0
                 u_nom, w_nom = u.copy(), w.copy()
                 if self.avoidance is not None:
@@ -1366,9 +1377,36 @@ def run_problem(problem: Any, out_dir: str | Path, *, progress: bool = True, ani
         ``"collided": True``; a warning line is printed on standard error and
         ``optformation run`` exits with status 3.
     """
+    result = simulate_problem(problem, progress=progress)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    from .plotting.formation import save_figures
+
+    figures = save_figures(result, out, animate=animate, title=getattr(problem, "title", "") or problem.name)
+    extra = {"figures": [p.name for p in figures]}
+    result.save(out, extra=extra)
+    summary = result.summary()
+    summary.update(extra)
+    if result.collided:
+        s, i, j, d = result.collisions[0]
+        print(
+            f"WARNING: COLLISION in {problem.name}: {len(result.collisions)} collision(s) "
+            f"between {summary['collided_pairs']} pair(s); first: agents {i + 1} and {j + 1} during step {s} "
+            f"(distance {d:.3g})",
+            file=sys.stderr,
+        )
+    return summary
+
+
+def simulate_problem(problem: Any, *, progress: bool = False) -> "SimulationResult":
+    """Simulate a ``formation`` problem (no files written) and return the :class:`SimulationResult`.
+
+    The parts come from :func:`build_components`; the stop rules, initial
+    mapping and seed from the problem.
+    """
     kind = getattr(problem, "kind", None)
     if kind != "formation":
-        raise ValidationError("problem.kind", kind, "must be 'formation' for optformation.simulation.run_problem")
+        raise ValidationError("problem.kind", kind, "must be 'formation' to be simulated")
     comps = build_components(problem)
     agents = problem.agents.ellipses()
     n = problem.n
@@ -1395,22 +1433,4 @@ def run_problem(problem: Any, out_dir: str | Path, *, progress: bool = True, ani
             displacement=comps["displacement"],
             meta=meta,
         )
-        result = sim.run()
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    from .plotting.formation import save_figures
-
-    figures = save_figures(result, out, animate=animate, title=getattr(problem, "title", "") or problem.name)
-    extra = {"figures": [p.name for p in figures]}
-    result.save(out, extra=extra)
-    summary = result.summary()
-    summary.update(extra)
-    if result.collided:
-        s, i, j, d = result.collisions[0]
-        print(
-            f"WARNING: COLLISION in {problem.name}: {len(result.collisions)} collision(s) "
-            f"between {summary['collided_pairs']} pair(s); first: agents {i + 1} and {j + 1} during step {s} "
-            f"(distance {d:.3g})",
-            file=sys.stderr,
-        )
-    return summary
+        return sim.run()

@@ -1,0 +1,160 @@
+r"""The thesis's self-centre-based rotation (Section 2.3.5), faithfully, as a baseline.
+
+For each agent :math:`E_i` and the agent :math:`E_j` closest to it
+(smallest minimum distance),
+
+(i) :math:`\phi_i' = \phi_i + \gamma`, :math:`\phi_i'' = \phi_i - \gamma`
+    (:math:`\gamma = 1^\circ` in the thesis);
+(ii) the minimum distances :math:`d_{ij}^{min}`, :math:`d_{ij}'^{min}`,
+     :math:`d_{ij}''^{min}` between :math:`E_j` and :math:`E_i` with the
+     headings :math:`\phi_i`, :math:`\phi_i'`, :math:`\phi_i''` are computed;
+(iii) the heading with the largest of the three becomes the new heading.
+
+The heading rate is :math:`u_{\phi_i} = (\phi_i^{new} - \phi_i)/\Delta t`.
+All :math:`3N` distances are computed in one batched call of the exact kernel
+(:func:`optformation.separation.distances`) when ``params.distance`` is
+``"fast"``, by the convex program when it is ``"qp"``, or by the thesis's
+search (Algorithm 1,
+:func:`optformation.thesis.search.search_min_distance`) when it is
+``"search"``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from ..control.base import RotationStep, StepContext
+from ..errors import ValidationError
+from ..geometry import EllipseArray
+from ..params import Ch2Params, Ch3Params
+from ..separation import distances
+
+__all__ = ["SelfCentreRotation", "nearest_agents"]
+
+
+def nearest_agents(ellipses: EllipseArray) -> tuple[np.ndarray, np.ndarray]:
+    """For each ellipse, the index of the closest other one and the exact distance.
+
+    :meth:`optformation.simulation.ProximityCache.nearest` (exact, k-d tree
+    culling; ties go to the lower index).
+
+    Returns
+    -------
+    nearest : ndarray of int, shape (N,)
+        -1 when there is no other agent.
+    distance : ndarray, shape (N,)
+        ``inf`` when there is no other agent.
+    """
+    from ..simulation import ProximityCache
+
+    d, idx = ProximityCache(ellipses).nearest()
+    return np.array(idx, dtype=np.int64), np.array(d, dtype=float)
+
+
+class SelfCentreRotation(RotationStep):
+    r"""Self-centre-based rotation of Section 2.3.5 (also used in Chapter 3).
+
+    Parameters
+    ----------
+    params : Ch2Params or Ch3Params, optional
+        Uses ``gamma`` (radians; the thesis's :math:`1^\circ`), ``rotation``
+        (``False`` turns the step off: zero heading rates), ``distance``
+        and, for the search, ``delta`` (Ch2Params; Ch3Params has none, the
+        search's default is used).
+
+    Notes
+    -----
+    The rotation is evaluated at the positions the agents reach in this
+    step, :math:`p_i^c + \Delta t\,u_i` (Algorithm 6 rotates after the
+    positions are updated, line 25), with the other agents' current
+    headings; the nearest agent is the one at the smallest exact minimum
+    distance there (:func:`nearest_agents`).
+
+    Thesis note: step (iii) does not say what happens on ties; the current
+    heading is kept unless a rotated one is strictly farther (so circles
+    never turn), then :math:`+\gamma` before :math:`-\gamma`.
+
+    Thesis note: the rotation is applied every iteration against the nearest
+    agent, however far (the thesis attributes the larger heading changes of
+    Example 1 to its larger number of rounds, Section 2.4); the heading
+    settles where neither :math:`\pm\gamma` increases the distance.
+
+    :meth:`info` gives ``nearest`` (per agent), ``rotated`` (-1, 0, +1 per
+    agent) and ``n_rotated``.
+    """
+
+    name = "thesis-rotation"
+
+    def __init__(self, params: Ch2Params | Ch3Params | None = None):
+        if params is None:
+            params = Ch2Params()
+        if not isinstance(params, (Ch2Params, Ch3Params)):
+            raise ValidationError("params", params, "must be a Ch2Params or a Ch3Params")
+        self.params = params
+        self._info: dict[str, Any] = {}
+
+    def __repr__(self) -> str:
+        return f"SelfCentreRotation({self.params!r})"
+
+    def reset(self, state, rng) -> None:
+        self._info = {}
+
+    def info(self) -> dict[str, Any]:
+        return dict(self._info)
+
+    def candidate_distances(self, ellipses: EllipseArray, nearest: np.ndarray, rng=None) -> np.ndarray:
+        r"""Distances ``(N, 3)`` from :math:`E_i` with headings :math:`\phi_i, \phi_i + \gamma, \phi_i - \gamma` to its nearest agent.
+
+        Rows of agents without a nearest agent are NaN.
+        """
+        n = len(ellipses)
+        out = np.full((n, 3), np.nan)
+        has = np.nonzero(nearest >= 0)[0]
+        if has.size == 0:
+            return out
+        g = self.params.gamma
+        offsets = np.array([0.0, g, -g])
+        m = has.size
+        I = np.tile(has, 3)
+        J = np.tile(nearest[has], 3)
+        heads = ellipses.headings[I] + np.repeat(offsets, m)
+        A = EllipseArray(ellipses.centers[I], ellipses.a[I], ellipses.b[I], heads)
+        B = ellipses[J]
+        if self.params.distance == "search":
+            from .search import search_min_distance
+
+            delta = getattr(self.params, "delta", Ch2Params().delta)
+            d = np.array([search_min_distance(A[k], B[k], seed=rng, delta=delta).distance for k in range(3 * m)])
+        elif self.params.distance == "qp":
+            from ..separation import min_distance
+
+            d = np.array([min_distance(A[k], B[k], method="qp").distance for k in range(3 * m)])
+        else:
+            d = distances(A, B).distance
+        out[has] = d.reshape(3, m).T
+        return out
+
+    def apply(self, ctx: StepContext, u: np.ndarray, u_phi: np.ndarray) -> np.ndarray:
+        """Heading rates ``(N,)``: the chosen offset (0, +gamma or -gamma) over ``dt``."""
+        n = ctx.state.n
+        if not self.params.rotation or n < 2:
+            self._info = {"nearest": np.full(n, -1, dtype=np.int64), "rotated": np.zeros(n, dtype=np.int64), "n_rotated": 0}
+            return np.zeros(n)
+        s = ctx.state
+        moved = EllipseArray(s.positions + ctx.dt * np.asarray(u, dtype=float), s.a, s.b, s.headings)
+        nearest, _ = nearest_agents(moved)
+        D = self.candidate_distances(moved, nearest, ctx.rng)
+        choice = np.zeros(n, dtype=np.int64)
+        ok = nearest >= 0
+        Dk = D[ok]
+        c = np.zeros(Dk.shape[0], dtype=np.int64)
+        plus = Dk[:, 1] > Dk[:, 0]
+        c[plus] = 1
+        minus = (Dk[:, 2] > Dk[:, 0]) & (Dk[:, 2] > Dk[:, 1])
+        c[minus] = 2
+        choice[ok] = c
+        sign = np.array([0, 1, -1])[choice]
+        self._info = {"nearest": nearest, "rotated": sign, "n_rotated": int(np.count_nonzero(sign))}
+        return sign * self.params.gamma / ctx.dt

@@ -1,0 +1,369 @@
+"""Algorithm 5 (eqs. 2.23-2.32), the adaptive update (3.7)-(3.12) and the rotation of Section 2.3.5.
+
+Checked against closed forms for circles (the collision angle
+:math:`\\psi = 2\\arcsin((r_1 + r_2)/|c_1 - c_2|)` and its tangent
+directions), hand-computed step lengths, ray casting with exact distances
+(the wedge of the inner tangents is the translational collision cone), and a
+second distance method (the convex program) for the rotation.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from optformation.control.base import AgentState, StepContext
+from optformation.control.displacement import theorem1_bound
+from optformation.errors import ValidationError
+from optformation.geometry import Ellipse, EllipseArray
+from optformation.params import Ch2Params, Ch3Params
+from optformation.separation import distances, min_distance
+from optformation.thesis.avoidance import (
+    AdaptiveAvoidance,
+    CollisionAngleAvoidance,
+    avoidance_angles,
+    pair_geometry,
+    vector_angle,
+)
+from optformation.thesis.rotation import SelfCentreRotation, nearest_agents
+
+CH2 = Ch2Params(R_sen=9.0, R_avo=5.0, zeta=0.3, d_stop=0.1, distance="fast")
+
+
+def make_ctx(positions, a, b, headings=0.0, *, formation=None, step=0, dt=1.0, seed=0):
+    p = np.asarray(positions, dtype=float)
+    n = p.shape[0]
+    a = np.broadcast_to(np.asarray(a, dtype=float), (n,)).copy()
+    b = np.broadcast_to(np.asarray(b, dtype=float), (n,)).copy()
+    h = np.broadcast_to(np.asarray(headings, dtype=float), (n,)).copy()
+    f = p.copy() if formation is None else np.asarray(formation, dtype=float)
+    state = AgentState(step * dt, step, p, h, a, b, np.zeros((n, 2)))
+    return StepContext(state, f, np.arange(n), dt, np.random.default_rng(seed), {})
+
+
+def angle_of(v):
+    return math.atan2(v[1], v[0])
+
+
+# ---------------------------------------------------------------------------
+# geometry: psi (2.23), midline (2.25), the wedge
+# ---------------------------------------------------------------------------
+
+@pytest.mark.parametrize("r1, r2, D", [(1.0, 1.0, 5.0), (1.0, 2.5, 6.0), (0.5, 0.2, 1.0)])
+def test_psi_of_two_circles_closed_form(r1, r2, D):
+    ctx = make_ctx([[0.0, 0.0], [D, 0.0]], [r1, r2], [r1, r2])
+    geom = pair_geometry(ctx, np.array([0, 1]), np.array([1, 0]), distance="fast", delta=0.01)
+    psi = 2.0 * math.asin((r1 + r2) / D)
+    assert geom.psi == pytest.approx([psi, psi], abs=1e-12)
+    assert geom.distance == pytest.approx([D - r1 - r2] * 2, abs=1e-12)
+    # tangent vectors from E_i to E_j at +-psi/2 about the centre line
+    angs = sorted(angle_of(t) for t in geom.vectors[0])
+    assert angs == pytest.approx([-psi / 2, psi / 2], abs=1e-10)
+    # midline (2.25) along c_j - c_i, of length 2 cos(psi/2); reversed for the reversed pair
+    assert geom.midline[0] == pytest.approx([2 * math.cos(psi / 2), 0.0], abs=1e-10)
+    assert geom.midline[1] == pytest.approx([-2 * math.cos(psi / 2), 0.0], abs=1e-10)
+    # the normal of d_min points from E_i to E_j
+    assert geom.normal[0] == pytest.approx([1.0, 0.0], abs=1e-12)
+
+
+def test_midline_bisects_the_inner_tangents():
+    rng = np.random.default_rng(2)
+    for _ in range(20):
+        c = rng.uniform(-10, 10, size=(2, 2))
+        if np.hypot(*(c[1] - c[0])) < 9:
+            c[1] = c[0] + 12 * (c[1] - c[0]) / np.hypot(*(c[1] - c[0]))
+        ctx = make_ctx(c, rng.uniform(1, 3, 2), rng.uniform(0.5, 1, 2), rng.uniform(0, 3, 2))
+        g = pair_geometry(ctx, np.array([0]), np.array([1]), distance="fast", delta=0.01)
+        t2, t3 = g.vectors[0]
+        m = g.midline[0]
+        assert vector_angle(m, t2) == pytest.approx(vector_angle(m, t3), abs=1e-10)
+        assert vector_angle(m, t2) == pytest.approx(g.psi[0] / 2, abs=1e-10)
+        # t2, t3 run from E_i to E_j: their tails lie on E_i, heads on E_j
+        # (and psi is the arccos of (2.23))
+        cos = float(t2 @ t3) / (np.hypot(*t2) * np.hypot(*t3))
+        assert g.psi[0] == pytest.approx(math.acos(cos), abs=1e-7)
+
+
+def _hits(e_moving: Ellipse, e_static: Ellipse, direction, length=60.0, samples=3000):
+    """Whether translating ``e_moving`` along ``direction`` meets ``e_static`` (ray casting)."""
+    d = np.asarray(direction, dtype=float) / np.hypot(*direction)
+    s = np.linspace(0.0, length, samples)
+    moved = EllipseArray(e_moving.center + s[:, None] * d, e_moving.a, e_moving.b, e_moving.heading)
+    return bool(np.any(distances(moved, e_static).overlap))
+
+
+def test_wedge_is_the_translational_collision_cone():
+    # the directions within psi/2 of the midline are exactly those along which E_i would run into E_j
+    rng = np.random.default_rng(4)
+    for _ in range(8):
+        e1 = Ellipse((0.0, 0.0), rng.uniform(1, 3), rng.uniform(0.4, 1), rng.uniform(0, np.pi))
+        ang = rng.uniform(-np.pi, np.pi)
+        e2 = Ellipse((9 * math.cos(ang), 9 * math.sin(ang)), rng.uniform(1, 3), rng.uniform(0.4, 1), rng.uniform(0, np.pi))
+        ctx = make_ctx([e1.center, e2.center], [e1.a, e2.a], [e1.b, e2.b], [e1.heading, e2.heading])
+        g = pair_geometry(ctx, np.array([0]), np.array([1]), distance="fast", delta=0.01)
+        m = angle_of(g.midline[0])
+        half = g.psi[0] / 2
+        for eps in (-0.02, 0.02):
+            for side in (-1, 1):
+                th = m + side * (half + eps)
+                assert _hits(e1, e2, (math.cos(th), math.sin(th))) == (eps < 0)
+
+
+# ---------------------------------------------------------------------------
+# Algorithm 5, as printed and in the safe reading
+# ---------------------------------------------------------------------------
+
+def test_printed_correction_is_eq_2_29_to_2_31():
+    # E_0 at the origin heading for E_1 (unit circles 5 apart): the step turns onto the tangent
+    # at +psi/2 (closest to u) with length zeta (d - d_stop)
+    D, r = 5.0, 1.0
+    ctx = make_ctx([[0.0, 0.0], [D, 0.0]], r, r)
+    av = CollisionAngleAvoidance(CH2, reading="printed")
+    u = np.array([[10.0, 1.0], [0.0, 0.0]])
+    desired = ctx.state.positions + u
+    out, w = av.apply(ctx, u, np.zeros(2), desired)
+    psi = 2 * math.asin(2 * r / D)
+    d = D - 2 * r
+    assert np.hypot(*out[0]) == pytest.approx(0.3 * (d - 0.1), rel=1e-12)  # (2.30)
+    assert angle_of(out[0]) == pytest.approx(psi / 2, abs=1e-10)  # (2.29), (2.31)
+    assert np.all(out[1] == 0)
+    info = av.info()
+    assert info["corrected"].tolist() == [True, False]
+    assert info["partner"][0] == 1
+    assert info["d_min"][0] == pytest.approx(d)
+    # (2.32)
+    assert ctx.cache["avoidance_desired"][0] == pytest.approx(out[0])
+
+
+def test_direction_out_of_the_wedge_is_kept():
+    ctx = make_ctx([[0.0, 0.0], [5.0, 0.0]], 1.0, 1.0)
+    for reading in ("printed", "safe"):
+        av = CollisionAngleAvoidance(CH2, reading=reading)
+        u = np.array([[1.0, 1.0], [3.0, -4.0]])  # 45 deg > psi/2 = 23.6 deg; agent 1 moves away
+        out, _ = av.apply(ctx, u, np.zeros(2), ctx.state.positions + u)
+        assert np.array_equal(out, u)
+        assert av.info()["n_corrected"] == 0
+
+
+def test_agents_stop_within_d_stop():
+    ctx = make_ctx([[0.0, 0.0], [2.05, 0.0]], 1.0, 1.0)  # d = 0.05 < d_stop
+    for reading in ("printed", "safe"):
+        av = CollisionAngleAvoidance(CH2, reading=reading)
+        u = np.array([[1.0, 0.0], [-1.0, 0.0]])
+        out, _ = av.apply(ctx, u, np.zeros(2), ctx.state.positions + u)
+        assert np.all(out == 0)
+
+
+def test_safe_reading_step_keeps_the_travel_bound():
+    # one member: the same tangent as printed, stretched to the travel bound (2.33)
+    D, r = 5.0, 1.0
+    ctx = make_ctx([[0.0, 0.0], [D, 0.0]], r, r)
+    av = CollisionAngleAvoidance(CH2)  # reading="safe"
+    u = np.array([[10.0, 1.0], [0.0, 0.0]])
+    out, _ = av.apply(ctx, u, np.zeros(2), ctx.state.positions + u)
+    psi = 2 * math.asin(2 * r / D)
+    assert angle_of(out[0]) == pytest.approx(psi / 2, abs=1e-10)
+    # travel projected on d_min (along +x) is zeta (d - d_stop)
+    assert out[0, 0] == pytest.approx(0.3 * (D - 2 * r - 0.1), rel=1e-12)
+    # a nominal step whose travel is within the share is kept, even into the wedge
+    small = np.array([[0.5, 0.0], [0.0, 0.0]])
+    out2, _ = av.apply(make_ctx([[0.0, 0.0], [D, 0.0]], r, r), small, np.zeros(2), small)
+    assert np.array_equal(out2, small)
+
+
+def _in_circle_cone(c0, r0, cj, rj, t):
+    """Strictly inside the collision cone of two circles (closed form)."""
+    rel = np.asarray(cj) - np.asarray(c0)
+    half = math.asin((r0 + rj) / np.hypot(*rel))
+    return vector_angle(t, rel) < half - 1e-9
+
+
+def test_safe_reading_leaves_every_wedge():
+    # E_1 straight ahead, E_2 placed so that the printed tangent (+psi/2) points into its wedge
+    c = np.array([[0.0, 0.0], [5.0, 0.0], [4.0, 2.6]])
+    r = np.array([1.0, 1.0, 0.6])
+    u = np.array([[10.0, 0.5], [0.0, 0.0], [0.0, 0.0]])
+    printed = CollisionAngleAvoidance(CH2, reading="printed")
+    out_p, _ = printed.apply(make_ctx(c, r, r), u, np.zeros(3), c + u)
+    assert _in_circle_cone(c[0], r[0], c[2], r[2], out_p[0])  # the printed choice runs into E_2
+    safe = CollisionAngleAvoidance(CH2)
+    out_s, _ = safe.apply(make_ctx(c, r, r), u, np.zeros(3), c + u)
+    assert np.hypot(*out_s[0]) > 0
+    for j in (1, 2):
+        assert not _in_circle_cone(c[0], r[0], c[j], r[j], out_s[0])
+    # the travel towards every member stays within its share (2.33)-(2.34)
+    t = out_s[0]
+    for j in (1, 2):
+        dj = min_distance(Ellipse(c[0], r[0], r[0]), Ellipse(c[j], r[j], r[j]))
+        n = (dj.point2 - dj.point1) / dj.distance
+        assert float(t @ n) <= 0.3 * (dj.distance - 0.1) + 1e-12
+    assert np.hypot(*t) <= np.hypot(*u[0]) + 1e-12
+
+
+def test_surrounded_agent_stops():
+    # four circles around E_0: every tangent ray points into a neighbour's wedge
+    c = np.array([[0.0, 0.0], [3.0, 0.0], [-3.0, 0.0], [0.0, 3.0], [0.0, -3.0]])
+    r = np.full(5, 1.2)
+    u = np.zeros((5, 2))
+    u[0] = [5.0, 0.2]
+    out, _ = CollisionAngleAvoidance(CH2).apply(make_ctx(c, r, r), u, np.zeros(5), c + u)
+    assert np.all(out[0] == 0)
+
+
+def test_avoidance_angles_against_definition():
+    ctx = make_ctx([[0.0, 0.0], [6.0, 1.0], [-2.0, 7.0]], [2.0, 1.5, 1.0], [1.0, 0.5, 0.8], [0.3, 1.0, -0.4])
+    rows, cols = np.array([0, 0, 1, 2]), np.array([1, 2, 0, 0])
+    g = pair_geometry(ctx, rows, cols, distance="fast", delta=0.01)
+    u = np.array([[1.0, 0.3], [-1.0, 0.0], [0.2, -1.0]])
+    phi, conflict = avoidance_angles(g, u)
+    for k in range(4):
+        ui, m = u[rows[k]], g.midline[k]
+        expected = math.acos(float(ui @ m) / (np.hypot(*ui) * np.hypot(*m)))  # (2.27)
+        assert phi[k] == pytest.approx(expected, abs=1e-9)
+        assert conflict[k] == (expected < g.psi[k] / 2)
+
+
+def test_search_tangents_are_used_when_asked():
+    D, r = 5.0, 1.0
+    prm = CH2.replace(distance="search")
+    ctx = make_ctx([[0.0, 0.0], [D, 0.0]], r, r)
+    g = pair_geometry(ctx, np.array([0]), np.array([1]), distance="search", delta=prm.delta)
+    psi = 2 * math.asin(2 * r / D)
+    # Algorithms 2-3 stop on the delta grid: tangent points within ~delta * r of the exact ones,
+    # so the directions (length ~ |t| >= D - 2r) are off by at most ~2 delta r / (D - 2r) each
+    tol = 4 * prm.delta * r / (D - 2 * r)
+    assert abs(g.psi[0] - psi) <= tol
+    assert abs(g.distance[0] - (D - 2 * r)) <= 2 * prm.delta**2 * r + 1e-12
+    out, _ = CollisionAngleAvoidance(prm, reading="printed").apply(
+        ctx, np.array([[10.0, 1.0], [0.0, 0.0]]), np.zeros(2), np.zeros((2, 2)))
+    assert abs(angle_of(out[0]) - psi / 2) <= tol
+
+
+# ---------------------------------------------------------------------------
+# the adaptive update (3.7)-(3.12)
+# ---------------------------------------------------------------------------
+
+CH3 = Ch3Params(R_sen=4.0, R_avo=3.5, sigma=0.1, d_stop=0.1, epsilon=0.5, lam=0.5, distance="fast")
+
+
+def test_adaptive_update_is_eqs_3_9_to_3_12():
+    D, r = 5.0, 1.0
+    p = np.array([[0.0, 0.0], [D, 0.0]])
+    desired = np.array([[20.0, 2.0], [D, 0.0]])
+    u = CH3.sigma * (desired - p)  # (3.5)
+    av = AdaptiveAvoidance(CH3, reading="printed")
+    out, _ = av.apply(make_ctx(p, r, r), u, np.zeros(2), desired)
+    d = D - 2 * r
+    d_goal = np.hypot(*(desired[0] - p[0]))  # first step: |g(0) - p(0)|
+    zeta = CH3.lam * d_goal / d  # (3.12), one member
+    assert np.hypot(*out[0]) == pytest.approx(CH3.sigma * zeta * (d - CH3.d_stop), rel=1e-12)  # (3.9)-(3.10)
+    psi = 2 * math.asin(2 * r / D)
+    assert angle_of(out[0]) == pytest.approx(psi / 2, abs=1e-10)
+    info = av.info()
+    assert info["zeta"][0] == pytest.approx(zeta)
+    assert info["zeta"][1] == 0.0
+    # (3.11)
+    assert np.allclose(av.info()["d_goal"], [d_goal, 0.0])
+    # Theorem 1's bound for the pair (0, 1)
+    assert info["theorem1_bound"] == pytest.approx(theorem1_bound(2, 3.5, 0.1, 0.5, d_goal, 0.0))
+    assert info["lam_within_bound"] == (0.5 < info["theorem1_bound"])
+
+
+def test_adaptive_sum_runs_over_the_avoidance_group():
+    p = np.array([[0.0, 0.0], [5.0, 0.0], [0.0, -4.5]])
+    r = np.ones(3)
+    desired = np.array([[20.0, 2.0], [5.0, 0.0], [0.0, -4.5]])
+    u = CH3.sigma * (desired - p)
+    av = AdaptiveAvoidance(CH3, reading="printed")
+    out, _ = av.apply(make_ctx(p, r, r), u, np.zeros(3), desired)
+    d01, d02 = 3.0, 2.5
+    zeta = CH3.lam * np.hypot(20.0, 2.0) / (d01 + d02)
+    assert av.info()["zeta"][0] == pytest.approx(zeta)
+    # E_l is the member of smallest phi (E_1, straight ahead), so d_il = d01
+    assert av.info()["partner"][0] == 1
+    assert np.hypot(*out[0]) == pytest.approx(CH3.sigma * zeta * (d01 - CH3.d_stop))
+
+
+def test_adaptive_uses_previous_desired():
+    p0 = np.array([[0.0, 0.0], [5.0, 0.0]])
+    g0 = np.array([[20.0, 2.0], [5.0, 0.0]])
+    av = AdaptiveAvoidance(CH3, reading="printed")
+    av.apply(make_ctx(p0, 1.0, 1.0, step=0), CH3.sigma * (g0 - p0), np.zeros(2), g0)
+    p1 = p0 + np.array([[0.3, 0.1], [0.0, 0.0]])
+    g1 = np.array([[25.0, 0.0], [5.0, 0.0]])
+    av.apply(make_ctx(p1, 1.0, 1.0, step=1), CH3.sigma * (g1 - p1), np.zeros(2), g1)
+    assert av.info()["d_goal"][0] == pytest.approx(np.hypot(*(g0[0] - p1[0])))  # |g(k-1) - p(k)|
+
+
+def test_avoidance_validation():
+    with pytest.raises(ValidationError):
+        CollisionAngleAvoidance(CH3)
+    with pytest.raises(ValidationError):
+        AdaptiveAvoidance(CH2)
+    with pytest.raises(ValidationError):
+        CollisionAngleAvoidance(CH2, reading="other")
+
+
+# ---------------------------------------------------------------------------
+# self-centre rotation (Section 2.3.5)
+# ---------------------------------------------------------------------------
+
+def test_rotation_picks_the_largest_of_three_distances():
+    rng = np.random.default_rng(8)
+    rot = SelfCentreRotation(CH2)
+    gamma = CH2.gamma
+    checked = 0
+    for _ in range(12):
+        c = np.array([[0.0, 0.0], rng.uniform(5, 7, 2) * rng.choice([-1, 1], 2), [40.0, 40.0]])
+        a = np.array([3.0, 2.0, 1.0])
+        b = np.array([1.0, 1.0, 1.0])
+        h = rng.uniform(0, np.pi, 3)
+        ctx = make_ctx(c, a, b, h)
+        w = rot.apply(ctx, np.zeros((3, 2)), np.zeros(3))
+        # the convex program, a second method, for the three headings of agent 0 against agent 1
+        E1 = Ellipse(c[1], a[1], b[1], h[1])
+        d = [min_distance(Ellipse(c[0], a[0], b[0], h[0] + s), E1, method="qp").distance for s in (0, gamma, -gamma)]
+        if min(abs(d[0] - d[1]), abs(d[0] - d[2]), abs(d[1] - d[2])) < 1e-6:
+            continue
+        best = int(np.argmax(d))
+        assert w[0] == pytest.approx([0.0, gamma, -gamma][best])
+        assert rot.info()["nearest"][0] == 1
+        checked += 1
+    assert checked >= 8
+
+
+def test_circles_do_not_rotate_and_rotation_can_be_off():
+    ctx = make_ctx([[0.0, 0.0], [3.0, 0.0], [0.0, 4.0]], 1.0, 1.0)
+    assert np.all(SelfCentreRotation(CH2).apply(ctx, np.zeros((3, 2)), np.zeros(3)) == 0)
+    ctx = make_ctx([[0.0, 0.0], [7.0, 0.0]], [3.0, 2.0], [1.0, 1.0], [0.5, 0.0])
+    assert np.all(SelfCentreRotation(CH2.replace(rotation=False)).apply(ctx, np.zeros((2, 2)), np.zeros(2)) == 0)
+
+
+def test_rotation_is_evaluated_after_the_move():
+    # agent 0 moves next to agent 2: its nearest agent after the step is 2, not 1
+    c = np.array([[0.0, 0.0], [7.0, 0.0], [0.0, 20.0]])
+    a, b, h = np.array([3.0, 2.0, 2.0]), np.ones(3), np.array([0.4, 0.0, 1.0])
+    dt = 0.5
+    u = np.array([[0.0, 30.0], [0.0, 0.0], [0.0, 0.0]])
+    rot = SelfCentreRotation(CH2)
+    w = rot.apply(make_ctx(c, a, b, h, dt=dt), u, np.zeros(3))
+    moved = EllipseArray(c + dt * u, a, b, h)
+    nearest, _ = nearest_agents(moved)
+    assert nearest[0] == 2 and rot.info()["nearest"][0] == 2
+    d = [min_distance(Ellipse(moved.centers[0], 3.0, 1.0, 0.4 + s), moved[2], method="qp").distance
+         for s in (0, CH2.gamma, -CH2.gamma)]
+    assert w[0] * dt == pytest.approx([0.0, CH2.gamma, -CH2.gamma][int(np.argmax(d))])
+
+
+def test_rotation_with_the_search():
+    c = np.array([[0.0, 0.0], [6.0, 1.0]])
+    a, b, h = np.array([3.0, 2.0]), np.array([1.0, 1.0]), np.array([0.3, 1.2])
+    exact = SelfCentreRotation(CH2).apply(make_ctx(c, a, b, h), np.zeros((2, 2)), np.zeros(2))
+    search = SelfCentreRotation(CH2.replace(distance="search")).apply(make_ctx(c, a, b, h), np.zeros((2, 2)), np.zeros(2))
+    # distinct margins (checked with the convex program) far above the search's delta^2 resolution
+    E1 = Ellipse(c[1], a[1], b[1], h[1])
+    d = [min_distance(Ellipse(c[0], a[0], b[0], h[0] + s), E1, method="qp").distance for s in (0, CH2.gamma, -CH2.gamma)]
+    assert min(abs(d[0] - d[1]), abs(d[0] - d[2])) > 100 * CH2.delta**2
+    assert search[0] == pytest.approx(exact[0])
