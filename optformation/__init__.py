@@ -50,6 +50,8 @@ from .simulation import Simulation, SimulationResult, formation_error, load_resu
 from .control.proportional import ProportionalController
 from .control.safety_filter import SafetyFilter
 from .control.event_triggered import EventTriggeredController
+from .control.displacement import Ch2Controller, Ch3Controller
+from . import thesis
 from .problem import (
     Agents,
     Problem,
@@ -120,6 +122,9 @@ __all__ = [
     "ProportionalController",
     "SafetyFilter",
     "EventTriggeredController",
+    "Ch2Controller",
+    "Ch3Controller",
+    "thesis",
     "load_problem",
     "loads_problem",
     "dump_problem",
