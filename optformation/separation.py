@@ -417,7 +417,7 @@ def _distance_chunk(c1, q1, c2, q2):
     coef, dq, lam = _pw_coefficients(rx, ry, a11, a12, a22, b11, b12, b22)
     lo = np.zeros(m)
     hi = np.ones(m)
-    lam, lo, hi, _ = _pw_newton(coef, lam, lo, hi, 4)
+    lam, lo, hi, _ = _pw_newton(coef, lam, lo, hi, 3)
     F, wx, wy = _pw_point(rx, ry, a11, a12, a22, dq, lam, coef)
     mu1 = (1.0 - lam) ** 2 * (a11 * wx * wx + 2.0 * a12 * wx * wy + a22 * wy * wy)
     mu2 = lam * lam * (b11 * wx * wx + 2.0 * b12 * wx * wy + b22 * wy * wy)
@@ -467,7 +467,7 @@ def _distance_chunk(c1, q1, c2, q2):
         sub1 = (a11[idj], a12[idj], a22[idj])
         sub2 = (b11[idj], b12[idj], b22[idj])
         vx, vy, g, pend = _dual_ascent(
-            normal[idj, 0], normal[idj, 1], rx[idj], ry[idj], *sub1, *sub2, max_iter=40, handoff=_SCALAR_BELOW
+            normal[idj, 0], normal[idj, 1], rx[idj], ry[idj], *sub1, *sub2, max_iter=40, handoff=_HANDOFF
         )
         scalar[idj[pend]] = True
         qax = sub1[0] * vx + sub1[1] * vy
@@ -496,8 +496,11 @@ def _distance_chunk(c1, q1, c2, q2):
     return out
 
 
-#: batches (and unfinished tails) at most this long go through the scalar kernel
+#: batches at most this long go through the scalar kernel (numpy's per-call
+#: overhead dominates below it)
 _SCALAR_BELOW = 32
+#: the dual ascent hands its last few unfinished entries to the scalar kernel
+_HANDOFF = 4
 
 
 def _scalar_rows(rows, c1, q1, c2, q2, out):
