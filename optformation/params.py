@@ -359,6 +359,20 @@ class SafetyFilterParams(_Params):
         30 deg.
     dt : float
         Time step (> 0).  Default 0.1.
+    deadlock_bias : float
+        Strength :math:`\beta \ge 0` of the filter's deadlock breaking: an
+        agent blocked for ``deadlock_window`` goes round its blocker
+        :math:`b` by a sidestep to its right, :math:`\hat u_i \leftarrow
+        \hat u_i + \beta\,(n_{ib}\cdot\hat u_i)\,J^\top n_{ib}` with
+        :math:`n_{ib}` the unit normal towards :math:`E_b` and
+        :math:`J^\top n = (n_y, -n_x)` (see
+        :mod:`optformation.control.safety_filter`, "Liveness"); 0 switches
+        it off.  Default 1.
+    deadlock_window : float
+        Time (> 0) an agent must stay blocked (filtered speed at most a tenth
+        of its nominal speed, pushing into a neighbour) before it goes round;
+        :math:`\lceil` ``deadlock_window`` / ``dt`` :math:`\rceil` steps.
+        Default 1.
     """
 
     method_name: ClassVar[str] = "safety-filter"
@@ -370,6 +384,8 @@ class SafetyFilterParams(_Params):
     u_max: float = _p(1.0)
     omega_max: float = _p(math.radians(30.0), file_key="omega_max_deg", unit="deg")
     dt: float = _p(0.1)
+    deadlock_bias: float = _p(1.0)
+    deadlock_window: float = _p(1.0)
 
     def __post_init__(self):
         _set(self, "nominal", as_choice("nominal", self.nominal, tuple(_NOMINALS)))
@@ -385,6 +401,8 @@ class SafetyFilterParams(_Params):
         _set(self, "u_max", as_float("u_max", self.u_max, positive=True))
         _set(self, "omega_max", as_float("omega_max", self.omega_max, nonnegative=True))
         _set(self, "dt", as_float("dt", self.dt, positive=True))
+        _set(self, "deadlock_bias", as_float("deadlock_bias", self.deadlock_bias, nonnegative=True))
+        _set(self, "deadlock_window", as_float("deadlock_window", self.deadlock_window, positive=True))
         if self.gamma * self.dt > 1.0:
             raise ValidationError("gamma", self.gamma, f"gamma*dt = {self.gamma * self.dt:g} must be <= 1 (discrete barrier condition)")
 

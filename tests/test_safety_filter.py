@@ -203,3 +203,103 @@ def test_thesis_examples_with_the_thesis_nominal_and_the_filter_never_collide(pa
     res = sim.run()
     assert not res.collided
     assert np.all(_min_pair_distance_per_state(res) >= p.method.d_safe)
+
+
+# -- liveness: deadlocks of the plain filter and how the filter breaks them ------------------------------------
+
+def _swap_speeds(res):
+    return np.hypot(res.controls[-1, :, 0], res.controls[-1, :, 1])
+
+
+HEAD_ON = {
+    # exactly symmetric head-on swaps: the plain filter's answer converges to zero velocity at d_safe
+    "circles": (EllipseArray([[-5.0, 0.0], [5.0, 0.0]], 1.0, 1.0, 0.0), 0.0),
+    "ellipses": (EllipseArray([[-6.0, 0.0], [6.0, 0.0]], 1.5, 0.6, 0.0), 30.0),
+}
+
+
+@pytest.mark.parametrize("name", sorted(HEAD_ON))
+def test_head_on_deadlock_is_broken_by_the_detour(name):
+    E, omega_deg = HEAD_ON[name]
+    F = E.centers[::-1].copy()
+    d_safe = 0.3
+
+    def prm(bias):
+        return SafetyFilterParams(d_safe=d_safe, gamma=2.0, u_max=1.0, omega_max=math.radians(omega_deg), dt=0.1,
+                                  deadlock_bias=bias)
+
+    plain = _run(E, F, avoidance=SafetyFilter(prm(0.0)), max_steps=600)
+    assert not plain.collided and not plain.converged
+    # deadlock: both agents far from their targets, pressed together at d_safe, not moving
+    assert np.all(np.linalg.norm(plain.positions[-1] - F, axis=1) > 5.0)
+    assert np.all(_swap_speeds(plain) < 1e-3)
+    assert _min_pair_distance_per_state(plain)[-1] < d_safe + 1e-3
+    assert plain.meta["safety-filter_stats"]["detours"] == 0
+
+    live = _run(E, F, avoidance=SafetyFilter(prm(1.0)), max_steps=600)
+    assert live.converged and not live.collided
+    assert np.all(_min_pair_distance_per_state(live) >= d_safe)  # independent exact check at every state
+    assert live.meta["safety-filter_stats"]["detours"] > 0
+    # right-hand traffic: agent 0 (heading +x) passes below agent 1 (heading -x), which passes above
+    assert live.positions[:, 0, 1].min() < -0.5 and live.positions[:, 1, 1].max() > 0.5
+    assert np.all(live.positions[:, 0, 1] <= 1e-9) and np.all(live.positions[:, 1, 1] >= -1e-9)
+    # no randomness: the same run again gives the same trajectory
+    again = _run(E, F, avoidance=SafetyFilter(prm(1.0)), max_steps=600)
+    np.testing.assert_array_equal(again.positions, live.positions)
+
+
+CROSSING = {
+    # two agents crossing at right angles, symmetric about the diagonal: the plain filter's answer slides the
+    # pair along the diagonal into an equilibrium at d_safe (the dense backend keeps the symmetry exactly)
+    "circles": EllipseArray([[-6.0, 0.0], [0.0, -6.0]], 1.0, 1.0, 0.0),
+    "ellipses": EllipseArray([[-6.0, 0.0], [0.0, -6.0]], 1.4, 0.7, np.radians([0.0, 90.0])),
+}
+
+
+@pytest.mark.parametrize("name", sorted(CROSSING))
+def test_crossing_deadlock_is_broken_by_the_detour(name):
+    E = CROSSING[name]
+    F = np.array([[6.0, 0.0], [0.0, 6.0]])
+    d_safe = 0.2
+    prm = dict(d_safe=d_safe, gamma=2.0, u_max=1.0, omega_max=0.0, dt=0.1)
+    plain = _run(E, F, avoidance=SafetyFilter(SafetyFilterParams(**prm, deadlock_bias=0.0), backend="cvxpy"),
+                 max_steps=800)
+    assert not plain.converged and not plain.collided
+    assert np.all(np.linalg.norm(plain.positions[-1] - F, axis=1) > 3.0) and np.all(_swap_speeds(plain) < 1e-3)
+    live = _run(E, F, avoidance=SafetyFilter(SafetyFilterParams(**prm), backend="cvxpy"), max_steps=800)
+    assert live.converged and not live.collided
+    assert np.all(_min_pair_distance_per_state(live) >= d_safe)
+
+
+def test_turning_deadlock_is_broken_by_the_second_order_correction():
+    # two long ellipses whose slots are too close for their headings: they must turn to fit; the QP turns
+    # them, but at d_safe the turning step loses a second-order term, fails the exact check and (without
+    # the correction) is frozen at every step: a deadlock
+    E = EllipseArray([[0.0, 6.0], [0.0, -6.0]], 3.0, 1.0, np.radians([70.0, 120.0]))
+    F = np.array([[0.0, 2.0], [0.0, -2.0]])
+    d_safe = 0.2
+    prm = dict(d_safe=d_safe, gamma=1.0, u_max=1.0, omega_max=math.radians(30.0), dt=0.1)
+    plain = _run(E, F, avoidance=SafetyFilter(SafetyFilterParams(**prm, deadlock_bias=0.0), max_corrections=0),
+                 max_steps=1000)
+    assert not plain.converged and not plain.collided
+    assert plain.meta["safety-filter_stats"]["frozen"] > 0
+    assert np.all(np.abs(plain.heading_rates[-50:]) == 0.0)  # frozen, not turning
+    corrected = _run(E, F, avoidance=SafetyFilter(SafetyFilterParams(**prm, deadlock_bias=0.0)), max_steps=1000)
+    assert corrected.converged and not corrected.collided
+    assert corrected.meta["safety-filter_stats"]["corrections"] > 0
+    assert np.all(_min_pair_distance_per_state(corrected) >= d_safe)
+    both = _run(E, F, avoidance=SafetyFilter(SafetyFilterParams(**prm)), max_steps=1000)
+    assert both.converged and not both.collided
+    assert np.all(_min_pair_distance_per_state(both) >= d_safe)
+
+
+def test_liveness_parameters_are_validated():
+    for field, value in (("deadlock_bias", -0.1), ("deadlock_window", 0.0), ("deadlock_bias", float("nan"))):
+        with pytest.raises(ValidationError) as exc:
+            SafetyFilterParams(**{field: value})
+        assert exc.value.field == field
+    assert SafetyFilterParams(deadlock_bias=0.0).deadlock_bias == 0.0  # off is allowed
+    for field, value in (("max_corrections", -1), ("deadlock_ratio", -0.5)):
+        with pytest.raises(ValidationError) as exc:
+            SafetyFilter(SafetyFilterParams(), **{field: value})
+        assert exc.value.field == field

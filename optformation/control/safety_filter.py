@@ -78,14 +78,79 @@ distance: every row pair must satisfy :math:`d_{k+1} \ge \min(d_{safe},
 d_k)` (a pair already inside :math:`d_{safe}`, possible only initially, must
 not come closer) and, when one of its agents turns, be certified
 contact-free during the step (the audit bound of
-:func:`optformation.simulation.sweep_min_distance`).  The agents of a
-failing pair that turn get their heading rates held at zero and the QP is
-re-solved (``info()["frozen"]``); a pair that still fails (round-off only)
-has the controls of its agents halved, repeatedly (``max_backtracks`` times,
-then set to zero, which leaves its distance unchanged).  So, if every pair
+:func:`optformation.simulation.sweep_min_distance`).  A failing pair with a
+turning agent first gets a *second-order correction*: its row is tightened
+by the observed linearisation defect,
+
+.. math::
+
+    h_{ij} \leftarrow h_{ij} + \frac{1}{\Delta t}\max\bigl(\delta_{ij},\
+    \min(d_{safe}, d_k) - d_{k+1}\bigr),\qquad
+    \delta_{ij} = d_k + \Delta t\,\nabla d\cdot(x_i, x_j) - d_{k+1},
+
+(the curvature the linearisation missed) and the QP is re-solved, at most
+``max_corrections`` times per step (``info()["corrected"]``); the agents of
+a pair that still fails with a turning agent get their heading rates held
+at zero and the QP is re-solved (``info()["frozen"]``); a pair that still
+fails (round-off only) has the controls of its agents halved, repeatedly
+(``max_backtracks`` times, then set to zero, which leaves its distance
+unchanged).  The correction only changes which control is proposed; every
+proposed step goes through the same exact verification.  Without it
+(``max_corrections=0``) a pair in contact at :math:`d_{safe}` whose QP
+answer turns (because turning is what makes room) fails the verification
+by the second-order term at every step, is frozen, and stops: a deadlock
+(the Chapter 2 Example 3 with random mapping stalled so at a formation
+error of 0.894).  So, if every pair
 starts at least :math:`d_{safe}` apart, every pair stays at least
 :math:`d_{safe}` apart at every step, exactly (up to the round-off of the
 distance kernel) and not only to first order.
+
+Liveness
+--------
+A barrier filter is safe but not live: two agents that push into each other
+head-on reach an equilibrium where the closest safe control to the nominal
+is zero (the component of :math:`\hat u` along the separating normal is
+removed and nothing else is asked for).  The filter breaks such deadlocks
+by a deterministic *right-hand-traffic detour* of the nominal, applied only
+to agents detected as blocked:
+
+- Agent :math:`i`'s *blockers* at a step are the neighbours :math:`b` of the
+  rows the clipped nominal violates towards which :math:`i` pushes,
+  :math:`s_{ib} = n_{ib}\cdot\hat u_i > 0` (:math:`n_{ib}` the unit
+  normal from :math:`E_i` to :math:`E_b`); the *main* blocker :math:`b^*`
+  maximises :math:`s_{ib}`.
+- The agent is *stuck* at the step when it has a blocker and its filtered
+  speed is at most ``deadlock_ratio`` (:math:`\rho`, default 0.1) times
+  its clipped nominal speed, :math:`|u_i| \le \rho\,|\hat u_i|`.  (A
+  nominal controller pushes only when the agent is away from its target,
+  so "far from the target" is measured by the nominal itself.)
+- After :math:`W = \lceil T_w/\Delta t\rceil` consecutive stuck steps
+  (:math:`T_w` = ``params.deadlock_window``) the agent *goes round*: from
+  the next step on, and for as long as it has a blocker, its nominal
+  velocity becomes
+
+  .. math::
+
+      \hat u_i \leftarrow \hat u_i + \beta\, s_{ib^*}\, J^\top n_{ib^*},
+      \qquad J^\top n = (n_y, -n_x),
+
+  a sidestep to its right, as large as :math:`\beta`
+  (``params.deadlock_bias``) times the blocked component of its nominal
+  (:math:`J^\top n` is :math:`n` turned clockwise by 90 degrees).  Two agents
+  head-on both step to their right and pass each other; the detour ends
+  when the agent no longer pushes into a neighbour (it has gone past).  The
+  heading-rate nominal is not changed (the QP turns an agent by itself when
+  turning makes room, see the second-order correction above).
+
+The detour only changes the nominal the QP stays close to; rows,
+verification and fallbacks are untouched, so safety is never traded for
+liveness.  It uses no randomness (a run is reproduced exactly, whatever the
+seed); :math:`\beta = 0` switches it off (``info()["detour"]`` counts the
+agents going round at a step).  The thesis's Chapter 4 meets the same
+"stuck problem" with a random rotation of the nominal, :math:`u_i = \gamma
+R_i (f_i - p_i)` with a random angle in :math:`(-90^\circ, 90^\circ)`
+(eq. 4.18); a random side can send both agents of a head-on pair to the
+same side, where they stay blocked, so the filter uses one side for all.
 
 Solving
 -------
@@ -234,7 +299,8 @@ class SafetyFilter(AvoidanceStep):
     Parameters
     ----------
     params : SafetyFilterParams, optional
-        ``d_safe``, ``gamma``, ``u_max``, ``omega_max`` (the ``nominal`` and
+        ``d_safe``, ``gamma``, ``u_max``, ``omega_max``, ``deadlock_bias``,
+        ``deadlock_window`` (the ``nominal`` and
         ``dt`` fields are used by :func:`optformation.simulation.run_problem`;
         the filter uses the loop's :math:`\Delta t`).
     backend : {"auto", "cvxpy", "clarabel"}
@@ -254,6 +320,16 @@ class SafetyFilter(AvoidanceStep):
     margin : float
         Extra distance :math:`m \ge 0` the rows aim for beyond
         :math:`d_{safe}` (module docstring).
+    max_corrections : int
+        Second-order corrections of the rows of failing turning pairs per
+        step before their headings are frozen (module docstring,
+        "Exactness"); 0 freezes at once.
+    deadlock_ratio : float
+        :math:`\rho \ge 0`: an agent with a blocker is stuck at a step when
+        its filtered speed is at most :math:`\rho` times its nominal speed
+        (module docstring, "Liveness").  The detour's strength
+        ``params.deadlock_bias`` (0: off) and window
+        ``params.deadlock_window`` are method parameters.
 
     Notes
     -----
@@ -283,6 +359,8 @@ class SafetyFilter(AvoidanceStep):
         max_backtracks: int = 30,
         contact_tol: float = 1e-9,
         margin: float = 1e-6,
+        max_corrections: int = 3,
+        deadlock_ratio: float = 0.1,
     ):
         if params is None:
             params = SafetyFilterParams()
@@ -304,6 +382,12 @@ class SafetyFilter(AvoidanceStep):
         self.max_backtracks = as_int("max_backtracks", max_backtracks, low=0)
         self.contact_tol = as_float("contact_tol", contact_tol, nonnegative=True)
         self.margin = as_float("margin", margin, nonnegative=True)
+        self.max_corrections = as_int("max_corrections", max_corrections, low=0)
+        self.deadlock_bias = float(params.deadlock_bias)
+        self.deadlock_window = float(params.deadlock_window)
+        self.deadlock_ratio = as_float("deadlock_ratio", deadlock_ratio, nonnegative=True)
+        self._count: np.ndarray | None = None
+        self._detour: np.ndarray | None = None
         self._ub = np.array([self.u_max, self.u_max, self.omega_max])
         self._qps: dict[tuple[int, int], _DenseQP] = {}
         self._info: dict[str, Any] = {}
@@ -315,17 +399,20 @@ class SafetyFilter(AvoidanceStep):
 
     def _reset_stats(self) -> None:
         self.stats = {"steps": 0, "qp_solves": 0, "dense_solves": 0, "sparse_solves": 0, "builds": 0,
-                      "fallbacks": 0, "stops": 0, "backtracks": 0, "frozen": 0, "rows": 0, "max_rows": 0, "solve_seconds": 0.0,
+                      "fallbacks": 0, "stops": 0, "backtracks": 0, "frozen": 0, "corrections": 0, "detours": 0,
+                      "rows": 0, "max_rows": 0, "solve_seconds": 0.0,
                       "last_status": None}
 
     def reset(self, state: AgentState, rng: np.random.Generator) -> None:
-        """Clear the counters (the built QPs are kept)."""
+        """Clear the counters and the liveness memory (the built QPs are kept)."""
         self._reset_stats()
         self._info = {}
+        self._count = self._detour = None
 
     def info(self) -> dict[str, Any]:
         """Per step: ``rows``, ``violated`` (rows the clipped nominal violates), ``qp`` (0/1), ``active`` (rows at
-        their bound), ``frozen`` (agents whose turning was stopped), ``backtracked`` (agents whose step was scaled)."""
+        their bound), ``frozen`` (agents whose turning was stopped), ``backtracked`` (agents whose step was scaled),
+        ``corrected`` (second-order corrections), ``detour`` (agents going round a blocker)."""
         return dict(self._info)
 
     def summary(self) -> dict[str, Any]:
@@ -363,9 +450,13 @@ class SafetyFilter(AvoidanceStep):
         xhat = np.column_stack([np.asarray(u, dtype=float), np.asarray(u_phi, dtype=float)])
         x0 = np.clip(xhat, -self._ub, self._ub)
         self.stats["steps"] += 1
-        info = {"rows": 0, "violated": 0, "qp": 0, "active": 0, "frozen": 0, "backtracked": 0}
+        info = {"rows": 0, "violated": 0, "qp": 0, "active": 0, "frozen": 0, "backtracked": 0, "corrected": 0,
+                "detour": 0}
         self._info = info
+        count, detour = self._liveness_memory(N)
         if N < 2:
+            count[:] = 0
+            detour[:] = False
             return x0[:, :2].copy(), x0[:, 2].copy()
 
         # rows: every pair some admissible control could bring within d_safe
@@ -378,6 +469,8 @@ class SafetyFilter(AvoidanceStep):
         self.stats["rows"] += P
         self.stats["max_rows"] = max(self.stats["max_rows"], P)
         if P == 0:
+            count[:] = 0
+            detour[:] = False
             return x0[:, :2].copy(), x0[:, 2].copy()
         i, j = pd.i, pd.j
         Gi, Gj = barrier_rows(centers, i, j, pd.point1, pd.point2, pd.normal)
@@ -385,6 +478,20 @@ class SafetyFilter(AvoidanceStep):
         rows = (i, j, Gi, Gj, h)
         viol = self._row_values(x0, rows) < h
         info["violated"] = int(np.count_nonzero(viol))
+        # liveness (module docstring, "Liveness"): agents stuck for a window of steps
+        # go round their main blocker by a sidestep to their right
+        u_unbiased = x0[:, :2].copy()
+        blocker, push, toward = self._blockers(N, i, j, pd.normal, u_unbiased, viol)
+        blocked = blocker >= 0
+        go_round = detour & blocked
+        if self.deadlock_bias > 0.0 and np.any(go_round):
+            k = np.flatnonzero(go_round)
+            right = np.column_stack([toward[k, 1], -toward[k, 0]])
+            xhat[k, :2] += self.deadlock_bias * push[k, None] * right
+            x0 = np.clip(xhat, -self._ub, self._ub)
+            viol = self._row_values(x0, rows) < h
+            info["detour"] = int(k.size)
+            self.stats["detours"] += int(k.size)
         import scipy.sparse as sp
         from scipy.sparse.csgraph import connected_components
 
@@ -393,7 +500,7 @@ class SafetyFilter(AvoidanceStep):
         frozen = np.zeros(N, dtype=bool)  # agents whose heading rate is held at 0
         x = self._solve(x0, xhat, radii, rows, in_qp, frozen, info) if np.any(in_qp) else x0
 
-        # exact verification of the next state: freeze rotations, then backtrack
+        # exact verification of the next state: correct, then freeze rotations, then backtrack
         a = np.asarray(state.a, dtype=float)
         b = np.asarray(state.b, dtype=float)
         phi = np.asarray(state.headings, dtype=float)
@@ -402,6 +509,8 @@ class SafetyFilter(AvoidanceStep):
         pairs = np.stack([i, j], axis=1)
         sigma = np.ones(N)
         halvings = 0
+        corrections = 0
+        corr = np.zeros(P)
         while True:
             y = sigma[:, None] * x
             c1 = centers + dt * y[:, :2]
@@ -417,6 +526,21 @@ class SafetyFilter(AvoidanceStep):
                 break
             agents = np.unique(np.concatenate([i[bad], j[bad]]))
             turning_bad = np.unique(np.concatenate([i[bad & turning], j[bad & turning]]))
+            tb = bad & turning
+            if np.any(tb) and corrections < self.max_corrections:
+                # second-order correction: tighten the rows of the failing turning pairs by the
+                # observed linearisation defect and re-solve (module docstring, "Exactness")
+                lin = d_now + dt * self._row_values(y, rows)
+                defect = np.maximum(lin - res.distance, required - res.distance)
+                corr[tb] += np.maximum(defect[tb], 0.0) / dt
+                rows = (i, j, Gi, Gj, h + corr)
+                in_qp |= np.isin(label, label[agents])
+                x = self._solve(x0, xhat, radii, rows, in_qp, frozen, info)
+                sigma[:] = 1.0
+                corrections += 1
+                info["corrected"] = corrections
+                self.stats["corrections"] += 1
+                continue
             if turning_bad.size:
                 # the rotation made the linearisation optimistic: hold those headings and
                 # re-solve (translation-only pairs are exact, see the Notes)
@@ -439,8 +563,14 @@ class SafetyFilter(AvoidanceStep):
         self.stats["frozen"] += int(np.count_nonzero(frozen))
         if info["qp"]:
             lhs = self._row_values(y, rows)
-            info["active"] = int(np.count_nonzero(lhs <= h + 1e-7 * (1.0 + np.abs(h))))
+            hb = rows[4]
+            info["active"] = int(np.count_nonzero(lhs <= hb + 1e-7 * (1.0 + np.abs(hb))))
         u_out, w_out = y[:, :2].copy(), y[:, 2].copy()
+        # liveness memory: consecutive steps blocked (speed at most deadlock_ratio of the nominal's)
+        nominal_speed = np.hypot(u_unbiased[:, 0], u_unbiased[:, 1])
+        stuck = blocked & (np.hypot(u_out[:, 0], u_out[:, 1]) <= self.deadlock_ratio * nominal_speed)
+        count[:] = np.where(stuck, count + 1, 0)
+        detour[:] = blocked & (detour | (count >= self._window(dt)))
         # hand the verified next-state distances to the loop's audit (used only if
         # the controls it applies are exactly these)
         ctx.cache["next_state"] = {
@@ -448,6 +578,50 @@ class SafetyFilter(AvoidanceStep):
             "pairs": PairDistances(i, j, res.distance, res.point1, res.point2, res.normal, res.overlap),
         }
         return u_out, w_out
+
+    # -- liveness ------------------------------------------------------------
+    def _liveness_memory(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """The per-agent blocked-step counters and detour flags (re-created when the number of agents changes)."""
+        if self._count is None or self._count.shape[0] != n:
+            self._count = np.zeros(n, dtype=np.int64)
+            self._detour = np.zeros(n, dtype=bool)
+        return self._count, self._detour
+
+    def _window(self, dt: float) -> int:
+        """The detection window in steps, :math:`W = \\lceil T_w / \\Delta t \\rceil` (at least 1)."""
+        return max(1, int(math.ceil(self.deadlock_window / dt - 1e-9)))
+
+    @staticmethod
+    def _blockers(n: int, i, j, normal, u, viol) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        r"""The main blocker of every agent: ``(blocker (N,) int, push (N,), toward (N, 2))``.
+
+        Among the pairs whose row the (clipped) nominal violates, agent :math:`i`'s
+        blockers are the neighbours :math:`b` it pushes towards,
+        :math:`s_{ib} = n_{ib}\cdot\hat u_i > 0` (:math:`n_{ib}` the unit normal from
+        :math:`E_i` to :math:`E_b`); the main one maximises :math:`s_{ib}`.  ``blocker`` is
+        -1, ``push`` 0 and ``toward`` 0 for an agent without blockers.
+        """
+        blocker = np.full(n, -1, dtype=np.int64)
+        push = np.zeros(n)
+        toward = np.zeros((n, 2))
+        k = np.flatnonzero(viol)
+        if k.size == 0:
+            return blocker, push, toward
+        agent = np.concatenate([i[k], j[k]])
+        other = np.concatenate([j[k], i[k]])
+        nrm = np.concatenate([normal[k], -normal[k]])
+        sp = np.einsum("pk,pk->p", nrm, u[agent])
+        keep = sp > 0.0
+        agent, other, nrm, sp = agent[keep], other[keep], nrm[keep], sp[keep]
+        if agent.size == 0:
+            return blocker, push, toward
+        order = np.lexsort((other, -sp, agent))  # per agent: largest push first (ties: lowest neighbour)
+        agent, other, nrm, sp = agent[order], other[order], nrm[order], sp[order]
+        first = np.ones(agent.size, dtype=bool)
+        first[1:] = agent[1:] != agent[:-1]
+        a = agent[first]
+        blocker[a], push[a], toward[a] = other[first], sp[first], nrm[first]
+        return blocker, push, toward
 
     @staticmethod
     def _row_values(x: np.ndarray, rows) -> np.ndarray:
