@@ -170,7 +170,10 @@ that contain a violated row; the others keep their clipped nominal controls
 - ``backend="clarabel"``: the same QP assembled as sparse matrices (six
   entries per row) and passed to clarabel directly; for large QPs.
 - ``backend="auto"`` (default): cvxpy while :math:`3 n_{cap} p_{cap} \le`
-  ``dense_limit``, clarabel beyond.
+  ``dense_limit``, clarabel beyond; the default ``dense_limit = 0`` means
+  the direct clarabel assembly throughout (measured 2-3 ms per solve against
+  5-15 ms through cvxpy on the thesis's examples; the two agree, see the
+  tests).
 
 Every solve checks its status (``Solved``/``optimal``; the near-optimal
 ``AlmostSolved``/``optimal_inaccurate`` are accepted because the step is
@@ -353,7 +356,7 @@ class SafetyFilter(AvoidanceStep):
         params: SafetyFilterParams | None = None,
         *,
         backend: str = "auto",
-        dense_limit: int = 384,
+        dense_limit: int = 0,
         omega_weight: Any = "radius",
         on_failure: str = "fallback",
         max_backtracks: int = 30,
