@@ -130,6 +130,7 @@ from ._validate import as_array, as_choice, as_float, as_int, as_points, as_rng
 from .errors import SolverError, ValidationError
 from .geometry import Ellipse, EllipseArray
 from .separation import distances, pairwise_distances
+from ._json import jsonable as _jsonable
 
 __all__ = [
     "OBJECTIVES",
@@ -1062,23 +1063,6 @@ def _thesis(shapes: _Shapes, forms, q, objective, rng, kw, t0) -> SpecialFormati
 # ---------------------------------------------------------------------------
 # runner
 # ---------------------------------------------------------------------------
-
-def _jsonable(v: Any) -> Any:
-    if isinstance(v, dict):
-        return {str(k): _jsonable(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_jsonable(x) for x in v]
-    if isinstance(v, np.ndarray):
-        return _jsonable(v.tolist())
-    if isinstance(v, (bool, np.bool_)):
-        return bool(v)
-    if isinstance(v, np.integer):
-        return int(v)
-    if isinstance(v, (float, np.floating)):
-        x = float(v)
-        return x if math.isfinite(x) else None
-    return v
-
 
 def _reference_positions(problem) -> tuple[np.ndarray | None, str]:
     """The thesis's printed positions, or those implied by its printed mappings via (5.13)."""

@@ -29,7 +29,6 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
-import math
 import sys
 from pathlib import Path
 from typing import Any
@@ -37,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from .problem import Problem, dump_problem, load_problem
+from ._json import jsonable as _jsonable
 
 __all__ = ["RUNNERS", "add_arguments", "run", "resolve_runner", "EXIT_COLLIDED", "EXIT_UNAVAILABLE"]
 
@@ -90,25 +90,6 @@ def resolve_runner(kind: str):
     if func is None:
         raise RunnerUnavailable(f"kind {kind!r} is not available yet ({module_name} has no {func_name}())")
     return func
-
-
-def _jsonable(v: Any) -> Any:
-    if isinstance(v, dict):
-        return {str(k): _jsonable(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_jsonable(x) for x in v]
-    if isinstance(v, np.ndarray):
-        return _jsonable(v.tolist())
-    if isinstance(v, (np.bool_,)):
-        return bool(v)
-    if isinstance(v, np.integer):
-        return int(v)
-    if isinstance(v, (float, np.floating)):
-        x = float(v)
-        return x if math.isfinite(x) else None
-    if isinstance(v, Path):
-        return str(v)
-    return v
 
 
 def collided(summary: dict) -> bool:

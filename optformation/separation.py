@@ -61,7 +61,7 @@ import numpy as np
 
 from ._validate import as_choice, as_float
 from .errors import SolverError, ValidationError
-from .geometry import Ellipse, EllipseArray, as_ellipse_array, shape_components
+from .geometry import Ellipse, EllipseArray, as_ellipse_array
 
 __all__ = [
     "DistanceResult",

@@ -140,6 +140,7 @@ from .control.base import AgentState, AvoidanceStep, Controller, RotationStep, S
 from .errors import OptformationError, ValidationError
 from .geometry import EllipseArray, as_ellipse_array
 from .separation import distances
+from ._json import jsonable as _jsonable
 
 __all__ = [
     "CONTACT_TOL",
@@ -586,25 +587,6 @@ def _formation_errors(positions: np.ndarray, formation: np.ndarray, mapping: np.
 # ---------------------------------------------------------------------------
 # results
 # ---------------------------------------------------------------------------
-
-def _jsonable(v: Any) -> Any:
-    if isinstance(v, dict):
-        return {str(k): _jsonable(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_jsonable(x) for x in v]
-    if isinstance(v, np.ndarray):
-        return _jsonable(v.tolist())
-    if isinstance(v, (bool, np.bool_)):
-        return bool(v)
-    if isinstance(v, (int, np.integer)):
-        return int(v)
-    if isinstance(v, (float, np.floating)):
-        x = float(v)
-        return x if math.isfinite(x) else None
-    if isinstance(v, Path):
-        return str(v)
-    return v
-
 
 _STATE_ARRAYS = ("t", "positions", "headings", "mapping", "desired", "min_distance", "nearest",
                  "formation_error", "stop_error", "communications")

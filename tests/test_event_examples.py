@@ -98,7 +98,7 @@ def test_fewer_events_than_the_time_triggered_run(name):
 
 
 def test_distance_to_formation_start_values():
-    pr1, pr2 = load_problem(FILES["ex1"]), load_problem(FILES["ex2"])
+    pr1 = load_problem(FILES["ex1"])
     P = np.asarray(pr1.agents.positions)
     F = np.asarray(pr1.formation)
     identity = np.linalg.norm(P - F, axis=1).sum()

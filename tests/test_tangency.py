@@ -172,7 +172,7 @@ def test_high_aspect_near_touching_and_far():
 
 def test_batch_matches_single_and_flags_overlap():
     rng = np.random.default_rng(4)
-    items1, items2, singles = [], [], []
+    items1, items2 = [], []
     for k in range(30):
         e1 = Ellipse(rng.uniform(-5, 5, 2), *rng.uniform(0.2, 2, 2), rng.uniform(-3, 3))
         gap = rng.uniform(-0.5, 2.0) * min(e1.a, e1.b)

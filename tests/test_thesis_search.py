@@ -213,7 +213,7 @@ def test_each_condition_finds_its_tangent():
 def test_check_condition_reading():
     rng = np.random.default_rng(0)
     pi, pj = rng.normal(size=2), rng.normal(size=2)
-    X1, X2 = rng.normal(size=(3, 2)), rng.normal(size=(3, 2))
+    X1 = rng.normal(size=(3, 2))
     d = pi - pj
     # d V2 v^T is the cross product d x v; V1 is its negative
     for x in X1:

@@ -176,9 +176,9 @@ import numpy as np
 
 from .._validate import as_array, as_choice, as_float, as_int, as_rng
 from ..errors import ValidationError
-from ..geometry import EllipseArray, as_ellipse_array, support, support_points
+from ..geometry import EllipseArray, support, support_points
 from ..params import Ch4Params
-from ..separation import distances
+from ..separation import _pair_arrays, distances
 from .base import AgentState, Controller, StepContext
 
 __all__ = [
@@ -249,19 +249,6 @@ class CollisionTimes:
 
     def __len__(self) -> int:
         return self.time.shape[0]
-
-
-def _pair_arrays(e1, e2) -> tuple[EllipseArray, EllipseArray]:
-    A = as_ellipse_array(e1, "e1")
-    B = as_ellipse_array(e2, "e2")
-    if len(A) != len(B):
-        if len(A) == 1:
-            A = EllipseArray(np.repeat(A.centers, len(B), 0), A.a[0], A.b[0], A.headings[0])
-        elif len(B) == 1:
-            B = EllipseArray(np.repeat(B.centers, len(A), 0), B.a[0], B.b[0], B.headings[0])
-        else:
-            raise ValidationError("e2", f"<{len(B)} ellipses>", f"must have the same length as e1 ({len(A)}) or length 1")
-    return A, B
 
 
 def _as_vectors(name: str, v: Any, n: int) -> np.ndarray:
