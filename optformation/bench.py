@@ -157,21 +157,13 @@ def mapping_instances(quick: bool):
     return out
 
 
-def _problem_files(problems_dir: Path, kind: str, quick: bool) -> list[Path]:
+def _problem_files(problems_dir: Path, kind: str, quick: bool, max_n: int) -> list[Path]:
+    """The problem files of ``kind`` with at most ``max_n`` agents (20 with ``quick``)."""
     from .problem import load_problem
 
     files = sorted((problems_dir / "thesis").glob("*.toml")) + sorted((problems_dir / "generated").glob("*.toml"))
-    out = []
-    for f in files:
-        p = load_problem(f)
-        if p.kind != kind:
-            continue
-        if quick and p.n > 20:
-            continue
-        if not quick and p.n > 200 and kind == "avoidance":
-            continue
-        out.append(f)
-    return out
+    limit = min(max_n, 20) if quick else max_n
+    return [f for f in files if (p := load_problem(f)).kind == kind and p.n <= limit]
 
 
 # ---------------------------------------------------------------------------
@@ -237,7 +229,7 @@ def bench_special_formation(contenders, quick, progress, problems_dir):
     from .separation import pairwise_distances
 
     rows = []
-    for f in _problem_files(problems_dir, "special_formation", quick):
+    for f in _problem_files(problems_dir, "special_formation", quick, max_n=200):
         prob = load_problem(f)
         results = []
         for c in contenders:
@@ -269,7 +261,8 @@ def bench_avoidance(contenders, quick, progress, problems_dir):
     from .separation import pairwise_distances
 
     rows = []
-    for f in _problem_files(problems_dir, "formation", quick):
+    # N = 500 takes minutes per contender: benchmarks/bench_formation.py covers it
+    for f in _problem_files(problems_dir, "formation", quick, max_n=100):
         prob = load_problem(f)
         for c in contenders:
             try:

@@ -115,7 +115,7 @@ def test_bench_special_formation_and_avoidance_on_small_problem_sets(tmp_path):
     thesis = next(r for r in rows if r["contender"].startswith("thesis"))
     assert nlp["expected cost (sum)"] <= thesis["expected cost (sum)"] and nlp["min clearance"] >= 0.2 - 1e-9
     rows = bench.run_bench("avoidance", problems_dir=tmp_path / "problems", out_dir=tmp_path, quick=True, verbose=False)
-    assert {r["contender"] for r in rows} >= {"safety filter"}
+    assert {r["contender"] for r in rows} >= {"safety filter (thesis nominal)", "safety filter (proportional nominal)"}
     for r in rows:
         assert r["status"] == "ok" and not r["collided"], r
 
