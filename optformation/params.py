@@ -162,8 +162,12 @@ class Ch2Params(_Params):
     rotation : bool
         Apply the self-centre-based rotation (Section 2.3.5).  Default True.
     dt : float
-        Time represented by one iteration of Algorithm 6 (> 0); the thesis's
-        update is :math:`p_i \leftarrow p_i + u_i`, i.e. ``dt = 1``.
+        Time represented by one iteration of Algorithm 6 (> 0).  Default 0.1.
+        Thesis note: the thesis's update is :math:`p_i \leftarrow p_i + u_i`,
+        i.e. ``dt = 1``, which with :math:`u_i = g_i - p_i` (2.19) jumps an
+        agent with an empty avoidance group onto its desired position (on
+        Example 1 straight through another agent); 0.1 is the default and
+        the step of the problem files.
     distance : {"search", "fast", "qp"}
         Minimum-distance routine: the thesis's search (Algorithm 1, default,
         faithful) or the exact ones of :mod:`optformation.separation`.
@@ -188,23 +192,33 @@ class Ch2Params(_Params):
     delta: float = _p(0.01)
     gamma: float = _p(math.radians(1.0), file_key="gamma_deg", unit="deg")
     rotation: bool = _p(True)
-    dt: float = _p(1.0)
+    dt: float = _p(0.1)
     distance: str = _p("search")
 
     def __post_init__(self):
-        _set(self, "R_sen", as_float("R_sen", self.R_sen, positive=True))
-        _set(self, "R_avo", as_float("R_avo", self.R_avo, positive=True))
-        if self.R_avo > self.R_sen:
-            raise ValidationError("R_avo", self.R_avo, f"must be <= R_sen = {self.R_sen:g} (the avoidance group is part of the neighbourhood)")
+        _check_ranges(self)
         _set(self, "zeta", as_float("zeta", self.zeta, low=0.0, high=1.0, low_open=True))
-        _set(self, "d_stop", as_float("d_stop", self.d_stop, positive=True))
         if not self.d_stop < self.R_avo:
             raise ValidationError("d_stop", self.d_stop, f"must be < R_avo = {self.R_avo:g}")
         _set(self, "delta", as_float("delta", self.delta, low=0.0, high=math.pi, low_open=True, high_open=True))
-        _set(self, "gamma", _angle("gamma", self.gamma, low=0.0, high=math.pi, low_open=True, high_open=True))
-        _set(self, "rotation", _as_bool("rotation", self.rotation))
-        _set(self, "dt", as_float("dt", self.dt, positive=True))
-        _set(self, "distance", as_choice("distance", self.distance, ("search", "fast", "qp")))
+        _check_motion(self)
+
+
+def _check_ranges(p) -> None:
+    """Validate the ranges shared by Chapters 2 and 3: R_sen, R_avo <= R_sen, d_stop."""
+    _set(p, "R_sen", as_float("R_sen", p.R_sen, positive=True))
+    _set(p, "R_avo", as_float("R_avo", p.R_avo, positive=True))
+    if p.R_avo > p.R_sen:
+        raise ValidationError("R_avo", p.R_avo, f"must be <= R_sen = {p.R_sen:g} (the avoidance group is part of the neighbourhood)")
+    _set(p, "d_stop", as_float("d_stop", p.d_stop, positive=True))
+
+
+def _check_motion(p) -> None:
+    """Validate the rotation step gamma, rotation, dt and the distance routine (Chapters 2-3)."""
+    _set(p, "gamma", _angle("gamma", p.gamma, low=0.0, high=math.pi, low_open=True, high_open=True))
+    _set(p, "rotation", _as_bool("rotation", p.rotation))
+    _set(p, "dt", as_float("dt", p.dt, positive=True))
+    _set(p, "distance", as_choice("distance", p.distance, ("search", "fast", "qp")))
 
 
 # ---------------------------------------------------------------------------
@@ -274,20 +288,13 @@ class Ch3Params(_Params):
     distance: str = _p("search")
 
     def __post_init__(self):
-        _set(self, "R_sen", as_float("R_sen", self.R_sen, positive=True))
-        _set(self, "R_avo", as_float("R_avo", self.R_avo, positive=True))
-        if self.R_avo > self.R_sen:
-            raise ValidationError("R_avo", self.R_avo, f"must be <= R_sen = {self.R_sen:g} (the avoidance group is part of the neighbourhood)")
+        _check_ranges(self)
         _set(self, "sigma", as_float("sigma", self.sigma, low=0.0, high=1.0, low_open=True))
-        _set(self, "d_stop", as_float("d_stop", self.d_stop, positive=True))
         _set(self, "epsilon", as_float("epsilon", self.epsilon, positive=True))
         if not self.epsilon > self.d_stop:
             raise ValidationError("epsilon", self.epsilon, f"must be > d_stop = {self.d_stop:g} (Theorem 1, eq. 3.20)")
         _set(self, "lam", as_float("lam", self.lam, positive=True))
-        _set(self, "gamma", _angle("gamma", self.gamma, low=0.0, high=math.pi, low_open=True, high_open=True))
-        _set(self, "rotation", _as_bool("rotation", self.rotation))
-        _set(self, "dt", as_float("dt", self.dt, positive=True))
-        _set(self, "distance", as_choice("distance", self.distance, ("search", "fast", "qp")))
+        _check_motion(self)
 
 
 # ---------------------------------------------------------------------------

@@ -59,6 +59,19 @@ def _check_pair(e1, e2):
             raise ValidationError(name, e, "must be an Ellipse")
 
 
+def _start_angles(seed, start) -> tuple[float, float]:
+    """The two starting boundary angles: ``start`` if given, else drawn as
+    ``2 pi rand(1)`` each (Algorithms 1-2, lines 2-3) from the seeded generator."""
+    if start is None:
+        rng = as_rng(seed)
+        return 2.0 * math.pi * float(rng.random()), 2.0 * math.pi * float(rng.random())
+    try:
+        ti, tj = (as_float("start", s) for s in start)
+    except TypeError:
+        raise ValidationError("start", start, "must be a pair of angles") from None
+    return ti, tj
+
+
 def _params(e: Ellipse):
     x0, y0 = float(e.center[0]), float(e.center[1])
     return e.a, e.b, math.cos(e.heading), math.sin(e.heading), x0, y0
@@ -157,16 +170,7 @@ def search_min_distance(
     _check_pair(e1, e2)
     delta = as_float("delta", delta, positive=True, high=math.pi)
     max_iter = as_int("max_iter", max_iter, low=1)
-    if start is None:
-        rng = as_rng(seed)
-        ti = 2.0 * math.pi * float(rng.random())
-        tj = 2.0 * math.pi * float(rng.random())
-    else:
-        try:
-            ti, tj = (as_float("start", s) for s in start)
-        except TypeError:
-            raise ValidationError("start", start, "must be a pair of angles") from None
-    start_angles = (ti, tj)
+    ti, tj = start_angles = _start_angles(seed, start)
     p1, p2 = _params(e1), _params(e2)
     converged = False
     iterations = 0
@@ -368,16 +372,7 @@ def search_tangent(
     condition = as_int("condition", condition, low=1, high=4)
     delta = as_float("delta", delta, positive=True, high=math.pi)
     max_iter = as_int("max_iter", max_iter, low=1)
-    if start is None:
-        rng = as_rng(seed)
-        ti = 2.0 * math.pi * float(rng.random())
-        tj = 2.0 * math.pi * float(rng.random())
-    else:
-        try:
-            ti, tj = (as_float("start", s) for s in start)
-        except TypeError:
-            raise ValidationError("start", start, "must be a pair of angles") from None
-    start_angles = (ti, tj)
+    ti, tj = start_angles = _start_angles(seed, start)
     p1, p2 = _params(e1), _params(e2)
     reason = "max_iter"
     iterations = 0
