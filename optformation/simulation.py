@@ -1304,15 +1304,11 @@ def build_components(problem: Any) -> dict[str, Any]:
     tol = float(problem.stop.tol)
     why = f"method {name!r}"
     avoidance = rotation = None
-    if name == "thesis-ch2":
-        controller, displacement = _nominal_controller("thesis-ch2", m, tol, why)
-        avoidance = _import("optformation.thesis.avoidance", "CollisionAngleAvoidance", why)(m)
-        if m.rotation:
-            rotation = _import("optformation.thesis.rotation", "SelfCentreRotation", why)(m)
-        dt = m.dt
-    elif name == "thesis-ch3":
-        controller, displacement = _nominal_controller("thesis-ch3", m, tol, why)
-        avoidance = _import("optformation.thesis.avoidance", "AdaptiveAvoidance", why)(m)
+    if name in ("thesis-ch2", "thesis-ch3"):
+        # Algorithm 5 (Chapter 2) or the adaptive update (3.7)-(3.12) (Chapter 3)
+        avoidance_class = "CollisionAngleAvoidance" if name == "thesis-ch2" else "AdaptiveAvoidance"
+        controller, displacement = _nominal_controller(name, m, tol, why)
+        avoidance = _import("optformation.thesis.avoidance", avoidance_class, why)(m)
         if m.rotation:
             rotation = _import("optformation.thesis.rotation", "SelfCentreRotation", why)(m)
         dt = m.dt
