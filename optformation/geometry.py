@@ -42,6 +42,7 @@ __all__ = [
     "support_points",
     "boundary_points",
     "contains",
+    "broadcast_pair",
 ]
 
 
@@ -637,3 +638,21 @@ def contains(e, points: Any, *, tol: float = 0.0) -> np.ndarray:
     u = cp * d[..., 0] + sp * d[..., 1]
     v = -sp * d[..., 0] + cp * d[..., 1]
     return (u / a) ** 2 + (v / b) ** 2 <= 1.0 + tol
+
+
+def broadcast_pair(e1, e2) -> tuple["EllipseArray", "EllipseArray"]:
+    """Broadcast two Ellipse/EllipseArray arguments (fields ``e1``, ``e2``) to equal-length arrays.
+
+    One of them may have length 1; otherwise the lengths must agree
+    (:class:`~optformation.errors.ValidationError` naming ``e2``).
+    """
+    A = as_ellipse_array(e1, "e1")
+    B = as_ellipse_array(e2, "e2")
+    if len(A) != len(B):
+        if len(A) == 1:
+            A = EllipseArray(np.repeat(A.centers, len(B), 0), A.a[0], A.b[0], A.headings[0])
+        elif len(B) == 1:
+            B = EllipseArray(np.repeat(B.centers, len(A), 0), B.a[0], B.b[0], B.headings[0])
+        else:
+            raise ValidationError("e2", f"<{len(B)} ellipses>", f"must have the same length as e1 ({len(A)}) or length 1")
+    return A, B

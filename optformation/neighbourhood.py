@@ -45,7 +45,7 @@ from scipy.spatial import cKDTree
 from ._validate import as_choice, as_float, as_int
 from .errors import ValidationError
 from .geometry import EllipseArray, as_ellipse_array
-from .separation import _distance_kernel
+from ._kernels import distance_kernel
 
 __all__ = [
     "proximity_pairs",
@@ -87,7 +87,7 @@ def candidate_pairs(ellipses, reach: float) -> tuple[np.ndarray, np.ndarray]:
 
 def _exact(E: EllipseArray, i: np.ndarray, j: np.ndarray):
     q = E.q
-    d, _, _, ov, _ = _distance_kernel(E.centers[i], tuple(x[i] for x in q), E.centers[j], tuple(x[j] for x in q))
+    d, _, _, ov, _ = distance_kernel(E.centers[i], tuple(x[i] for x in q), E.centers[j], tuple(x[j] for x in q))
     return np.where(ov, 0.0, d), ov
 
 
@@ -126,7 +126,7 @@ def _oval_meets(E: EllipseArray, i: np.ndarray, j: np.ndarray, R: float) -> np.n
     """Whether ``E[j]`` meets the oval of ``E[i]`` (axes ``a_i + R``, ``b_i + R``)."""
     ov = EllipseArray(E.centers[i], E.a[i] + R, E.b[i] + R, E.headings[i])
     q, qo = E.q, ov.q
-    _, _, _, meets, _ = _distance_kernel(ov.centers, qo, E.centers[j], tuple(x[j] for x in q))
+    _, _, _, meets, _ = distance_kernel(ov.centers, qo, E.centers[j], tuple(x[j] for x in q))
     return meets
 
 

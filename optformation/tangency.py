@@ -98,8 +98,8 @@ from typing import Any
 import numpy as np
 
 from .errors import SolverError, ValidationError
-from .geometry import Ellipse, EllipseArray
-from .separation import _distance_kernel, _dual_terms, _pair_arrays
+from ._kernels import distance_kernel, dual_terms
+from .geometry import Ellipse, EllipseArray, broadcast_pair
 
 __all__ = [
     "OverlapError",
@@ -363,7 +363,7 @@ def _tangent_chunk(c1, a, c2, b, dist, nrm):
     theta_star = np.arctan2(ny0, nx0)
     # start for the inner zeros from the quadratic model of g at its maximum,
     # g(theta* + s) ~ g* + g''(theta*) s^2 / 2 (exact in the limit of contact)
-    _, _, g2 = _dual_terms(nx0, ny0, rx, ry, *a, *b, a[0] + a[2], b[0] + b[2])
+    _, _, g2 = dual_terms(nx0, ny0, rx, ry, *a, *b, a[0] + a[2], b[0] + b[2])
     s0 = np.sqrt(2.0 * dist / np.where(g2 < 0, -g2, np.inf))
     s0 = np.where(np.isfinite(s0) & (s0 > 0) & (s0 < 0.5 * np.pi), s0, 0.5 * np.pi)
     # four problems per pair: (inner, ccw), (inner, cw), (outer, ccw), (outer, cw)
@@ -414,7 +414,7 @@ def _tangent_kernel(c1, q1, c2, q2):
     """
     n = c1.shape[0]
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-        dist, _, _, ov, nrm = _distance_kernel(c1, q1, c2, q2)
+        dist, _, _, ov, nrm = distance_kernel(c1, q1, c2, q2)
     valid = (~ov) & (dist > 0)
     out = {
         name: np.full(shape, np.nan)
@@ -528,6 +528,6 @@ def tangents_batch(e1s, e2s) -> TangentBatch:
     SolverError
         If a computed tangent fails verification.
     """
-    A, B = _pair_arrays(e1s, e2s)
+    A, B = broadcast_pair(e1s, e2s)
     out = _tangent_kernel(A.centers, A.q, B.centers, B.q)
     return TangentBatch(**out)

@@ -176,9 +176,9 @@ import numpy as np
 
 from .._validate import as_array, as_choice, as_float, as_int, as_rng
 from ..errors import ValidationError
-from ..geometry import EllipseArray, support, support_points
+from ..geometry import EllipseArray, broadcast_pair, support, support_points
 from ..params import Ch4Params
-from ..separation import _pair_arrays, distances
+from ..separation import distances
 from .base import AgentState, Controller, StepContext
 
 __all__ = [
@@ -356,7 +356,7 @@ def collision_times(e1, e2, v, *, exit: bool = True) -> CollisionTimes:
         ``distance`` :math:`t^*|v|` (4.10), the points of (4.9) and the
         common normal.
     """
-    A, B = _pair_arrays(e1, e2)
+    A, B = broadcast_pair(e1, e2)
     n = len(A)
     V = _as_vectors("v", v, n)
     speed = np.hypot(V[:, 0], V[:, 1])
@@ -513,7 +513,7 @@ def time_of_impact(
         :func:`collision_times` (``"raycast"``, default; exact) or keep
         advancing conservatively (``"ca"``; a lower bound within ``tol``).
     """
-    A, B = _pair_arrays(e1, e2)
+    A, B = broadcast_pair(e1, e2)
     n = len(A)
     V1 = _as_vectors("v1", v1, n)
     V2 = _as_vectors("v2", v2, n)
