@@ -40,12 +40,12 @@ from __future__ import annotations
 
 import networkx as nx
 import numpy as np
-from scipy.spatial import cKDTree
 
 from ._validate import as_choice, as_float, as_int
 from .errors import ValidationError
 from .geometry import EllipseArray, as_ellipse_array
 from ._kernels import distance_kernel
+from .proximity import candidate_pairs as _candidate_pairs
 
 __all__ = [
     "proximity_pairs",
@@ -65,24 +65,8 @@ def candidate_pairs(ellipses, reach: float) -> tuple[np.ndarray, np.ndarray]:
     :math:`d(E_i, E_j) \ge |c_i - c_j| - \rho_i - \rho_j`.
     """
     E = as_ellipse_array(ellipses)
-    n = len(E)
-    if n < 2:
-        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
-    rho = E.bounding_radii
-    tree = cKDTree(E.centers)
-    # a small relative margin so that round-off in the tree never drops a pair
-    radius = (reach + 2.0 * float(rho.max())) * (1.0 + 1e-12) + 1e-300
-    pairs = tree.query_pairs(radius, output_type="ndarray")
-    if pairs.size == 0:
-        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
-    i, j = pairs[:, 0].astype(np.int64), pairs[:, 1].astype(np.int64)
-    swap = i > j
-    i, j = np.where(swap, j, i), np.where(swap, i, j)
-    gap = np.hypot(*(E.centers[i] - E.centers[j]).T) - rho[i] - rho[j]
-    keep = gap <= reach * (1.0 + 1e-12) + 1e-12 * (rho[i] + rho[j])
-    i, j = i[keep], j[keep]
-    order = np.lexsort((j, i))
-    return i[order], j[order]
+    pairs = _candidate_pairs(E.centers, E.bounding_radii, reach)
+    return pairs[:, 0].copy(), pairs[:, 1].copy()
 
 
 def _exact(E: EllipseArray, i: np.ndarray, j: np.ndarray):

@@ -36,7 +36,10 @@ import numpy as np
 from . import params as P
 from ._validate import as_choice, as_float, as_int, as_permutation, as_rng
 from .errors import ProblemFileError, ValidationError
+from ._deprecated import warn_renamed
 from .geometry import EllipseArray
+from .proximity import CONTACT_TOL, candidate_pairs
+from .separation import distances
 
 __all__ = [
     "KINDS",
@@ -59,8 +62,6 @@ __all__ = [
 KINDS: tuple[str, ...] = ("formation", "event_triggered", "special_formation")
 SHAPES: tuple[str, ...] = ("ellipse", "circle", "point")
 
-#: Two agents closer than this (exact minimum distance) count as touching.
-CONTACT_TOL = 1e-9
 
 #: Probabilities must sum to 1 within this tolerance.
 PROBABILITY_TOL = 1e-9
@@ -405,11 +406,9 @@ class _Ctx:
     def distinct(self, key: str, pts: np.ndarray):
         if len(pts) < 2:
             return
-        from scipy.spatial import cKDTree
-
-        pairs = sorted(cKDTree(pts).query_pairs(r=CONTACT_TOL))
-        if pairs:
-            i, j = pairs[0]
+        pairs = candidate_pairs(pts, np.zeros(len(pts)), CONTACT_TOL)
+        if len(pairs):
+            i, j = (int(v) for v in pairs[0])
             self.fail(f"{key}[{j}]", pts[j].tolist(), f"coincides with point [{i}]")
 
     def permutation(self, key: str, v: Any, n: int, m: int | None = None) -> np.ndarray:
@@ -730,85 +729,19 @@ def _parse_reference(ctx: _Ctx, t: dict | None, n: int, q: int | None) -> Refere
 # Assumption 3
 # ---------------------------------------------------------------------------
 
-def _candidate_pairs(centres: np.ndarray, radii: np.ndarray) -> np.ndarray:
-    """Pairs whose bounding discs come within CONTACT_TOL; the others are certainly apart."""
-    from scipy.spatial import cKDTree
-
-    if len(centres) < 2:
-        return np.zeros((0, 2), dtype=np.int64)
-    reach = 2.0 * float(radii.max()) + 2 * CONTACT_TOL
-    pairs = cKDTree(centres).query_pairs(r=reach, output_type="ndarray")
-    if len(pairs) == 0:
-        return np.zeros((0, 2), dtype=np.int64)
-    i, j = pairs[:, 0], pairs[:, 1]
-    cd = np.linalg.norm(centres[i] - centres[j], axis=1)
-    keep = cd - radii[i] - radii[j] <= 2 * CONTACT_TOL
-    pairs = pairs[keep]
-    order = np.lexsort((pairs[:, 1], pairs[:, 0]))
-    return pairs[order]
-
-
-def _exact_pair_distances(E: EllipseArray, pairs: np.ndarray) -> np.ndarray | None:
-    """Exact distances from :mod:`optformation.separation`, or None if it is not available."""
-    try:
-        from . import separation
-    except ImportError:
-        return None
-    i, j = pairs[:, 0], pairs[:, 1]
-    fn = getattr(separation, "distances", None)
-    if fn is not None:
-        return np.asarray(fn(E[i], E[j]).distance, dtype=float)
-    fn = getattr(separation, "pairwise_distances", None)
-    if fn is not None:
-        idx = np.unique(pairs)
-        pos = {int(k): m for m, k in enumerate(idx)}
-        D = np.asarray(fn(E[idx]), dtype=float)
-        return D[[pos[int(k)] for k in i], [pos[int(k)] for k in j]]
-    return None
-
-
-def sampled_pair_distances(E: EllipseArray, pairs: np.ndarray, samples: int = 720) -> np.ndarray:
-    r"""Conservative lower bounds on the distances of ``pairs`` by boundary sampling.
-
-    For each pair, ``samples`` boundary points per ellipse (equal steps
-    :math:`\Delta\theta = 2\pi/K` of the parameter of eq. 2.2).  Every boundary
-    point lies within :math:`h = \max(a, b)\,\pi/K` of a sample (the boundary
-    speed is at most :math:`\max(a, b)`), so the true distance is at least the
-    sampled distance minus :math:`h_1 + h_2`.  The returned value is 0 when a
-    sampled point of one ellipse lies in the other (containment or crossing)
-    and otherwise ``max(0, sampled - h1 - h2)``: never positive for an
-    overlapping or touching pair (a crossing or contact point is within
-    :math:`h_1 + h_2` of a pair of samples; nested ellipses are caught by
-    containment).  It may return 0 for a pair that is apart by less than
-    :math:`h_1 + h_2`, which is why it is only the fallback.
-    """
-    theta = np.linspace(0.0, 2 * np.pi, samples, endpoint=False)
-    out = np.empty(len(pairs))
-    for k, (i, j) in enumerate(pairs):
-        ei, ej = E[int(i)], E[int(j)]
-        pi_ = ei.boundary_points(theta)
-        pj_ = ej.boundary_points(theta)
-        if ej.contains(pi_).any() or ei.contains(pj_).any():
-            out[k] = 0.0
-            continue
-        d = np.sqrt(((pi_[:, None, :] - pj_[None, :, :]) ** 2).sum(-1)).min()
-        h = (ei.bounding_radius + ej.bounding_radius) * np.pi / samples
-        out[k] = max(0.0, d - h)
-    return out
-
-
-def check_initial_separation(agents: Agents, *, path: str = "<agents>", method: str = "auto") -> float:
+def check_initial_separation(agents: Agents, *, path: str = "<agents>", method: str | None = None) -> float:
     """Check Assumption 3 (no initial overlap or contact); return the smallest gap found.
+
+    Exact distances (:func:`optformation.proximity.first_contact` on the
+    pairs whose bounding discs nearly touch; centre distances for points).
 
     Parameters
     ----------
     agents : Agents
     path : str
         File name for the error message.
-    method : {"auto", "exact", "sampled"}
-        ``"auto"`` uses the exact distances of :mod:`optformation.separation`
-        when it is importable and otherwise the conservative
-        :func:`sampled_pair_distances`.
+    method : None
+        Deprecated (the check is always exact).
 
     Returns
     -------
@@ -822,25 +755,18 @@ def check_initial_separation(agents: Agents, *, path: str = "<agents>", method: 
         Key ``agents``, naming the pair (0-based entries) and their distance,
         when two agents overlap or are closer than :data:`CONTACT_TOL`.
     """
-    method = as_choice("method", method, ("auto", "exact", "sampled"))
+    if method is not None:
+        warn_renamed("check_initial_separation", f"method={method!r}", "no method (always exact)")
     radii = agents.bounding_radii
-    pairs = _candidate_pairs(agents.positions, radii)
+    pairs = candidate_pairs(agents.positions, radii, 2.0 * CONTACT_TOL)
     if len(pairs) == 0:
         return math.inf
+    i, j = pairs[:, 0], pairs[:, 1]
     if agents.shape == "point":
-        d = np.linalg.norm(agents.positions[pairs[:, 0]] - agents.positions[pairs[:, 1]], axis=1)
-        how = "exact"
+        d = np.linalg.norm(agents.positions[i] - agents.positions[j], axis=1)
     else:
         E = agents.ellipses()
-        d = None
-        if method in ("auto", "exact"):
-            d = _exact_pair_distances(E, pairs)
-            how = "exact"
-            if d is None and method == "exact":
-                raise ProblemFileError(path, "agents", None, "optformation.separation is not available for the exact check")
-        if d is None:
-            d = sampled_pair_distances(E, pairs)
-            how = "sampled lower bound"
+        d = np.asarray(distances(E[i], E[j]).distance, dtype=float)
     bad = np.flatnonzero(d <= CONTACT_TOL)
     if len(bad):
         i, j = (int(v) for v in pairs[bad[0]])
@@ -850,7 +776,7 @@ def check_initial_separation(agents: Agents, *, path: str = "<agents>", method: 
             "agents",
             [i, j],
             f"agents [{i}] and [{j}] (identities {i + 1} and {j + 1}) {what} in the initial state: "
-            f"minimum distance {float(d[bad[0]]):.3g} ({how}); Assumption 3 requires a positive distance",
+            f"exact minimum distance {float(d[bad[0]]):.3g}; Assumption 3 requires a positive distance",
         )
     return float(d.min())
 

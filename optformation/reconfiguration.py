@@ -126,6 +126,8 @@ from typing import Any, Sequence
 import numpy as np
 from scipy.spatial import cKDTree
 
+from .proximity import candidate_pairs
+
 from ._validate import as_array, as_choice, as_float, as_int, as_points, as_rng
 from .errors import SolverError, ValidationError
 from .geometry import Ellipse, EllipseArray
@@ -429,7 +431,7 @@ def _min_clearance(shapes: _Shapes, P: np.ndarray, headings: np.ndarray) -> floa
     R = shapes.radii
     d, _ = cKDTree(P).query(P, k=2)
     U = float(d[:, 1].min())
-    pairs = cKDTree(P).query_pairs(U + 2.0 * float(R.max()), output_type="ndarray")
+    pairs = candidate_pairs(P, R, U)
     res = distances(E[pairs[:, 0]], E[pairs[:, 1]])
     return float(res.distance.min())
 
@@ -448,12 +450,8 @@ def _audit(shapes: _Shapes, P: np.ndarray, headings: np.ndarray, clearance: floa
         return empty, empty, math.inf
     R = shapes.radii
     reach = max(clearance, near)
-    pairs = cKDTree(P).query_pairs(2 * float(R.max()) + reach, output_type="ndarray")
-    if pairs.size == 0:
-        return empty, empty, math.inf
+    pairs = candidate_pairs(P, R, reach)
     i, j = pairs[:, 0], pairs[:, 1]
-    close = np.hypot(*(P[i] - P[j]).T) - R[i] - R[j] < reach
-    i, j = i[close], j[close]
     if i.size == 0:
         return empty, empty, math.inf
     E = shapes.ellipses(P, headings)
@@ -650,12 +648,7 @@ class _Solver:
         if n <= self.opts["all_pairs_max"]:
             return np.column_stack(np.triu_indices(n, 1)).astype(np.int64)
         R = self.shapes.radii
-        pairs = cKDTree(X).query_pairs(2 * float(R.max()) + self.clearance + self.near, output_type="ndarray")
-        if pairs.size == 0:
-            return np.zeros((0, 2), dtype=np.int64)
-        i, j = pairs[:, 0], pairs[:, 1]
-        keep = np.hypot(*(X[i] - X[j]).T) - R[i] - R[j] < self.clearance + self.near
-        return np.sort(np.column_stack([i[keep], j[keep]]), axis=1).astype(np.int64)
+        return candidate_pairs(X, R, self.clearance + self.near)
 
     def model(self, pairs: np.ndarray) -> _NLPModel:
         key = pairs.tobytes()

@@ -13,6 +13,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from _sampled import sampled_pair_distances
+
 from optformation.errors import ProblemFileError, ValidationError
 from optformation.geometry import EllipseArray
 from optformation.params import Ch2Params, Ch4Params, MappingParams, SpecialThesisParams
@@ -28,7 +30,6 @@ from optformation.problem import (
     loads_problem,
     problem_from_dict,
     problem_to_dict,
-    sampled_pair_distances,
 )
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -717,11 +718,10 @@ def _circles(gap):
     return Agents(positions=[[0.0, 0.0], [3.0 + gap, 0.0]], headings=[0.0, 0.0], shape="circle", r=[1.0, 2.0])
 
 
-@pytest.mark.parametrize("method", ["exact", "sampled"])
-def test_separation_check_rejects_overlap_and_contact(method):
+def test_separation_check_rejects_overlap_and_contact():
     for gap in (-0.5, 0.0, CONTACT_TOL / 2):
         with pytest.raises(ProblemFileError) as info:
-            check_initial_separation(_circles(gap), path="c.toml", method=method)
+            check_initial_separation(_circles(gap), path="c.toml")
         assert info.value.key == "agents" and info.value.value == [0, 1]
         assert "[0] and [1]" in str(info.value)
 
@@ -734,10 +734,11 @@ def _stacked(gap):
 
 def test_separation_check_accepts_separated_pairs():
     gap = 0.25
-    d_exact = check_initial_separation(_stacked(gap), method="exact")
+    d_exact = check_initial_separation(_stacked(gap))
     assert math.isclose(d_exact, gap, rel_tol=1e-7)
-    d_sampled = check_initial_separation(_stacked(gap), method="sampled")
-    assert 0 < d_sampled <= gap  # a lower bound
+    agents = _stacked(gap)
+    d_sampled = sampled_pair_distances(agents.ellipses(), np.array([[0, 1]]))[0]
+    assert 0 < d_sampled <= d_exact  # an independent lower bound
     assert gap - d_sampled < 0.05
     far = Agents(positions=[[0.0, 0.0], [50.0, 0.0]], headings=[0.0, 0.0], shape="circle", r=[1.0, 2.0])
     assert check_initial_separation(far) == math.inf

@@ -195,7 +195,10 @@ import numpy as np
 
 from .._validate import as_choice, as_float, as_int
 from ..errors import SolverError, ValidationError
+from ..geometry import EllipseArray
 from ..params import SafetyFilterParams
+from ..proximity import PairDistances, ProximityCache, sweep_min_distance
+from ..separation import distances
 from .base import AgentState, AvoidanceStep, StepContext
 
 __all__ = ["SafetyFilter", "barrier_rows"]
@@ -435,10 +438,6 @@ class SafetyFilter(AvoidanceStep):
     # -- the step ------------------------------------------------------------
     def apply(self, ctx: StepContext, u: np.ndarray, u_phi: np.ndarray, desired: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Return the filtered ``(u, u_phi)`` (see the module docstring)."""
-        from ..geometry import EllipseArray
-        from ..separation import distances
-        from ..simulation import PairDistances, ProximityCache, sweep_min_distance
-
         dt = float(ctx.dt)
         if self.gamma * dt > 1.0 + 1e-12:
             raise ValidationError("gamma", self.gamma, f"gamma*dt = {self.gamma * dt:g} must be <= 1 (discrete barrier condition)")

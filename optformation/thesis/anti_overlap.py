@@ -120,11 +120,11 @@ from dataclasses import dataclass, field
 from typing import Any, Sequence
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from .._validate import as_array, as_float, as_int, as_points, as_rng
 from ..errors import ValidationError
 from ..geometry import Ellipse, EllipseArray
+from ..proximity import candidate_pairs
 from ..separation import distances, relation
 
 __all__ = [
@@ -354,8 +354,7 @@ def circle_overlaps(positions: np.ndarray, radii: np.ndarray, epsilon: float, to
     r = np.asarray(radii, dtype=float)
     if P.shape[0] < 2:
         return []
-    tree = cKDTree(P)
-    pairs = tree.query_pairs(2.0 * float(r.max()) + epsilon + abs(tol), output_type="ndarray")
+    pairs = candidate_pairs(P, r, epsilon + abs(tol))
     if pairs.size == 0:
         return []
     i, j = pairs[:, 0], pairs[:, 1]
@@ -721,12 +720,8 @@ def _overlapping_pairs(E: EllipseArray) -> list[tuple[int, int]]:
     if n < 2:
         return []
     R = E.bounding_radii
-    pairs = cKDTree(E.centers).query_pairs(2.0 * float(R.max()), output_type="ndarray")
-    if pairs.size == 0:
-        return []
+    pairs = candidate_pairs(E.centers, R, 0.0)
     i, j = pairs[:, 0], pairs[:, 1]
-    close = np.hypot(*(E.centers[i] - E.centers[j]).T) <= R[i] + R[j]
-    i, j = i[close], j[close]
     if i.size == 0:
         return []
     res = distances(E[i], E[j])

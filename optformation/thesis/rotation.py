@@ -29,6 +29,7 @@ from ..control.base import RotationStep, StepContext
 from ..errors import ValidationError
 from ..geometry import EllipseArray
 from ..params import Ch2Params, Ch3Params
+from ..proximity import ProximityCache
 from ..separation import distances
 
 __all__ = ["SelfCentreRotation", "nearest_agents"]
@@ -37,7 +38,7 @@ __all__ = ["SelfCentreRotation", "nearest_agents"]
 def nearest_agents(ellipses: EllipseArray) -> tuple[np.ndarray, np.ndarray]:
     """For each ellipse, the index of the closest other one and the exact distance.
 
-    :meth:`optformation.simulation.ProximityCache.nearest` (exact, k-d tree
+    :meth:`optformation.proximity.ProximityCache.nearest` (exact, k-d tree
     culling; ties go to the lower index).
 
     Returns
@@ -47,8 +48,6 @@ def nearest_agents(ellipses: EllipseArray) -> tuple[np.ndarray, np.ndarray]:
     distance : ndarray, shape (N,)
         ``inf`` when there is no other agent.
     """
-    from ..simulation import ProximityCache
-
     d, idx = ProximityCache(ellipses).nearest()
     return np.array(idx, dtype=np.int64), np.array(d, dtype=float)
 

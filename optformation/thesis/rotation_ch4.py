@@ -44,6 +44,7 @@ import numpy as np
 from ..control.base import RotationStep, StepContext
 from ..errors import ValidationError
 from ..geometry import EllipseArray
+from ..kinematics import collision_set, collision_times
 from ..params import Ch4Params
 
 __all__ = ["Algorithm9Rotation", "algorithm9_increments", "candidate_collision_distances"]
@@ -64,8 +65,6 @@ def candidate_collision_distances(
         :math:`\bar d_j^k`, the collision distance with :math:`E_i` at heading
         :math:`\phi_i + \rho_k` (``inf`` rows when there is no partner).
     """
-    from ..control.event_triggered import collision_times
-
     n = len(ellipses)
     agents = np.asarray(agents, dtype=np.int64)
     K = agents.size
@@ -181,12 +180,12 @@ class Algorithm9Rotation(RotationStep):
         if ch4 is not None:
             return np.asarray(ch4["events"], dtype=bool), ch4.get("collision_set"), ch4
         c = self.controller
-        if c is not None and getattr(c, "_step", None) == ctx.state.step:
-            return np.asarray(c._events, dtype=bool), None, None
+        events = c.events_at(ctx.state.step) if c is not None and hasattr(c, "events_at") else None
+        if events is not None:
+            return np.asarray(events, dtype=bool), None, None
         return np.ones(n, dtype=bool), None, None
 
     def apply(self, ctx: StepContext, u: np.ndarray, u_phi: np.ndarray) -> np.ndarray:
-        from ..control.event_triggered import collision_set
 
         st = ctx.state
         n = st.n

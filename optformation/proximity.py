@@ -1,0 +1,476 @@
+r"""Proximity: which pairs of agents can be close, and their exact distances.
+
+Shared low-level code below the controllers, filters, the simulation loop,
+problem files and reconfiguration: the bounding-disc culling with a k-d tree
+(:func:`candidate_pairs`, written once), the memoised exact distances of one
+state (:class:`ProximityCache`), the swept bounding discs of a step
+(:func:`swept_pairs`) and the certified between-steps distance bound
+(:func:`sweep_min_distance`), and the initial-separation check of
+Assumption 3 (:func:`first_contact`).
+
+Culling
+-------
+A pair can be within distance :math:`R` only if its bounding discs are:
+:math:`d(E_i, E_j) \ge |c_i - c_j| - r_i - r_j` with
+:math:`r_i = \max(a_i, b_i)`.  A k-d tree (:class:`scipy.spatial.cKDTree`)
+on the centres returns the pairs with :math:`|c_i - c_j| \le R + 2\max_k
+r_k`, and the bound above keeps the candidates; so a query costs
+:math:`O(N \log N + P)` for :math:`P` candidate pairs instead of
+:math:`O(N^2)`.
+
+References
+----------
+.. [1] J. L. Bentley, "Multidimensional binary search trees used for
+   associative searching", Commun. ACM 18 (1975) 509-517 (the k-d tree).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .geometry import EllipseArray, as_ellipse_array
+from .separation import distances
+
+__all__ = [
+    "CONTACT_TOL",
+    "PairDistances",
+    "ProximityCache",
+    "candidate_pairs",
+    "first_contact",
+    "swept_pairs",
+    "sweep_min_distance",
+]
+
+#: Two agents at most this far apart (exact distance) count as touching: a
+#: collision in the audit, a violation of Assumption 3 in an initial state.
+CONTACT_TOL = 1e-9
+
+#: the k-d tree squares coordinate differences: beyond this magnitude they overflow
+_TREE_LIMIT = 1e150
+
+
+def _tree_scale(centers: np.ndarray, extent: float = 0.0) -> float:
+    """1, or the power of two that brings ``max(|centers|, extent)`` below :data:`_TREE_LIMIT`."""
+    big = max(float(np.max(np.abs(centers))) if centers.size else 0.0, float(extent))
+    if not big < _TREE_LIMIT or not math.isfinite(big):
+        return 2.0 ** -(math.frexp(big)[1] - 300) if math.isfinite(big) else 1.0
+    return 1.0
+
+
+def candidate_pairs(centers, radii, reach: float, *, tree=None) -> np.ndarray:
+    r"""Pairs ``(P, 2)``, ``i < j`` in lexicographic order, whose discs come within ``reach``.
+
+    .. math::
+
+        \{(i, j) : |c_i - c_j| - r_i - r_j \le \mathrm{reach}\},
+
+    a superset of the pairs of agents (inside discs of radii :math:`r`) whose
+    exact distance is at most ``reach``.  A k-d tree on the centres finds the
+    pairs with :math:`|c_i - c_j| \le \mathrm{reach} + 2\max r`; a relative
+    margin of 1e-12 on both tests keeps round-off from dropping a pair.
+
+    Parameters
+    ----------
+    centers : array_like, shape (N, 2)
+    radii : array_like, shape (N,)
+        Bounding radii (>= 0).
+    reach : float
+        >= 0; ``inf`` gives every pair.
+    tree : scipy.spatial.cKDTree, optional
+        A tree already built on ``centers``.
+
+    Examples
+    --------
+    >>> candidate_pairs([[0, 0], [3, 0], [10, 0]], [1, 1, 1], 1.5).tolist()
+    [[0, 1]]
+    """
+    c = np.asarray(centers, dtype=float).reshape(-1, 2)
+    r = np.asarray(radii, dtype=float).reshape(-1)
+    n = c.shape[0]
+    reach = float(reach)
+    if n < 2:
+        return _empty_pairs()
+    rmax = float(r.max())
+    radius = (reach + 2.0 * rmax) * (1.0 + 1e-12)
+    if not math.isfinite(radius):
+        i, j = np.triu_indices(n, 1)
+        pairs = np.stack([i, j], axis=1).astype(np.int64)
+    else:
+        scale = _tree_scale(c, radius)
+        if scale != 1.0:
+            # the tree squares coordinate differences: scale by a power of two
+            # (exact) into a range where that cannot overflow
+            tree = cKDTree(c * scale)
+            radius = radius * scale
+        elif tree is None:
+            tree = cKDTree(c)
+        pairs = tree.query_pairs(radius, output_type="ndarray")
+        if len(pairs) == 0:
+            return _empty_pairs()
+        pairs = _sorted_pairs(pairs)
+    i, j = pairs[:, 0], pairs[:, 1]
+    d = c[i] - c[j]
+    s = np.maximum(np.abs(d).max(axis=1), 1e-300)
+    cd = s * np.hypot(d[:, 0] / s, d[:, 1] / s)  # no overflow for |d| up to 1e308
+    keep = cd - r[i] - r[j] <= reach + 1e-12 * (np.abs(reach) + r[i] + r[j] + cd) if math.isfinite(reach) else np.ones(len(cd), bool)
+    return pairs[keep]
+
+
+def first_contact(ellipses, *, tol: float = CONTACT_TOL) -> tuple[int, int, float] | None:
+    """The first pair (lexicographic) of agents at exact distance ``<= tol``, or ``None``.
+
+    Assumption 3 of the thesis (no initial overlap or contact); used by the
+    problem files and by :class:`~optformation.simulation.Simulation`.
+    Returns ``(i, j, distance)`` with ``i < j`` (0-based).
+
+    Examples
+    --------
+    >>> from optformation.geometry import EllipseArray
+    >>> first_contact(EllipseArray([[0, 0], [1.5, 0], [9, 0]], 1.0, 1.0, 0.0))
+    (0, 1, 0.0)
+    >>> first_contact(EllipseArray([[0, 0], [3, 0]], 1.0, 1.0, 0.0)) is None
+    True
+    """
+    E = as_ellipse_array(ellipses)
+    pairs = candidate_pairs(E.centers, E.bounding_radii, 2.0 * tol)
+    if len(pairs) == 0:
+        return None
+    d = distances(E[pairs[:, 0]], E[pairs[:, 1]]).distance
+    bad = np.flatnonzero(d <= tol)
+    if not bad.size:
+        return None
+    k = int(bad[0])
+    return int(pairs[k, 0]), int(pairs[k, 1]), float(d[k])
+
+
+@dataclass(frozen=True)
+class PairDistances:
+    """Exact distances of a set of pairs ``i < j`` (see :meth:`ProximityCache.query`).
+
+    Attributes
+    ----------
+    i, j : ndarray of int, shape (P,)
+        The pairs, ``i < j``, in lexicographic order.
+    distance : ndarray, shape (P,)
+        Exact minimum distances (0 for overlapping pairs).
+    point1, point2 : ndarray, shape (P, 2)
+        Closest points on :math:`E_i` and :math:`E_j`.
+    normal : ndarray, shape (P, 2)
+        Unit normal of the optimal separating line, from :math:`E_i` to
+        :math:`E_j`.
+    overlap : ndarray of bool, shape (P,)
+    """
+
+    i: np.ndarray
+    j: np.ndarray
+    distance: np.ndarray
+    point1: np.ndarray
+    point2: np.ndarray
+    normal: np.ndarray
+    overlap: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.i.shape[0])
+
+    @property
+    def pairs(self) -> np.ndarray:
+        """``(P, 2)`` array of the pairs."""
+        return np.stack([self.i, self.j], axis=1)
+
+    def subset(self, mask) -> "PairDistances":
+        """The pairs selected by a boolean mask or an index array."""
+        return PairDistances(*(getattr(self, f)[mask] for f in _PD_FIELDS))
+
+    @staticmethod
+    def empty() -> "PairDistances":
+        z = np.zeros(0, dtype=np.int64)
+        return PairDistances(z, z.copy(), np.zeros(0), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0, dtype=bool))
+
+
+_PD_FIELDS = ("i", "j", "distance", "point1", "point2", "normal", "overlap")
+
+
+def _empty_pairs() -> np.ndarray:
+    return np.zeros((0, 2), dtype=np.int64)
+
+
+def _sorted_pairs(pairs: np.ndarray) -> np.ndarray:
+    if len(pairs) == 0:
+        return _empty_pairs()
+    pairs = np.sort(np.asarray(pairs, dtype=np.int64), axis=1)
+    order = np.lexsort((pairs[:, 1], pairs[:, 0]))
+    return pairs[order]
+
+
+class ProximityCache:
+    r"""Neighbour culling and memoised exact distances for one state.
+
+    Parameters
+    ----------
+    ellipses : EllipseArray
+        The agents at this state.
+
+    Notes
+    -----
+    A pair can be within distance :math:`R` only if its bounding discs are:
+    :math:`d(E_i, E_j) \ge |c_i - c_j| - r_i - r_j` with
+    :math:`r_i = \max(a_i, b_i)`.  :meth:`candidate_pairs` finds the pairs
+    with :math:`|c_i - c_j| - r_i - r_j \le R` from a k-d tree on the
+    centres (query radius :math:`R + 2\max_k r_k`); only those get the exact
+    kernel.  Every exact result computed for this state (distance, closest
+    points, normal) is remembered and reused by :meth:`query`,
+    :meth:`pair_data`, :meth:`pair_distance` and :meth:`nearest`, and parts
+    may hand in results they computed (:meth:`remember`).
+    """
+
+    #: neighbours (by centre distance) examined first by :meth:`nearest`
+    K_NEAREST = 6
+
+    def __init__(self, ellipses: EllipseArray):
+        self.ellipses = as_ellipse_array(ellipses)
+        self.n = len(self.ellipses)
+        self.centers = np.asarray(self.ellipses.centers, dtype=float)
+        self.radii = np.asarray(self.ellipses.bounding_radii, dtype=float)
+        self.rmax = float(self.radii.max()) if self.n else 0.0
+        self._tree = None
+        #: power of two (exact) that brings the centres into the k-d tree's safe range
+        self._scale = _tree_scale(self.centers, self.rmax)
+        self._reach = -math.inf
+        self._within = PairDistances.empty()
+        self._memo = PairDistances.empty()
+        self._keys = np.zeros(0, dtype=np.int64)
+        self._nearest: tuple[np.ndarray, np.ndarray] | None = None
+        #: number of exact pair distances evaluated for this state
+        self.evaluations = 0
+
+    @property
+    def tree(self):
+        """The k-d tree on the centres (built on first use)."""
+        if self._tree is None:
+            self._tree = cKDTree(self.centers * self._scale)
+        return self._tree
+
+    # -- culling -------------------------------------------------------------
+    def candidate_pairs(self, reach: float) -> np.ndarray:
+        """Pairs ``(P, 2)``, ``i < j``, whose bounding discs come within ``reach`` (:func:`candidate_pairs`)."""
+        tree = self.tree if self.n >= 2 and self._scale == 1.0 else None
+        return candidate_pairs(self.centers, self.radii, reach, tree=tree)
+
+    # -- exact distances, memoised --------------------------------------------
+    def remember(self, pd: PairDistances) -> None:
+        """Add exact results for pairs of this state (``pd.i < pd.j``) to the memory."""
+        if len(pd) == 0:
+            return
+        keys = np.concatenate([self._keys, pd.i * self.n + pd.j])
+        both = PairDistances(*(np.concatenate([getattr(self._memo, f), getattr(pd, f)]) for f in _PD_FIELDS))
+        keys, idx = np.unique(keys, return_index=True)
+        self._keys, self._memo = keys, both.subset(idx)
+
+    def pair_data(self, pairs: np.ndarray) -> PairDistances:
+        """Exact results for pairs ``(P, 2)`` (``i != j``), in the given order with ``i < j``
+        swapped in where needed (``point1`` then lies on the lower-numbered agent)."""
+        pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+        if len(pairs) == 0:
+            return PairDistances.empty()
+        lo = np.minimum(pairs[:, 0], pairs[:, 1])
+        hi = np.maximum(pairs[:, 0], pairs[:, 1])
+        keys = lo * self.n + hi
+        if len(self._keys):
+            pos = np.minimum(np.searchsorted(self._keys, keys), len(self._keys) - 1)
+            known = self._keys[pos] == keys
+        else:
+            known = np.zeros(len(keys), dtype=bool)
+        if not np.all(known):
+            miss = np.unique(keys[~known])
+            i, j = miss // self.n, miss % self.n
+            E = self.ellipses
+            res = distances(E[i], E[j])
+            self.evaluations += miss.size
+            self.remember(PairDistances(i, j, res.distance, res.point1, res.point2, res.normal, res.overlap))
+        pos = np.searchsorted(self._keys, keys)
+        return self._memo.subset(pos)
+
+    def pair_distance(self, pairs: np.ndarray) -> np.ndarray:
+        """Exact distances of pairs ``(P, 2)`` (``i != j``, either order)."""
+        return self.pair_data(pairs).distance
+
+    def query(self, reach: float) -> PairDistances:
+        """Every pair whose exact distance is at most ``reach`` (>= 0), with closest points and normals."""
+        reach = float(reach)
+        if reach <= self._reach:
+            return self._within.subset(self._within.distance <= reach)
+        pd = self.pair_data(self.candidate_pairs(reach))
+        pd = pd.subset(pd.distance <= reach)
+        self._within, self._reach = pd, reach
+        return pd
+
+    def nearest(self) -> tuple[np.ndarray, np.ndarray]:
+        r"""Exact distance of each agent to its nearest neighbour, and that neighbour.
+
+        Returns ``(distance (N,), index (N,))``; ``inf`` and ``-1`` when there
+        is no other agent.  Exact: the distances to the :attr:`K_NEAREST`
+        agents with the nearest centres give an upper bound :math:`D_i`; an
+        agent :math:`j` not among them has :math:`|c_i - c_j| \ge \rho_i`
+        (the K-th centre distance), hence :math:`d_{ij} \ge \rho_i - r_i -
+        \max_k r_k`.  When that does not exceed :math:`D_i`, every agent with
+        :math:`|c_i - c_j| \le D_i + r_i + \max_k r_k` is examined too.
+        """
+        if self._nearest is not None:
+            return self._nearest
+        N = self.n
+        dist = np.full(N, math.inf)
+        idx = np.full(N, -1, dtype=np.int64)
+        if N >= 2:
+            k = min(N, self.K_NEAREST + 1)
+            sc = self._scale
+            cd, nn = self.tree.query(self.centers * sc, k=k)
+            cd = cd / sc
+            agent = np.repeat(np.arange(N), k)
+            other = nn.ravel()
+            keep = other != agent
+            agent, other = agent[keep], other[keep]
+            d = self.pair_distance(np.stack([agent, other], axis=1))
+            self._scatter_min(dist, idx, agent, other, d)
+            if k < N:
+                rho = cd[:, -1]
+                unsure = np.flatnonzero(rho - self.radii - self.rmax <= dist)
+                if unsure.size:
+                    lists = self.tree.query_ball_point(self.centers[unsure] * sc,
+                                                       (dist[unsure] + self.radii[unsure] + self.rmax) * sc * (1 + 1e-12))
+                    sizes = np.fromiter((len(x) for x in lists), dtype=np.int64, count=len(lists))
+                    ag = np.repeat(unsure, sizes)
+                    ot = np.fromiter((v for x in lists for v in x), dtype=np.int64, count=int(sizes.sum()))
+                    keep = ot != ag
+                    ag, ot = ag[keep], ot[keep]
+                    d = self.pair_distance(np.stack([ag, ot], axis=1))
+                    self._scatter_min(dist, idx, ag, ot, d)
+        dist.setflags(write=False)
+        idx.setflags(write=False)
+        self._nearest = (dist, idx)
+        return self._nearest
+
+    @staticmethod
+    def _scatter_min(dist, idx, agent, other, d) -> None:
+        """``dist[a] = min(dist[a], d)`` over the entries of each agent (ties: lowest index)."""
+        if len(d) == 0:
+            return
+        order = np.lexsort((other, d, agent))
+        agent, other, dd = agent[order], other[order], d[order]
+        first = np.ones(agent.size, dtype=bool)
+        first[1:] = agent[1:] != agent[:-1]
+        a, o, v = agent[first], other[first], dd[first]
+        better = (v < dist[a]) | ((v == dist[a]) & (o < idx[a]))
+        dist[a[better]] = v[better]
+        idx[a[better]] = o[better]
+
+
+# ---------------------------------------------------------------------------
+# the between-steps audit
+# ---------------------------------------------------------------------------
+
+def swept_pairs(centers: np.ndarray, u: np.ndarray, radii: np.ndarray, dt: float, *, margin: float = 0.0) -> np.ndarray:
+    r"""Pairs whose swept bounding discs meet during a step (a superset of the pairs that can come within ``margin``).
+
+    With the control :math:`u_i` held over :math:`[0, \Delta t]`, agent
+    :math:`i` (translating and rotating about its centre) stays inside the
+    disc of centre :math:`c_i + \tfrac12\Delta t\,u_i` and radius
+    :math:`r_i + \tfrac12\Delta t\,|u_i|`.
+    """
+    mid = centers + 0.5 * dt * u
+    R = radii + 0.5 * dt * np.hypot(u[:, 0], u[:, 1])
+    return candidate_pairs(mid, R, margin)
+
+
+def sweep_min_distance(
+    centers: np.ndarray,
+    headings: np.ndarray,
+    a: np.ndarray,
+    b: np.ndarray,
+    u: np.ndarray,
+    u_phi: np.ndarray,
+    dt: float,
+    pairs: np.ndarray,
+    d_start: np.ndarray,
+    d_end: np.ndarray,
+    *,
+    tol: float = CONTACT_TOL,
+    max_depth: int = 60,
+) -> dict[str, np.ndarray]:
+    r"""Certify, or refute, that pairs stay farther than ``tol`` apart during one step.
+
+    The motion is :math:`c_i(s) = c_i + s u_i`, :math:`\phi_i(s) = \phi_i + s
+    u_{\phi_i}`, :math:`s \in [0, \Delta t]`.  Interval bound (see the module
+    docstring): :math:`\min d \ge \tfrac12 (d_a + d_b - V h)` with
+    :math:`V = |u_i| + |u_j| + r_i|u_{\phi_i}| + r_j|u_{\phi_j}|`; uncertified
+    intervals are bisected with exact distances at the midpoints.
+
+    Returns
+    -------
+    dict
+        ``"collided"`` (P,) bool: a sampled distance :math:`\le` ``tol``, or an
+        interval still uncertified at the resolution :math:`V h \le` ``tol``
+        or at ``max_depth``; ``"distance"`` (P,): the smallest sampled
+        distance; ``"s"`` (P,): the time offset of that sample;
+        ``"evaluations"``: the number of exact distances evaluated.
+    """
+    pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    P = pairs.shape[0]
+    d_start = np.asarray(d_start, dtype=float)
+    d_end = np.asarray(d_end, dtype=float)
+    dmin = np.minimum(d_start, d_end)
+    smin = np.where(d_start <= d_end, 0.0, dt)
+    collided = dmin <= tol
+    evaluations = 0
+    if P == 0:
+        return {"collided": collided, "distance": dmin, "s": smin, "evaluations": 0}
+    i, j = pairs[:, 0], pairs[:, 1]
+    r = np.maximum(a, b)
+    speed = np.hypot(u[:, 0], u[:, 1]) + r * np.abs(u_phi)
+    V = speed[i] + speed[j]
+    # work list of intervals
+    k = np.flatnonzero(~collided)
+    s0 = np.zeros(k.size)
+    s1 = np.full(k.size, float(dt))
+    da = d_start[k]
+    db = d_end[k]
+    depth = 0
+    while k.size:
+        h = s1 - s0
+        ok = 0.5 * (da + db - V[k] * h) > tol
+        keep = ~ok & ~collided[k]
+        k, s0, s1, da, db, h = k[keep], s0[keep], s1[keep], da[keep], db[keep], h[keep]
+        if not k.size:
+            break
+        floor = (V[k] * h <= tol) | (depth >= max_depth)
+        if np.any(floor):
+            collided[k[floor]] = True
+            k, s0, s1, da, db = k[~floor], s0[~floor], s1[~floor], da[~floor], db[~floor]
+            if not k.size:
+                break
+        sm = 0.5 * (s0 + s1)
+        ik, jk = i[k], j[k]
+        E1 = EllipseArray(centers[ik] + sm[:, None] * u[ik], a[ik], b[ik], headings[ik] + sm * u_phi[ik])
+        E2 = EllipseArray(centers[jk] + sm[:, None] * u[jk], a[jk], b[jk], headings[jk] + sm * u_phi[jk])
+        dm = distances(E1, E2).distance
+        evaluations += k.size
+        # record the smallest sample per pair
+        order = np.lexsort((dm, k))
+        ko, dmo, smo = k[order], dm[order], sm[order]
+        first = np.ones(ko.size, dtype=bool)
+        first[1:] = ko[1:] != ko[:-1]
+        kf, df, sf = ko[first], dmo[first], smo[first]
+        better = df < dmin[kf]
+        dmin[kf[better]] = df[better]
+        smin[kf[better]] = sf[better]
+        collided[kf[df <= tol]] = True
+        live = ~collided[k]
+        k, s0, s1, sm, da, db, dm = k[live], s0[live], s1[live], sm[live], da[live], db[live], dm[live]
+        k = np.concatenate([k, k])
+        s0, s1 = np.concatenate([s0, sm]), np.concatenate([sm, s1])
+        da, db = np.concatenate([da, dm]), np.concatenate([dm, db])
+        depth += 1
+    return {"collided": collided, "distance": dmin, "s": smin, "evaluations": evaluations}
