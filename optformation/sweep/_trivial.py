@@ -1,0 +1,86 @@
+"""Trivial task kinds for testing and measuring the sweep engine itself.
+
+- ``echo``: returns ``value = x + z`` with ``z`` a standard normal draw of
+  ``as_rng(seed)``, ``flag = z > 0``; optionally sleeps first and fails on
+  request.  Its metrics are deterministic in ``(x, seed)``, so a resumed
+  sweep can be compared value for value with an uninterrupted one.
+- ``sleep``: waits ``seconds`` (``mode = "sleep"``) or keeps one core busy
+  for ``seconds`` of wall time (``mode = "spin"``, what ``bench_sweep.py``
+  uses to measure speed-up on real cores).
+- ``fail``: raises ``RuntimeError(message)``.
+"""
+
+from __future__ import annotations
+
+import time
+
+from .._validate import as_rng
+from .kinds import Param, TaskKind, boolean, choice, number, string
+
+__all__ = ["ECHO", "SLEEP", "FAIL", "echo", "sleep", "fail"]
+
+
+def echo(*, x: float, sleep: float, fail: bool, seed: int) -> dict:
+    """``value = x + z``, ``z ~ N(0, 1)`` from ``as_rng(seed)``; ``flag = z > 0``."""
+    if sleep > 0:
+        time.sleep(sleep)
+    if fail:
+        raise RuntimeError(f"echo asked to fail (x={x!r}, seed={seed})")
+    z = float(as_rng(seed).standard_normal())
+    return {"value": x + z, "flag": z > 0, "slept_s": float(sleep)}
+
+
+def sleep(*, seconds: float, mode: str, seed: int) -> dict:
+    """Wait (``mode="sleep"``) or busy-wait on one core (``mode="spin"``) for ``seconds``."""
+    t0 = time.perf_counter()
+    if mode == "sleep":
+        time.sleep(seconds)
+        spins = 0
+    else:
+        spins = 0
+        end = t0 + seconds
+        while time.perf_counter() < end:
+            for _ in range(1000):
+                spins += 1
+    return {"elapsed_s": time.perf_counter() - t0, "spins": spins}
+
+
+def fail(*, message: str, seed: int) -> dict:
+    """Raise ``RuntimeError(message)``."""
+    raise RuntimeError(message)
+
+
+ECHO = TaskKind(
+    name="echo",
+    run=echo,
+    params=(
+        Param("x", number(), 0.0, "number added to a seeded N(0, 1) draw"),
+        Param("sleep", number(low=0.0), 0.0, "seconds to sleep first"),
+        Param("fail", boolean(), False, "raise instead of returning"),
+    ),
+    metrics=("value", "flag", "slept_s"),
+    deterministic=("value", "flag", "slept_s"),
+    counts=("flag",),
+    summary=("value",),
+    doc="returns x + a seeded normal draw (engine tests)",
+)
+
+SLEEP = TaskKind(
+    name="sleep",
+    run=sleep,
+    params=(
+        Param("seconds", number(low=0.0), 0.0, "how long"),
+        Param("mode", choice(("sleep", "spin")), "sleep", "'sleep' waits, 'spin' keeps a core busy"),
+    ),
+    metrics=("elapsed_s", "spins"),
+    summary=("elapsed_s",),
+    doc="sleeps or spins for a while (engine tests and benchmarks)",
+)
+
+FAIL = TaskKind(
+    name="fail",
+    run=fail,
+    params=(Param("message", string(), "failed on purpose", "the error message"),),
+    metrics=(),
+    doc="raises RuntimeError(message) (engine tests)",
+)

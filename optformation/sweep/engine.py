@@ -1,0 +1,296 @@
+"""Running a sweep on dask.distributed: submit, collect, write rows, resume.
+
+:func:`run_sweep` expands a validated :class:`~optformation.sweep.spec.Sweep`
+into tasks, skips (with ``resume``) the tasks whose rows exist, submits the
+others to a dask cluster and writes each row as soon as its result arrives;
+at the end it assembles ``DIR/results.parquet`` and ``results.csv`` (one row
+per task, in task order), the Markdown summary and the plots.
+
+The cluster is a :class:`distributed.LocalCluster` of ``workers`` processes
+with one thread each (default: one per core), or the scheduler at
+``scheduler`` (``tcp://HOST:8786``, started with ``dask-scheduler`` and
+``dask-worker``, or by dask-jobqueue).
+
+Faults
+------
+- A task whose function raises becomes a *failed row* carrying its one-line
+  message (:func:`optformation.sweep._worker.execute` catches it in the
+  worker), and the sweep goes on.
+- A worker that dies mid-task (killed, out of memory) loses nothing: the
+  scheduler runs the task again on another worker, at most ``retries`` times
+  (the scheduler's ``allowed_failures``; a task that keeps killing its workers
+  ends as a failed row saying so).  Rows are written by the client, one file
+  per task hash, so a task that ran twice still has one row.
+- Ctrl-C cancels the outstanding tasks; every row already written stays on
+  disk and ``--resume`` carries on from there.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import time
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+from ..errors import ValidationError
+from . import _worker
+from .rows import ROWS_DIR, assemble, existing_rows, write_row, write_table
+from .spec import Sweep
+from .tasks import Task, expand
+
+__all__ = ["SweepRun", "run_sweep", "plan", "columns", "local_cluster", "make_row"]
+
+_log = logging.getLogger(__name__)
+
+
+@dataclass
+class SweepRun:
+    """What :func:`run_sweep` did.
+
+    Attributes
+    ----------
+    sweep : Sweep
+    out_dir : Path
+    tasks : list of Task
+        The tasks of this run (after ``limit``), in order.
+    submitted : int
+        Tasks sent to the cluster.
+    skipped : int
+        Tasks whose rows existed (``resume``).
+    failed : int
+        Failed rows in the final table.
+    missing : list of Task
+        Tasks without a row at the end (lost when the cluster went away).
+    table : pyarrow.Table
+        The final table (one row per task that has one).
+    files : dict
+        ``"results.parquet"``, ``"results.csv"``, ``"summary.md"``, ... -> path.
+    wall_time_s : float
+        From the first submission to the last row.
+    """
+
+    sweep: Sweep
+    out_dir: Path
+    tasks: list
+    submitted: int
+    skipped: int
+    failed: int
+    missing: list
+    table: Any
+    files: dict = field(default_factory=dict)
+    wall_time_s: float = 0.0
+
+
+def columns(sweep: Sweep) -> list[str]:
+    """The row columns: task, index, kind, the axis labels, seed, status, error, wall_time_s, worker, metrics."""
+    return ["task", "index", "kind", *sweep.axis_names, "seed", "status", "error", "wall_time_s", "worker",
+            *sweep.metrics]
+
+
+def make_row(task: Task, result: dict | None, *, error: str | None = None) -> dict:
+    """The row of ``task`` from the worker's ``result`` (or a failure ``error`` of the cluster)."""
+    row: dict[str, Any] = {"task": task.hash, "index": task.index, "kind": task.kind}
+    row.update(task.labels)
+    row["seed"] = task.seed
+    if result is None:
+        row.update(status="failed", error=error or "", wall_time_s=None, worker=None)
+        return row
+    row.update(status=result["status"], error=result["error"], wall_time_s=result["wall_time_s"],
+               worker=result["worker"])
+    row.update(result["metrics"])
+    return row
+
+
+def plan(sweep: Sweep, out_dir: str | os.PathLike, *, resume: bool = False, retry_failed: bool = False,
+         limit: int | None = None) -> tuple[list[Task], list[Task], dict[str, dict]]:
+    """``(selected, todo, done)``: the tasks of this run, those to submit, and the rows kept (by hash).
+
+    ``limit`` keeps the first ``limit`` tasks of the stable order; with
+    ``resume`` the tasks whose rows exist are not run again (failed ones too,
+    unless ``retry_failed``).
+    """
+    tasks = expand(sweep)
+    if limit is not None:
+        if isinstance(limit, bool) or not isinstance(limit, int) or limit < 1:
+            raise ValidationError("--limit", limit, "must be an integer >= 1")
+        tasks = tasks[:limit]
+    done: dict[str, dict] = {}
+    if resume:
+        done = existing_rows(Path(out_dir) / ROWS_DIR, [t.hash for t in tasks])
+        if retry_failed:
+            done = {h: r for h, r in done.items() if r.get("status") == "ok"}
+    todo = [t for t in tasks if t.hash not in done]
+    return tasks, todo, done
+
+
+def local_cluster(workers: int | None = None, *, retries: int = 3, **kwargs):
+    """A :class:`distributed.LocalCluster` of ``workers`` one-thread processes (default: one per core).
+
+    ``retries`` bounds how often a task may be re-run after its worker died
+    (the scheduler's ``allowed_failures``).  No dashboard; dask's log
+    messages below ERROR are silenced (a killed worker is expected here).
+    """
+    from distributed import LocalCluster
+
+    n = (os.cpu_count() or 1) if workers is None else workers
+    kwargs.setdefault("silence_logs", logging.ERROR)
+    return LocalCluster(
+        n_workers=n,
+        threads_per_worker=1,
+        processes=True,
+        dashboard_address=None,
+        scheduler_kwargs={"allowed_failures": int(retries)},
+        **kwargs,
+    )
+
+
+@contextlib.contextmanager
+def _client(scheduler: str | None, workers: int | None, retries: int):
+    from distributed import Client
+
+    if scheduler is not None:
+        try:
+            client = Client(scheduler, timeout="20s")
+        except (OSError, TimeoutError) as exc:
+            raise ValidationError("--scheduler", scheduler, f"cannot connect ({exc})") from None
+        try:
+            yield client, f"scheduler {scheduler}"
+        finally:
+            client.close()
+        return
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
+        raise ValidationError("--workers", workers, "must be an integer >= 1")
+    with local_cluster(workers, retries=retries) as cluster, Client(cluster) as client:
+        yield client, f"LocalCluster({len(cluster.workers)} worker processes)"
+
+
+def run_sweep(
+    sweep: Sweep,
+    out_dir: str | os.PathLike,
+    *,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    resume: bool = False,
+    retry_failed: bool = False,
+    limit: int | None = None,
+    quiet: bool = False,
+    on_row: Callable[[dict, Any], None] | None = None,
+    echo: Callable[[str], None] | None = None,
+) -> SweepRun:
+    """Run ``sweep`` on dask.distributed and write its rows, table, summary and plots under ``out_dir``.
+
+    Parameters
+    ----------
+    sweep : Sweep
+        From :func:`~optformation.sweep.spec.load_sweep` (already validated).
+    out_dir : path
+        ``out_dir/rows/<hash>.parquet`` per task, then ``results.parquet``,
+        ``results.csv``, ``summary.md``, ``summary.csv``, ``plots/``.
+    scheduler : str, optional
+        Address of a running dask scheduler; default: a LocalCluster.
+    workers : int, optional
+        Worker processes of the LocalCluster (default: number of cores).
+    resume : bool
+        Skip tasks whose rows exist.
+    retry_failed : bool
+        With ``resume``, run failed tasks again.
+    limit : int, optional
+        Run only the first ``limit`` tasks of the stable order.
+    quiet : bool
+        No progress bar and no messages.
+    on_row : callable, optional
+        ``on_row(row, client)`` after each row is written (tests use it to
+        kill a worker or interrupt the sweep).
+    echo : callable, optional
+        Where messages go (default ``print`` unless ``quiet``).
+
+    Returns
+    -------
+    SweepRun
+
+    Raises
+    ------
+    KeyboardInterrupt
+        After cancelling the outstanding tasks; finished rows stay on disk.
+    """
+    from .summary import write_summary
+
+    say = (lambda s: None) if quiet else (echo or print)
+    out = Path(out_dir)
+    rows_dir = out / ROWS_DIR
+    tasks, todo, done = plan(sweep, out, resume=resume, retry_failed=retry_failed, limit=limit)
+    rows_dir.mkdir(parents=True, exist_ok=True)
+    if sweep.text:
+        (out / "sweep.toml").write_text(sweep.text, encoding="utf-8")
+    cols = columns(sweep)
+    t_start = time.perf_counter()
+    say(f"sweep {sweep.name}: {len(tasks)} tasks, {len(done)} with rows already, {len(todo)} to run")
+    if todo:
+        _submit_and_collect(sweep, todo, rows_dir, scheduler=scheduler, workers=workers, quiet=quiet,
+                            on_row=on_row, say=say)
+    wall = time.perf_counter() - t_start
+    table, missing = assemble(rows_dir, tasks, cols)
+    files = dict(zip(("results.parquet", "results.csv"), write_table(table, out)))
+    files.update(write_summary(sweep, table, out, expected=len(tasks), missing=len(missing)))
+    failed = sum(1 for s in table.column("status").to_pylist() if s != "ok") if table.num_rows else 0
+    say(f"sweep {sweep.name}: {table.num_rows} rows ({failed} failed, {len(missing)} missing) in {out}")
+    return SweepRun(sweep=sweep, out_dir=out, tasks=tasks, submitted=len(todo), skipped=len(done), failed=failed,
+                    missing=missing, table=table, files=files, wall_time_s=wall)
+
+
+def _submit_and_collect(sweep: Sweep, todo: Sequence[Task], rows_dir: Path, *, scheduler, workers, quiet, on_row,
+                        say) -> None:
+    from distributed import as_completed
+
+    from ..progress import progress
+
+    version = _worker.package_version()
+    nonce = uuid.uuid4().hex[:8]  # keys unique per run: a cancelled key is never resubmitted
+    with _client(scheduler, workers, sweep.retries) as (client, where):
+        say(f"running on {where}")
+        keys = [f"sweep-{sweep.name}-{t.hash}-{nonce}" for t in todo]
+        by_key = dict(zip(keys, todo))
+        futures = client.map(
+            _worker.execute,
+            [t.kind for t in todo],
+            [dict(t.payload) for t in todo],
+            [t.seed for t in todo],
+            key=keys,
+            retries=sweep.retries,
+            pure=False,
+            metrics=tuple(sweep.metrics),
+        )
+        n_failed = 0
+        bar = progress(total=len(todo), enabled=not quiet, desc=f"sweep {sweep.name}", unit="task")
+        try:
+            for fut in as_completed(futures):
+                task = by_key[fut.key]
+                if fut.status == "cancelled":
+                    fut.release()
+                    continue  # lost with the cluster: no row, --resume runs it again
+                try:
+                    result = fut.result()
+                except Exception as exc:  # noqa: BLE001 - KilledWorker and the like
+                    row = make_row(task, None, error=f"not run: {_worker.one_line(exc)}")
+                else:
+                    row = make_row(task, result)
+                    worker_version = result.get("version", version)
+                    if worker_version != version:
+                        row = make_row(task, None, error=f"worker runs optformation {worker_version}, client {version}")
+                fut.release()
+                write_row(rows_dir, row)
+                if row["status"] != "ok":
+                    n_failed += 1
+                    bar.set_postfix(failed=n_failed)
+                bar.update(1)
+                if on_row is not None:
+                    on_row(row, client)
+        except KeyboardInterrupt:
+            client.cancel([f for f in futures if not f.done()])
+            raise
+        finally:
+            bar.close()

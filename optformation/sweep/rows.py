@@ -1,0 +1,171 @@
+"""Rows on disk: one small Parquet file per finished task, and the final table.
+
+Each finished task's row is written by the client the moment its result
+arrives, as ``DIR/rows/<hash>.parquet``: first to a temporary file in the same
+directory, then renamed over the final name with :func:`os.replace` (atomic on
+POSIX and Windows), so a row file is either absent or complete whatever
+interrupts the sweep, and a task that ran twice (its worker died after
+finishing) still leaves one file.
+
+The final table (:func:`assemble`) takes exactly one row per task of the
+expansion, in task order: rows of other sweeps or older package versions that
+share the directory are ignored.
+"""
+
+from __future__ import annotations
+
+import numbers
+import os
+from pathlib import Path
+from typing import Any, Iterable, Mapping, Sequence
+
+import pyarrow as pa
+import pyarrow.csv as pacsv
+import pyarrow.parquet as pq
+
+__all__ = ["ROWS_DIR", "row_path", "write_row", "read_row", "existing_rows", "assemble", "write_table", "to_table", "clean_value"]
+
+ROWS_DIR = "rows"
+_SUFFIX = ".parquet"
+
+
+def row_path(rows_dir: str | os.PathLike, task_hash: str) -> Path:
+    """``rows_dir/<hash>.parquet``."""
+    return Path(rows_dir) / f"{task_hash}{_SUFFIX}"
+
+
+def _column_type(values: Sequence[Any]) -> pa.DataType:
+    present = [v for v in values if v is not None]
+    if not present:
+        return pa.null()
+    if all(isinstance(v, bool) for v in present):
+        return pa.bool_()
+    if all(isinstance(v, numbers.Integral) and not isinstance(v, bool) for v in present):
+        return pa.int64()
+    if all(isinstance(v, numbers.Real) and not isinstance(v, bool) for v in present):
+        return pa.float64()
+    return pa.string()
+
+
+def _cast(values: Sequence[Any], typ: pa.DataType) -> list:
+    if typ == pa.string():
+        return [None if v is None else str(v) for v in values]
+    if typ == pa.float64():
+        return [None if v is None else float(v) for v in values]
+    return list(values)
+
+
+def to_table(rows: Sequence[Mapping[str, Any]], columns: Sequence[str] | None = None) -> pa.Table:
+    """A :class:`pyarrow.Table` of ``rows`` (dicts), one type per column.
+
+    ``columns`` fixes the order (missing values are null); by default the
+    union of the rows' keys in order of appearance.  A column of bools stays
+    bool, of ints int64, of mixed ints and floats float64, anything else
+    string.
+    """
+    if columns is None:
+        seen: dict[str, None] = {}
+        for r in rows:
+            for k in r:
+                seen.setdefault(k, None)
+        columns = list(seen)
+    arrays, names = [], []
+    for c in columns:
+        values = [r.get(c) for r in rows]
+        typ = _column_type(values)
+        arrays.append(pa.array(_cast(values, typ), type=typ))
+        names.append(c)
+    return pa.Table.from_arrays(arrays, names=names)
+
+
+def write_row(rows_dir: str | os.PathLike, row: Mapping[str, Any]) -> Path:
+    """Write one task's row atomically to ``rows_dir/<row['task']>.parquet``."""
+    rows_dir = Path(rows_dir)
+    rows_dir.mkdir(parents=True, exist_ok=True)
+    final = row_path(rows_dir, row["task"])
+    tmp = rows_dir / f".{row['task']}.{os.getpid()}.tmp"
+    pq.write_table(to_table([row]), tmp)
+    os.replace(tmp, final)
+    return final
+
+
+def read_row(path: str | os.PathLike) -> dict:
+    """The row stored in one row file."""
+    rows = pq.read_table(path).to_pylist()
+    if len(rows) != 1:
+        raise ValueError(f"{path}: a row file must hold one row, found {len(rows)}")
+    return rows[0]
+
+
+def existing_rows(rows_dir: str | os.PathLike, hashes: Iterable[str]) -> dict[str, dict]:
+    """``hash -> row`` for those of ``hashes`` whose row file exists and reads.
+
+    A row file that cannot be read (it cannot be half-written, but it may
+    have been damaged by hand) counts as absent, so ``--resume`` runs the task
+    again.
+    """
+    out = {}
+    rows_dir = Path(rows_dir)
+    for h in hashes:
+        p = row_path(rows_dir, h)
+        if p.is_file():
+            try:
+                out[h] = read_row(p)
+            except (OSError, ValueError, pa.ArrowException):
+                continue
+    return out
+
+
+def assemble(rows_dir: str | os.PathLike, tasks: Sequence[Any], columns: Sequence[str]) -> tuple[pa.Table, list]:
+    """The table of one row per task of ``tasks`` that has a row file, in task order.
+
+    Returns ``(table, missing)`` with ``missing`` the tasks without a row.
+    The row's ``index`` is reset to the task's index (it is the position in
+    the current expansion, which ``--limit`` does not change).
+    """
+    found = existing_rows(rows_dir, [t.hash for t in tasks])
+    rows, missing = [], []
+    for t in tasks:
+        r = found.get(t.hash)
+        if r is None:
+            missing.append(t)
+            continue
+        r = dict(r)
+        r["index"] = t.index
+        rows.append(r)
+    return to_table(rows, columns), missing
+
+
+def write_table(table: pa.Table, out_dir: str | os.PathLike, stem: str = "results") -> tuple[Path, Path]:
+    """Write ``out_dir/<stem>.parquet`` and ``out_dir/<stem>.csv`` (atomically each)."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    pqp, csvp = out_dir / f"{stem}.parquet", out_dir / f"{stem}.csv"
+    tmp = out_dir / f".{stem}.parquet.{os.getpid()}.tmp"
+    pq.write_table(table, tmp)
+    os.replace(tmp, pqp)
+    tmp = out_dir / f".{stem}.csv.{os.getpid()}.tmp"
+    pacsv.write_csv(table, tmp)
+    os.replace(tmp, csvp)
+    return pqp, csvp
+
+
+def clean_value(v: Any) -> Any:
+    """A metric value as a Parquet scalar: bool, int, float, str or None.
+
+    numpy scalars become Python scalars; anything else raises ``TypeError``.
+    """
+    import numpy as np
+
+    if v is None:
+        return None
+    if isinstance(v, (bool, np.bool_)):
+        return bool(v)
+    if isinstance(v, (numbers.Integral, np.integer)):
+        return int(v)
+    if isinstance(v, (numbers.Real, np.floating)):
+        return float(v)
+    if isinstance(v, str):
+        return v
+    raise TypeError(f"is a {type(v).__name__}, not a scalar (bool, int, float, str or None)")
+

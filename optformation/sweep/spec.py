@@ -1,0 +1,392 @@
+r"""Sweep files (TOML) -> validated :class:`Sweep` values.
+
+A sweep file says what to run, as a product of axes, and what to record::
+
+    [sweep]
+    name = "mapping-gap"          # required: letters, digits, _ . + -
+    kind = "mapping"              # required: a task kind (optformation sweep --kinds)
+    title = "..."                 # optional
+    description = "..."           # optional
+    seeds = 200                   # 200 -> 0..199; or [3, 7, 11]; or {start = 100, count = 50}
+    retries = 3                   # re-runs of a task whose worker died (dask), default 3
+
+    [axes]                        # each key a parameter of the kind, each value a non-empty array
+    n = [10, 20, 50]
+    mapper = ["random", "nearest"]
+
+    [fixed]                       # parameters shared by every task
+    patience = 20
+
+    [record]                      # all optional
+    metrics = ["gap", "rounds"]   # metrics kept in the rows (default: all of the kind's)
+    summary = ["gap"]             # numeric metrics summarised and plotted (default: the kind's)
+    counts = ["collided"]         # boolean metrics counted per group (default: the kind's)
+    group_by = ["n", "mapper"]    # axes the summary groups over seeds by (default: all axes)
+    plots = true                  # write DIR/plots/*.png (default true)
+
+The tasks are the product of the seeds and the axes.  Their order is stable:
+seeds vary slowest and the axes in the order of the file, the last fastest,
+so ``--limit K`` runs the first seeds of every cell first.
+
+Everything is checked when the file is read, before any cluster starts: a bad
+file raises :class:`optformation.errors.ProblemFileError` whose one-line
+message names the file and the dotted key (``axes.n[2]``, ``record.metrics``).
+Each task's parameters are also handed to its kind's ``prepare`` (e.g. the
+problem kind loads and validates every problem file with its method and
+overrides), so a sweep that loads is a sweep whose every task has valid input.
+"""
+
+from __future__ import annotations
+
+import json
+import numbers
+import os
+import re
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+from ..errors import ProblemFileError, ValidationError
+from .kinds import REQUIRED, TaskKind, get_kind
+
+__all__ = ["Axis", "Sweep", "SweepContext", "load_sweep", "loads_sweep", "DEFAULT_RETRIES"]
+
+#: Default bound on re-runs of a task after its worker died (dask's
+#: ``allowed-failures``) or it raised outside the kind's function (``retries=``).
+DEFAULT_RETRIES = 3
+
+_NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")
+_TABLES = ("sweep", "axes", "fixed", "record")
+_SWEEP_KEYS = ("name", "kind", "title", "description", "seeds", "retries")
+_RECORD_KEYS = ("metrics", "summary", "counts", "group_by", "plots")
+
+
+class SweepContext:
+    """Carries the sweep file's path (for messages) and directory (for relative paths)."""
+
+    def __init__(self, path: str, base_dir: str):
+        self.path = str(path)
+        self.base_dir = str(base_dir)
+
+    def fail(self, key: str, value: Any, reason: str):
+        """Raise :class:`ProblemFileError` for ``key``."""
+        raise ProblemFileError(self.path, key, value, reason)
+
+    def resolve(self, path: str) -> str:
+        """``path`` relative to the sweep file's directory (absolute paths unchanged)."""
+        p = Path(os.path.expanduser(path))
+        return str(p if p.is_absolute() else Path(self.base_dir) / p)
+
+
+def canonical(value: Any) -> str:
+    """Canonical compact JSON of a TOML value (sorted keys): the basis of labels and hashes."""
+    return json.dumps(value, sort_keys=True, separators=(",", ":"), ensure_ascii=False, default=str)
+
+
+@dataclass(frozen=True)
+class Axis:
+    """One axis of a sweep.
+
+    Attributes
+    ----------
+    name : str
+        The kind's parameter it varies.
+    values : tuple
+        The checked values, in file order.
+    labels : tuple
+        One scalar per value for the rows (ints, floats, bools or strings; a
+        non-scalar value is labelled by its canonical JSON).
+    """
+
+    name: str
+    values: tuple
+    labels: tuple
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """A validated sweep file (see the module docstring for the format)."""
+
+    path: str
+    name: str
+    kind: str
+    title: str
+    description: str
+    seeds: tuple[int, ...]
+    retries: int
+    axes: tuple[Axis, ...]
+    fixed: Mapping[str, Any]
+    metrics: tuple[str, ...]
+    summary: tuple[str, ...]
+    counts: tuple[str, ...]
+    group_by: tuple[str, ...]
+    plots: bool
+    text: str = field(repr=False, default="")
+    base_dir: str = field(repr=False, default=".")
+    _tasks: dict = field(repr=False, compare=False, default_factory=dict)
+
+    @property
+    def task_kind(self) -> TaskKind:
+        """The :class:`~optformation.sweep.kinds.TaskKind` of the sweep."""
+        return get_kind(self.kind)
+
+    @property
+    def axis_names(self) -> tuple[str, ...]:
+        """Names of the axes, in file order."""
+        return tuple(a.name for a in self.axes)
+
+    @property
+    def n_tasks(self) -> int:
+        """Number of tasks: seeds times the product of the axis lengths."""
+        n = len(self.seeds)
+        for a in self.axes:
+            n *= len(a.values)
+        return n
+
+    def context(self) -> SweepContext:
+        return SweepContext(self.path, self.base_dir)
+
+
+# ---------------------------------------------------------------------------
+# reading
+# ---------------------------------------------------------------------------
+
+def load_sweep(path: str | os.PathLike) -> Sweep:
+    """Read and validate a sweep file (every task's input included).
+
+    Raises
+    ------
+    ProblemFileError
+        Unreadable file, TOML syntax error, or any invalid content; the
+        one-line message names the file and the key.
+    """
+    path_s = os.fspath(path)
+    try:
+        text = Path(path_s).read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ProblemFileError(path_s, "file", path_s, "no such file") from None
+    except IsADirectoryError:
+        raise ProblemFileError(path_s, "file", path_s, "is a directory, not a sweep file") from None
+    except UnicodeDecodeError as exc:
+        raise ProblemFileError(path_s, "file", path_s, f"is not UTF-8 text ({exc.reason})") from None
+    except OSError as exc:
+        raise ProblemFileError(path_s, "file", path_s, f"cannot be read ({exc.strerror})") from None
+    return loads_sweep(text, path=path_s, base_dir=os.path.dirname(os.path.abspath(path_s)))
+
+
+def loads_sweep(text: str, path: str = "<string>", *, base_dir: str | None = None) -> Sweep:
+    """Parse and validate the text of a sweep file.
+
+    ``path`` names it in messages; relative paths inside it are taken from
+    ``base_dir`` (default: the current directory).
+    """
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        err = ProblemFileError(path, "toml", None, f"invalid TOML: {exc}")
+        err.args = (f"{path}: invalid TOML: {exc}",)
+        raise err from None
+    ctx = SweepContext(path, base_dir if base_dir is not None else os.getcwd())
+    sweep = _parse(ctx, data, text)
+    # Validate every task's input now (before any cluster starts).
+    from .tasks import expand
+
+    expand(sweep)
+    return sweep
+
+
+def _table(ctx: SweepContext, data: dict, key: str, *, required: bool) -> dict:
+    if key not in data:
+        if required:
+            ctx.fail(key, None, f"missing required table [{key}]")
+        return {}
+    v = data[key]
+    if not isinstance(v, dict):
+        ctx.fail(key, v, f"must be a table ([{key}])")
+    return v
+
+
+def _keys(ctx: SweepContext, table: dict, where: str, allowed: Sequence[str]):
+    for k, v in table.items():
+        if k not in allowed:
+            ctx.fail(f"{where}.{k}", v, "unknown key; allowed keys: " + ", ".join(allowed))
+
+
+def _string(ctx, table, where, key, *, required=False, default=""):
+    if key not in table:
+        if required:
+            ctx.fail(f"{where}.{key}", None, "missing required key")
+        return default
+    v = table[key]
+    if not isinstance(v, str):
+        ctx.fail(f"{where}.{key}", v, "must be a string")
+    return v
+
+
+def _int(ctx, key, v, *, low):
+    if isinstance(v, bool) or not isinstance(v, numbers.Integral):
+        ctx.fail(key, v, "must be an integer")
+    if v < low:
+        ctx.fail(key, v, f"must be >= {low}")
+    return int(v)
+
+
+def _seeds(ctx: SweepContext, v: Any) -> tuple[int, ...]:
+    key = "sweep.seeds"
+    if isinstance(v, dict):
+        for k in v:
+            if k not in ("start", "count"):
+                ctx.fail(f"{key}.{k}", v[k], "unknown key; allowed keys: start, count")
+        if "count" not in v:
+            ctx.fail(f"{key}.count", None, "missing required key")
+        start = _int(ctx, f"{key}.start", v.get("start", 0), low=0)
+        count = _int(ctx, f"{key}.count", v["count"], low=1)
+        return tuple(range(start, start + count))
+    if isinstance(v, list):
+        if not v:
+            ctx.fail(key, v, "must not be empty")
+        seeds = tuple(_int(ctx, f"{key}[{k}]", s, low=0) for k, s in enumerate(v))
+        seen: dict[int, int] = {}
+        for k, s in enumerate(seeds):
+            if s in seen:
+                ctx.fail(f"{key}[{k}]", s, f"repeats seeds[{seen[s]}]")
+            seen[s] = k
+        return seeds
+    if isinstance(v, bool) or not isinstance(v, numbers.Integral):
+        ctx.fail(key, v, "must be a count (200 -> seeds 0..199), a list of seeds or {start, count}")
+    return tuple(range(_int(ctx, key, v, low=1)))
+
+
+def _labels(values: Sequence[Any]) -> tuple:
+    """Scalar row labels of one axis's values, of one type per axis."""
+    if all(isinstance(v, bool) for v in values):
+        return tuple(values)
+    if all(isinstance(v, numbers.Integral) and not isinstance(v, bool) for v in values):
+        return tuple(int(v) for v in values)
+    if all(isinstance(v, numbers.Real) and not isinstance(v, bool) for v in values):
+        return tuple(float(v) for v in values)
+    out = []
+    for v in values:
+        if isinstance(v, str):
+            out.append(v)
+        elif isinstance(v, dict) and isinstance(v.get("label"), str):
+            out.append(v["label"])
+        else:
+            out.append(canonical(v))
+    return tuple(out)
+
+
+def _name_list(ctx, record, key, allowed, *, what, default):
+    if key not in record:
+        return tuple(default)
+    v = record[key]
+    where = f"record.{key}"
+    if not isinstance(v, list) or any(not isinstance(x, str) for x in v):
+        ctx.fail(where, v, f"must be an array of {what} names")
+    seen = set()
+    for k, x in enumerate(v):
+        if x not in allowed:
+            ctx.fail(f"{where}[{k}]", x, f"is not one of the {what}s: " + (", ".join(allowed) or "(none)"))
+        if x in seen:
+            ctx.fail(f"{where}[{k}]", x, "is repeated")
+        seen.add(x)
+    return tuple(v)
+
+
+def _parse(ctx: SweepContext, data: dict, text: str) -> Sweep:
+    for k, v in data.items():
+        if k not in _TABLES:
+            ctx.fail(k, v, "unknown table; allowed tables: " + ", ".join(f"[{t}]" for t in _TABLES))
+    head = _table(ctx, data, "sweep", required=True)
+    _keys(ctx, head, "sweep", _SWEEP_KEYS)
+    name = _string(ctx, head, "sweep", "name", required=True)
+    if not _NAME_RE.match(name):
+        ctx.fail("sweep.name", name, "must start with a letter or digit and contain only letters, digits, _ . + -")
+    kind_name = _string(ctx, head, "sweep", "kind", required=True)
+    try:
+        kind = get_kind(kind_name)
+    except ValidationError as exc:
+        ctx.fail("sweep.kind", kind_name, exc.reason)
+    title = _string(ctx, head, "sweep", "title", default=name)
+    description = _string(ctx, head, "sweep", "description")
+    seeds = _seeds(ctx, head["seeds"]) if "seeds" in head else (0,)
+    retries = _int(ctx, "sweep.retries", head["retries"], low=0) if "retries" in head else DEFAULT_RETRIES
+
+    params = kind.param_names
+    allowed_params = ", ".join(params) or "(none)"
+
+    axes_t = _table(ctx, data, "axes", required=False)
+    axes = []
+    for pname, values in axes_t.items():
+        key = f"axes.{pname}"
+        if pname == "seed" or pname == "seeds":
+            ctx.fail(key, values, "seeds are given by [sweep] seeds, not as an axis")
+        if pname not in params:
+            ctx.fail(key, values, f"kind {kind.name!r} takes no parameter {pname!r}; it takes: {allowed_params}")
+        if not isinstance(values, list):
+            ctx.fail(key, values, "must be an array of values (one task per value)")
+        if not values:
+            ctx.fail(key, values, "must not be empty")
+        check = kind.param(pname).check
+        checked = [check(ctx, f"{key}[{k}]", v) for k, v in enumerate(values)]
+        seen: dict[str, int] = {}
+        for k, v in enumerate(checked):
+            c = canonical(v)
+            if c in seen:
+                ctx.fail(f"{key}[{k}]", values[k], f"repeats {key}[{seen[c]}]")
+            seen[c] = k
+        labels = _labels(checked)
+        seen_l: dict[Any, int] = {}
+        for k, lab in enumerate(labels):
+            if lab in seen_l:
+                ctx.fail(f"{key}[{k}]", values[k], f"has the same label {lab!r} as {key}[{seen_l[lab]}]")
+            seen_l[lab] = k
+        axes.append(Axis(pname, tuple(checked), labels))
+
+    fixed_t = _table(ctx, data, "fixed", required=False)
+    fixed: dict[str, Any] = {}
+    for pname, v in fixed_t.items():
+        key = f"fixed.{pname}"
+        if pname not in params:
+            ctx.fail(key, v, f"kind {kind.name!r} takes no parameter {pname!r}; it takes: {allowed_params}")
+        if pname in axes_t:
+            ctx.fail(key, v, f"is also an axis ([axes] {pname})")
+        fixed[pname] = kind.param(pname).check(ctx, key, v)
+    for p in kind.params:
+        if p.default is REQUIRED and p.name not in fixed and p.name not in axes_t:
+            ctx.fail(f"axes.{p.name}", None, f"kind {kind.name!r} needs parameter {p.name!r} (in [axes] or [fixed])")
+
+    record = _table(ctx, data, "record", required=False)
+    _keys(ctx, record, "record", _RECORD_KEYS)
+    metrics = _name_list(ctx, record, "metrics", kind.metrics, what="metric", default=kind.metrics)
+    summary = _name_list(ctx, record, "summary", metrics, what="recorded metric",
+                         default=[m for m in kind.summary if m in metrics])
+    counts = _name_list(ctx, record, "counts", metrics, what="recorded metric",
+                        default=[m for m in kind.counts if m in metrics])
+    axis_names = [a.name for a in axes]
+    group_by = _name_list(ctx, record, "group_by", axis_names, what="axis", default=axis_names)
+    plots = True
+    if "plots" in record:
+        plots = record["plots"]
+        if not isinstance(plots, bool):
+            ctx.fail("record.plots", plots, "must be true or false")
+
+    return Sweep(
+        path=ctx.path,
+        name=name,
+        kind=kind.name,
+        title=title,
+        description=description,
+        seeds=seeds,
+        retries=retries,
+        axes=tuple(axes),
+        fixed=fixed,
+        metrics=metrics,
+        summary=summary,
+        counts=counts,
+        group_by=group_by,
+        plots=plots,
+        text=text,
+        base_dir=ctx.base_dir,
+    )
