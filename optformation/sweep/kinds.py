@@ -198,7 +198,7 @@ def get_kind(name: str) -> TaskKind:
 # ---------------------------------------------------------------------------
 
 def number(*, low: float | None = None, high: float | None = None, positive: bool = False) -> Check:
-    """A finite real number in ``[low, high]`` (``positive``: > 0)."""
+    """A finite real number in ``[low, high]`` (``positive``: > 0), returned as a float."""
 
     def check(ctx, key, v):
         if isinstance(v, bool) or not isinstance(v, numbers.Real):
@@ -212,7 +212,7 @@ def number(*, low: float | None = None, high: float | None = None, positive: boo
             ctx.fail(key, v, f"must be >= {low:g}")
         if high is not None and x > high:
             ctx.fail(key, v, f"must be <= {high:g}")
-        return int(v) if isinstance(v, numbers.Integral) else x
+        return x  # always a float: 1 and 1.0 are the same input (and the same hash)
 
     return check
 
