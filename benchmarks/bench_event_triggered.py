@@ -22,7 +22,7 @@ import json
 import time
 from pathlib import Path
 
-from optformation.control.event_triggered import compare_variants, event_summary, format_table, run_variant
+from optformation.runs.event_triggered import compare_variants, event_summary, format_table, run_variant
 from optformation.plotting.event_triggered import save_comparison_figures
 from optformation.problem import load_problem
 

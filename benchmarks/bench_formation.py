@@ -39,12 +39,9 @@ from pathlib import Path
 import numpy as np
 
 from optformation.problem import load_problem
-from optformation.simulation import (
-    CollisionWarning,
-    ComponentUnavailable,
-    Simulation,
-    build_components,
-)
+from optformation.errors import CollisionWarning
+from optformation.runs.formation import build_components
+from optformation.simulation import Simulation
 
 ROOT = Path(__file__).resolve().parents[1]
 GENERATED = ROOT / "problems" / "generated"
@@ -99,10 +96,7 @@ def scale(sizes, steps_500: int, full: bool) -> None:
 
 
 def thesis_row(label, problem, *, max_steps=None):
-    try:
-        res, wall = simulate(problem, max_steps=max_steps)
-    except ComponentUnavailable as exc:
-        return f"| {label} | (not available: {exc}) | | | | | | | |"
+    res, wall = simulate(problem, max_steps=max_steps)
     s = res.summary()
     reached = "yes" if res.converged else ("stalled" if res.stalled else "no")
     ttf = _fmt(s["time_to_formation"], ".4g")

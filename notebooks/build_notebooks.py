@@ -140,7 +140,7 @@ CH5 = [
     '''),
     code(r'''
     from optformation.plotting.reconfiguration import plot_comparison, plot_special_formation
-    from optformation.reconfiguration import reproduce_section_5_5
+    from optformation.runs.special_formation import reproduce_section_5_5
     from optformation.thesis.anti_overlap import special_positions
 
     files = sorted(THESIS.glob("ch5-example*-F*.toml"))
@@ -556,7 +556,8 @@ FORMATION = [
     SETUP,
     code(r'''
     from optformation.plotting import formation as pf
-    from optformation.simulation import CollisionWarning, simulate_problem
+    from optformation.errors import CollisionWarning
+    from optformation.runs.formation import simulate_problem
 
     MAX_STEPS = 1500
     NAMES = ["ch2-example1", "ch2-example2", "ch2-example3", "ch3-example"]
@@ -769,7 +770,7 @@ EVENT = [
     '''),
     SETUP,
     code(r'''
-    from optformation.control.event_triggered import VARIANTS, event_summary, format_table, run_variant
+    from optformation.runs.event_triggered import VARIANTS, event_summary, format_table, run_variant
     from optformation.plotting import event_triggered as pe
 
     TT_STEPS = 200

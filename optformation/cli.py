@@ -16,10 +16,10 @@ from .errors import OptformationError
 
 # name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
-    "demo": ("optformation.demo", "run the main job on an embedded default and write figures"),
-    "run": ("optformation.runner", "solve or simulate a problem file"),
-    "compare-mapping": ("optformation.mapping_compare", "the thesis's random, adaptive, Chapter 5 and nearest mappers against exact assignment"),
-    "bench": ("optformation.bench", "run every contender in solvers/ on the problems of its task"),
+    "demo": ("optformation.commands.demo", "run the main job on an embedded default and write figures"),
+    "run": ("optformation.commands.run", "solve or simulate a problem file"),
+    "compare-mapping": ("optformation.commands.compare_mapping", "the thesis's random, adaptive, Chapter 5 and nearest mappers against exact assignment"),
+    "bench": ("optformation.commands.bench", "run every contender in solvers/ on the problems of its task"),
 }
 
 

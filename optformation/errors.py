@@ -15,6 +15,10 @@ __all__ = [
     "ProblemFileError",
     "SolverError",
     "CollisionError",
+    "InitialOverlapError",
+    "OverlapError",
+    "MissingDependencyError",
+    "CollisionWarning",
 ]
 
 
@@ -103,6 +107,70 @@ class CollisionError(OptformationError):
 
     def __reduce__(self):
         return (type(self), (self.pair[0], self.pair[1], self.distance, self.message))
+
+
+class InitialOverlapError(ValidationError):
+    """Assumption 3 violated: two agents overlap or touch in the initial state.
+
+    A :class:`ValidationError` (hence a ``ValueError``): bad input, not a
+    failure of the run.  ``pair`` holds the 0-based agents and ``distance``
+    their exact minimum distance.
+    """
+
+    def __init__(self, i: int, j: int, distance: float, tol: float):
+        self.pair = (int(i), int(j))
+        self.distance = float(distance)
+        self.tol = float(tol)
+        super().__init__(
+            "agents",
+            [int(i), int(j)],
+            f"agents {i} and {j} (identities {i + 1} and {j + 1}) overlap or touch in the initial state: "
+            f"exact minimum distance {distance:.3g} <= {tol:.3g}; Assumption 3 requires a positive distance",
+        )
+
+    def __reduce__(self):
+        return (type(self), (self.pair[0], self.pair[1], self.distance, self.tol))
+
+
+class OverlapError(ValidationError):
+    """Two ellipses overlap or touch, so they have no (inner) common tangents.
+
+    Attributes
+    ----------
+    pair : tuple
+        The two ellipses.
+    distance : float
+        Their exact minimum distance (0).
+    """
+
+    def __init__(self, e1: Any, e2: Any, distance: float, what: str = "tangents"):
+        self.pair = (e1, e2)
+        self.distance = float(distance)
+        super().__init__(
+            "e1, e2",
+            (e1, e2),
+            f"the ellipses overlap or touch (distance {self.distance:.3g}); {what} exist only for disjoint ellipses",
+        )
+        # ValidationError shortens the value's repr; name both ellipses in full
+        self.args = (f"e1={e1!r}, e2={e2!r}: {self.reason}",)
+        self._what = what
+
+    def __reduce__(self):
+        return (type(self), (self.pair[0], self.pair[1], self.distance, self._what))
+
+    def __str__(self) -> str:
+        return self.args[0]
+
+
+class MissingDependencyError(OptformationError, ImportError):
+    """A name was asked for whose implementation needs a package that is not installed.
+
+    The message says which package to install (e.g. ``pip install pyrvo``).
+    """
+
+
+class CollisionWarning(UserWarning):
+    """A simulation run reported a proven collision (see ``SimulationResult.collisions``)."""
 
 
 def _short_repr(value: Any, limit: int = 80) -> str:

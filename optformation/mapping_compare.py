@@ -26,7 +26,6 @@ The command ``optformation compare-mapping`` (:func:`add_arguments`,
 
 from __future__ import annotations
 
-import argparse
 import csv
 import math
 import os
@@ -39,6 +38,7 @@ from typing import Any, Iterable, Sequence
 import numpy as np
 
 from ._validate import as_choice, as_int, as_rng
+from ._deprecated import moved
 from .assignment import COSTS, ExactMapper, distance_cost, make_mapper
 from .errors import ValidationError
 
@@ -54,8 +54,6 @@ __all__ = [
     "compare_mapping",
     "MappingComparison",
     "plot_comparison",
-    "add_arguments",
-    "run",
 ]
 
 DEFAULT_NS: tuple[int, ...] = (3, 5, 7, 10, 20, 50, 100, 1000)
@@ -599,63 +597,7 @@ def _colours(k: int):
     return [cm(x) for x in (np.linspace(0.0, 0.9, k) if k > 1 else [0.3])]
 
 
-# ---------------------------------------------------------------------------
-# command line
-# ---------------------------------------------------------------------------
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Options of ``optformation compare-mapping``."""
-    parser.add_argument("--n", dest="ns", type=int, nargs="+", default=list(DEFAULT_NS), metavar="N",
-                        help="numbers of agents (default: %(default)s)")
-    parser.add_argument("--eta", dest="etas", type=int, nargs="+", default=list(DEFAULT_ETAS), metavar="ETA",
-                        help="random mappings per round (default: %(default)s)")
-    parser.add_argument("--seeds", type=int, default=DEFAULT_SEEDS, metavar="S",
-                        help="random instances per n, seeds 0..S-1 (default: %(default)s)")
-    parser.add_argument("--cost", choices=COSTS, default="sum", help="cost to minimise (default: %(default)s)")
-    parser.add_argument("--patience", type=int, default=DEFAULT_PATIENCE, metavar="K",
-                        help="stop a heuristic after K rounds without improvement (default: %(default)s)")
-    parser.add_argument("--max-rounds", type=int, default=DEFAULT_MAX_ROUNDS, metavar="R",
-                        help="cap on the rounds of one run (default: %(default)s)")
-    parser.add_argument("--mappers", nargs="+", choices=HEURISTICS, default=list(HEURISTICS),
-                        help="heuristics to compare with the exact assignment (default: all)")
-    parser.add_argument("--kappa-adaptive", type=int, default=6, metavar="KAPPA",
-                        help="kappa of the adaptive mapping, Section 3.4 (default: %(default)s)")
-    parser.add_argument("--kappa-ch5", type=int, default=10, metavar="KAPPA",
-                        help="kappa of the Chapter 5 mapping (default: %(default)s)")
-    parser.add_argument("--r-min", type=int, default=None, metavar="R",
-                        help="Chapter 5 'r << n' threshold (default: ceil(n/4))")
-    parser.add_argument("--out", "--out-dir", dest="out", default=DEFAULT_OUT, metavar="DIR",
-                        help="output directory (default: %(default)s)")
-    parser.add_argument("--quiet", action="store_true",
-                        help="no progress bar and no printed table (the files are still written)")
-
-
-def run(args: argparse.Namespace) -> int:
-    """Run the comparison, print the Markdown table, write .md, .csv and .png."""
-    result = compare_mapping(
-        ns=args.ns,
-        etas=args.etas,
-        seeds=args.seeds,
-        cost=args.cost,
-        patience=args.patience,
-        max_rounds=args.max_rounds,
-        mappers=args.mappers,
-        kappa_adaptive=args.kappa_adaptive,
-        kappa_ch5=args.kappa_ch5,
-        r_min=args.r_min,
-        progress=not args.quiet,
-    )
-    out = os.fspath(args.out)
-    os.makedirs(out, exist_ok=True)
-    md = result.to_markdown()
-    base = os.path.join(out, "compare-mapping")
-    with open(base + ".md", "w") as fh:
-        fh.write(md)
-    result.to_csv(base + ".csv")
-    result.to_csv(base + "-runs.csv", raw=True)
-    plot_comparison(result, base + ".png")
-    if not args.quiet:
-        print(md)
-        print(f"wrote {base}.md, {base}.csv, {base}-runs.csv, {base}.png")
-    return 0
+__getattr__ = moved(__name__, {
+    "add_arguments": "optformation.commands.compare_mapping:add_arguments",
+    "run": "optformation.commands.compare_mapping:run",
+})

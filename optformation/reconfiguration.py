@@ -116,11 +116,9 @@ constraint (the thesis: "no collision will occur among the dots");
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
@@ -132,19 +130,17 @@ from ._validate import as_array, as_choice, as_float, as_int, as_points, as_rng
 from .errors import SolverError, ValidationError
 from .geometry import Ellipse, EllipseArray
 from .separation import distances, pairwise_distances
-from ._json import jsonable as _jsonable
+from ._deprecated import moved
 
 __all__ = [
     "OBJECTIVES",
     "SpecialFormationResult",
-    "ComparisonRow",
-    "ComparisonTable",
     "expected_cost",
     "expected_costs",
     "optimal_assignments",
+    "special_positions",
+    "min_clearance",
     "special_formation",
-    "run_problem",
-    "reproduce_section_5_5",
 ]
 
 #: the objectives of :func:`special_formation`
@@ -758,8 +754,35 @@ class _Solver:
                 "status": cand["status"] if sol.success else "feasible"}
 
 
-def _barycenter(forms, q, assignments):
-    return sum(qs * F[m] for qs, F, m in zip(q, forms, assignments))
+def special_positions(formations: Sequence[Any], probabilities: Any, assignments: Sequence[Any]) -> np.ndarray:
+    r"""Eq. (5.13): the probability-weighted slots :math:`p_j = \sum_s q^s f^s_{m^s(j)}`.
+
+    ``assignments[s][j]`` is the slot of agent ``j`` in formation ``s``; for
+    the ``"sumsq"`` objective with optimal assignments this is the W2
+    barycenter of the formations.
+
+    Examples
+    --------
+    >>> special_positions([[[0, 0], [2, 0]], [[0, 4], [2, 4]]], [0.5, 0.5], [[0, 1], [1, 0]]).tolist()
+    [[1.0, 2.0], [1.0, 2.0]]
+    """
+    out = None
+    for qs, F, m in zip(probabilities, formations, assignments):
+        term = float(qs) * np.asarray(F, dtype=float)[np.asarray(m, dtype=np.int64)]
+        out = term if out is None else out + term
+    return out
+
+
+def min_clearance(agents: Any, positions: Any = None, headings: Any = None) -> float:
+    """Smallest exact distance between two agents placed at ``positions`` (centre distance for points).
+
+    ``agents`` as in :func:`special_formation`; ``positions`` default to the
+    agents' own, ``headings`` too.  ``inf`` for fewer than two agents.
+    """
+    shapes = _as_shapes(agents)
+    P = shapes.positions if positions is None else as_points("positions", positions, n=shapes.n)
+    H = shapes.headings if headings is None else np.asarray(headings, dtype=float)
+    return _min_clearance(shapes, P, H)
 
 
 # ---------------------------------------------------------------------------
@@ -925,7 +948,7 @@ def special_formation(
     solver = _Solver(shapes, forms, q, objective, clearance, bool(free_headings), opts)
     P = shapes.positions
     a0 = tuple(_assign(P, F, objective) for F in forms)
-    start_list = [("barycenter", _barycenter(forms, q, a0), a0, False)]
+    start_list = [("barycenter", special_positions(forms, q, a0), a0, False)]
     thesis_res = None
     if use_thesis:
         # the same stream as method="thesis" with this seed: the same answer
@@ -938,7 +961,7 @@ def special_formation(
         # the energy optimum (smooth, quick) as a start for "sum" and "makespan"
         sq = _Solver(shapes, forms, q, "sumsq", clearance, bool(free_headings), opts)
         a_sq = tuple(_assign(P, F, "sumsq") for F in forms)
-        c_sq, _ = sq.run_start("energy", _barycenter(forms, q, a_sq), a_sq, False)
+        c_sq, _ = sq.run_start("energy", special_positions(forms, q, a_sq), a_sq, False)
         solver.log.extend(sq.log)
         if c_sq:
             start_list.append(("energy", min(c_sq, key=lambda c: c["cost"])["X"], None, True))
@@ -1053,220 +1076,10 @@ def _thesis(shapes: _Shapes, forms, q, objective, rng, kw, t0) -> SpecialFormati
     )
 
 
-# ---------------------------------------------------------------------------
-# runner
-# ---------------------------------------------------------------------------
-
-def _reference_positions(problem) -> tuple[np.ndarray | None, str]:
-    """The thesis's printed positions, or those implied by its printed mappings via (5.13)."""
-    ref = problem.reference
-    if ref is None:
-        return None, ""
-    if ref.positions is not None:
-        return np.array(ref.positions, dtype=float), "printed positions"
-    if ref.mappings is not None and len(ref.mappings) == len(problem.formations):
-        from .thesis.anti_overlap import special_positions
-
-        return special_positions(problem.formations, problem.probabilities, ref.mappings), "eq. (5.13) of the printed mappings"
-    return None, ""
-
-
-def run_problem(problem, out_dir, *, progress: bool = True, animate: bool = False) -> dict:
-    """Runner of kind ``special_formation`` (see :mod:`optformation.runner`).
-
-    Solves the problem with its method (``nlp`` or ``thesis``), evaluates the
-    thesis's printed positions when the file has them, writes
-    ``result.json`` and ``special_formation.png`` (a figure like the thesis's
-    Figures 5.1-5.12) into ``out_dir`` and returns the summary.
-    ``"collided"`` is True when two shaped agents overlap (only the thesis
-    heuristic can return that; the NLP raises instead).  ``animate`` is
-    accepted for the runner interface and ignored: a special formation is a
-    static answer, not a simulation.
-    """
-    from .plotting.reconfiguration import plot_special_formation
-    from .progress import progress as _progress
-
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    with _progress(total=1, enabled=progress, desc=f"{problem.name}: {problem.method_name}") as bar:
-        res = special_formation(problem.agents, problem.formations, problem.probabilities,
-                                params=problem.method, seed=problem.seed)
-        bar.update(1)
-    summary: dict[str, Any] = {
-        "problem": problem.name,
-        "kind": problem.kind,
-        **res.to_dict(),
-        "collided": bool(res.overlapping),
-        "n_agents": res.n,
-    }
-    if res.method == "thesis":
-        summary["thesis"] = {k: res.info[k] for k in ("theorem", "thesis_mappings", "expected_cost_thesis_mappings") if k in res.info}
-        summary["thesis"]["stage1_positions"] = res.info["stage1_positions"]
-    refX, how = _reference_positions(problem)
-    if refX is not None:
-        shapes = _as_shapes(problem.agents)
-        summary["reference"] = {
-            "source": problem.reference.source,
-            "how": how,
-            "positions": refX.tolist(),
-            "costs": {o: expected_cost(refX, problem.formations, problem.probabilities, o) for o in OBJECTIVES},
-            "min_clearance": _min_clearance(shapes, refX, shapes.headings),
-        }
-    shapes = _as_shapes(problem.agents)
-    fig = plot_special_formation(
-        problem.formations, problem.agents.positions, res.positions,
-        a=None if shapes.kind == "point" else shapes.a, b=None if shapes.kind == "point" else shapes.b,
-        headings=res.headings, names=problem.formation_names,
-        title=(problem.title or problem.name) + f"\n{res.method} ({res.objective}): expected cost {res.expected_cost:.4g}",
-    )
-    from .plotting import save
-
-    save(fig, out / "special_formation.png")
-    summary["figures"] = ["special_formation.png"]
-    (out / "result.json").write_text(json.dumps(_jsonable(summary), indent=2) + "\n", encoding="utf-8")
-    return summary
-
-
-# ---------------------------------------------------------------------------
-# Section 5.5
-# ---------------------------------------------------------------------------
-
-@dataclass(frozen=True)
-class ComparisonRow:
-    """One (example, located-in, objective) row of :func:`reproduce_section_5_5`."""
-
-    problem: str
-    example: int
-    located_in: str
-    shape: str
-    objective: str
-    thesis_cost: float
-    thesis_clearance: float
-    thesis_converged: bool
-    printed_cost: float | None
-    printed_clearance: float | None
-    nlp_cost: float
-    nlp_clearance: float
-    nlp_status: str
-    nlp_time: float
-
-    @property
-    def best_thesis(self) -> float:
-        """The better of the thesis baseline and its printed positions."""
-        vals = [self.thesis_cost] + ([self.printed_cost] if self.printed_cost is not None else [])
-        return min(vals)
-
-    @property
-    def improvement(self) -> float:
-        """Relative reduction of the expected cost by the NLP against :attr:`best_thesis`."""
-        b = self.best_thesis
-        return (b - self.nlp_cost) / b if b > 0 else 0.0
-
-
-@dataclass(frozen=True)
-class ComparisonTable:
-    """Rows of the Section 5.5 comparison and their Markdown rendering."""
-
-    rows: tuple
-    markdown: str
-
-    def __str__(self) -> str:
-        return self.markdown
-
-
-def _fmt(x, digits=4):
-    if x is None:
-        return "-"
-    if isinstance(x, float) and not math.isfinite(x):
-        return "inf"
-    return f"{x:.{digits}g}"
-
-
-def _markdown(rows: Sequence[ComparisonRow]) -> str:
-    head = ("| problem | shape | objective | thesis cost | thesis clearance | printed cost | printed clearance "
-            "| NLP cost | NLP clearance | NLP vs best thesis |")
-    sep = "|" + "---|" * 10
-    lines = [head, sep]
-    for r in rows:
-        thesis_c = _fmt(r.thesis_clearance, 3) + ("" if r.thesis_converged else " (not converged)")
-        lines.append(
-            f"| {r.problem} | {r.shape} | {r.objective} | {_fmt(r.thesis_cost, 6)} | {thesis_c} | "
-            f"{_fmt(r.printed_cost, 6)} | {_fmt(r.printed_clearance, 3)} | {_fmt(r.nlp_cost, 6)} | "
-            f"{_fmt(r.nlp_clearance, 3)} | {-100 * r.improvement:+.2f}% |"
-        )
-    return "\n".join(lines) + "\n"
-
-
-#: notes printed under the table by :func:`reproduce_section_5_5`
-TABLE_NOTES = (
-    "Costs are expected costs with exact per-formation assignments at the given positions "
-    "(`expected_cost`); \"printed\" are the thesis's P_k(c), P_k(e) (Example 1 prints mappings: "
-    "their positions by eq. (5.13)); clearances are exact minimum distances (centre distances "
-    "for point agents); the NLP keeps a clearance of 0.2; the last column is the NLP's change "
-    "against the better of the thesis baseline and the printed positions."
-)
-
-
-def reproduce_section_5_5(
-    problems_dir: str | Path = "problems",
-    *,
-    objectives: Sequence[str] = OBJECTIVES,
-    clearance: float = 0.2,
-    **nlp_options,
-) -> ComparisonTable:
-    r"""Reproduce Section 5.5 (Examples 1-3, agents located in :math:`F^1 \dots F^4`) and compare.
-
-    For each problem file ``ch5-example*-F*.toml`` under ``problems_dir``
-    (searched recursively): the thesis baseline (the file's
-    ``[method]``, Algorithm 10 with Theorem 3 or 4, seeded by the file), the
-    thesis's printed positions (Example 1 prints mappings: their positions by
-    eq. 5.13), and the NLP for each objective, all evaluated by
-    :func:`expected_cost` with exact assignments; the clearance of each is the
-    exact minimum distance.
-
-    Parameters
-    ----------
-    problems_dir : path
-    objectives : sequence of str
-    clearance : float
-        The NLP's clearance (default 0.2, the thesis's :math:`\varepsilon`).
-    **nlp_options
-        Passed to :func:`special_formation` (e.g. ``thesis_start=False``).
-
-    Returns
-    -------
-    ComparisonTable
-        ``rows`` (one per problem and objective) and ``markdown``.
-    """
-    from .params import SpecialThesisParams
-    from .problem import load_problem
-
-    root = Path(problems_dir)
-    files = sorted(root.rglob("ch5-example*-F*.toml"))
-    if not files:
-        raise ValidationError("problems_dir", str(problems_dir), "contains no ch5-example*-F*.toml problem files")
-    objectives = [as_choice("objectives", o, OBJECTIVES) for o in objectives]
-    rows = []
-    for f in files:
-        pb = load_problem(f)
-        ex = int(pb.name.split("example")[1].split("-")[0]) if "example" in pb.name else 0
-        loc = pb.name.rsplit("-", 1)[-1]
-        shapes = _as_shapes(pb.agents)
-        tparams = pb.method if isinstance(pb.method, SpecialThesisParams) else SpecialThesisParams()
-        thesis = special_formation(pb.agents, pb.formations, pb.probabilities, params=tparams, seed=pb.seed)
-        refX, _ = _reference_positions(pb)
-        ref_clear = None if refX is None else _min_clearance(shapes, refX, shapes.headings)
-        for obj in objectives:
-            nlp = special_formation(pb.agents, pb.formations, pb.probabilities, objective=obj, method="nlp",
-                                    clearance=clearance, seed=pb.seed, **nlp_options)
-            rows.append(ComparisonRow(
-                problem=pb.name, example=ex, located_in=loc, shape=shapes.kind, objective=obj,
-                thesis_cost=thesis.costs[obj], thesis_clearance=thesis.min_clearance,
-                thesis_converged=thesis.converged,
-                printed_cost=None if refX is None else expected_cost(refX, pb.formations, pb.probabilities, obj),
-                printed_clearance=ref_clear,
-                nlp_cost=nlp.expected_cost, nlp_clearance=nlp.min_clearance, nlp_status=nlp.status,
-                nlp_time=nlp.solve_time,
-            ))
-    rows.sort(key=lambda r: (r.example, r.located_in, OBJECTIVES.index(r.objective)))
-    return ComparisonTable(tuple(rows), _markdown(rows))
+__getattr__ = moved(__name__, {
+    "run_problem": "optformation.runs.special_formation:run_problem",
+    "reproduce_section_5_5": "optformation.runs.special_formation:reproduce_section_5_5",
+    "ComparisonRow": "optformation.runs.special_formation:ComparisonRow",
+    "ComparisonTable": "optformation.runs.special_formation:ComparisonTable",
+    "TABLE_NOTES": "optformation.runs.special_formation:TABLE_NOTES",
+})

@@ -27,7 +27,8 @@ interface                     names
 ``"controller"``              ``proportional``, ``thesis-ch2`` (2.18-2.19), ``thesis-ch3``
                               (3.5-3.6), ``event-triggered`` (Chapter 4)
 ``"special_formation"``       ``nlp`` (casadi + ipopt), ``thesis`` (Algorithm 10, Theorems 3-4)
-``"runner"``                  ``formation``, ``event_triggered``, ``special_formation``
+``"driver"``                  the driver module of each problem kind: ``formation``,
+                              ``event_triggered``, ``special_formation``
 ============================  ==================================================================
 
 Examples
@@ -49,11 +50,11 @@ import difflib
 import importlib
 from typing import Any
 
-from .errors import ValidationError
+from .errors import MissingDependencyError, ValidationError
 
 __all__ = ["TABLES", "get", "names", "register", "target"]
 
-#: interface -> name -> "module:attribute"
+#: interface -> name -> "module:attribute" (or "module" for a module itself)
 TABLES: dict[str, dict[str, str]] = {
     "distance": {
         "fast": "optformation.separation:distance_fast",
@@ -90,14 +91,14 @@ TABLES: dict[str, dict[str, str]] = {
         "nlp": "optformation.reconfiguration:special_formation_nlp",
         "thesis": "optformation.thesis.anti_overlap:special_formation_thesis",
     },
-    "runner": {
-        "formation": "optformation.runs.formation:run_problem",
-        "event_triggered": "optformation.runs.event_triggered:run_problem",
-        "special_formation": "optformation.runs.special_formation:run_problem",
+    "driver": {
+        "formation": "optformation.runs.formation",
+        "event_triggered": "optformation.runs.event_triggered",
+        "special_formation": "optformation.runs.special_formation",
     },
 }
 
-_CACHE: dict[tuple[str, str], Any] = {}
+_CACHE: dict[tuple[str, str, str], Any] = {}
 
 
 def _table(kind: str) -> dict[str, str]:
@@ -139,15 +140,23 @@ def get(kind: str, name: str) -> Any:
     ------
     ValidationError
         When ``name`` is not registered.
-    ImportError
+    MissingDependencyError
         When its module needs a package that is not installed (the message
-        says which).
+        says which to install).
     """
     spec = target(kind, name)
-    key = (kind, name)
+    key = (kind, name, spec)
     if key not in _CACHE:
         module, _, attr = spec.partition(":")
-        _CACHE[key] = getattr(importlib.import_module(module), attr)
+        try:
+            mod = importlib.import_module(module)
+        except ModuleNotFoundError as exc:
+            if exc.name and not exc.name.startswith("optformation"):
+                raise MissingDependencyError(
+                    f"{kind} {name!r} needs the package {exc.name!r}, which is not installed "
+                    f"(pip install {exc.name})") from None
+            raise
+        _CACHE[key] = getattr(mod, attr) if attr else mod
     return _CACHE[key]
 
 
@@ -158,9 +167,8 @@ def register(kind: str, name: str, spec: str, *, replace: bool = False) -> None:
     already taken raises :class:`ValidationError` unless ``replace``.
     """
     table = _table(kind)
-    if not isinstance(spec, str) or spec.count(":") != 1:
-        raise ValidationError("spec", spec, "must be a 'module:attribute' string")
+    if not isinstance(spec, str) or spec.count(":") > 1 or not spec.strip(":"):
+        raise ValidationError("spec", spec, "must be a 'module:attribute' (or 'module') string")
     if name in table and not replace:
         raise ValidationError("name", name, f"is already registered for {kind!r} (pass replace=True)")
     table[name] = spec
-    _CACHE.pop((kind, name), None)

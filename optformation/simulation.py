@@ -126,7 +126,6 @@ from __future__ import annotations
 
 import json
 import math
-import sys
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -137,51 +136,20 @@ import numpy as np
 
 from ._validate import as_array, as_float, as_int, as_permutation, as_points, as_rng
 from .control.base import AgentState, AvoidanceStep, Controller, RotationStep, StepContext
-from .errors import OptformationError, ValidationError
+from .assignment import MappingContext
+from .errors import CollisionWarning, InitialOverlapError, ValidationError
 from .geometry import EllipseArray, as_ellipse_array
 from .proximity import CONTACT_TOL, ProximityCache, swept_pairs, sweep_min_distance
+from ._deprecated import moved
 from ._json import jsonable as _jsonable
 
 __all__ = [
     "Simulation",
     "SimulationResult",
-    "InitialOverlapError",
-    "CollisionWarning",
-    "ComponentUnavailable",
     "formation_error",
     "load_result",
-    "build_components",
-    "run_problem",
-    "simulate_problem",
 ]
 
-
-
-class InitialOverlapError(ValidationError):
-    """Assumption 3 violated: two agents overlap or touch in the initial state.
-
-    A :class:`~optformation.errors.ValidationError` (hence a ``ValueError``):
-    bad input, not a failure of the run.  ``pair`` holds the 0-based agents
-    and ``distance`` their exact minimum distance.
-    """
-
-    def __init__(self, i: int, j: int, distance: float, tol: float):
-        self.pair = (int(i), int(j))
-        self.distance = float(distance)
-        super().__init__(
-            "agents",
-            [int(i), int(j)],
-            f"agents {i} and {j} (identities {i + 1} and {j + 1}) overlap or touch in the initial state: "
-            f"exact minimum distance {distance:.3g} <= {tol:.3g}; Assumption 3 requires a positive distance",
-        )
-
-
-class CollisionWarning(UserWarning):
-    """A simulation run reported a collision (see :attr:`SimulationResult.collisions`)."""
-
-
-class ComponentUnavailable(OptformationError, ImportError):
-    """A part named by a problem's method or mapping is not available (not written or not installed)."""
 
 
 # ---------------------------------------------------------------------------
@@ -666,10 +634,6 @@ class Simulation:
         self._setup_time = time.perf_counter() - t0
 
     def _mapping_context(self, positions, cost, previous):
-        try:
-            from .assignment import MappingContext
-        except ImportError as exc:  # pragma: no cover - the assignment module is part of the package
-            raise ComponentUnavailable(f"a mapper needs optformation.assignment.MappingContext ({exc})") from None
         return MappingContext(positions, self.formation, cost=cost, previous=previous)
 
     def run(self) -> SimulationResult:
@@ -884,175 +848,10 @@ class Simulation:
         return result
 
 
-# ---------------------------------------------------------------------------
-# problems -> components -> run
-# ---------------------------------------------------------------------------
-
-def _import(module: str, name: str, why: str):
-    import importlib
-
-    try:
-        mod = importlib.import_module(module)
-    except ModuleNotFoundError as exc:
-        raise ComponentUnavailable(f"{why} needs {module}.{name}, which is not available ({exc})") from None
-    obj = getattr(mod, name, None)
-    if obj is None:
-        raise ComponentUnavailable(f"{why} needs {module}.{name}, which is not available yet")
-    return obj
-
-
-def _nominal_controller(name: str, params: Any, tol: float, why: str):
-    if name == "proportional":
-        from .control.proportional import ProportionalController
-
-        return ProportionalController(params), False
-    if name == "thesis-ch2":
-        return _import("optformation.control.displacement", "Ch2Controller", why)(params, tol=tol), True
-    if name == "thesis-ch3":
-        return _import("optformation.control.displacement", "Ch3Controller", why)(params, tol=tol), True
-    raise ValidationError("method.nominal", name, "must be 'proportional', 'thesis-ch2' or 'thesis-ch3'")
-
-
-def build_components(problem: Any) -> dict[str, Any]:
-    """The parts of a ``formation`` problem, by the names of its method and mapping.
-
-    ============================  =================================================================
-    method                        parts
-    ============================  =================================================================
-    ``"thesis-ch2"``              ``Ch2Controller`` + ``CollisionAngleAvoidance`` (Algorithm 5)
-                                  + ``SelfCentreRotation`` (Section 2.3.5, when ``rotation``)
-    ``"thesis-ch3"``              ``Ch3Controller`` + ``AdaptiveAvoidance`` (eqs. 3.7-3.12)
-                                  + ``SelfCentreRotation`` (when ``rotation``)
-    ``"safety-filter"``           the nominal controller (``proportional``, ``thesis-ch2`` or
-                                  ``thesis-ch3``, without their avoidance) + :class:`SafetyFilter`
-    ``"proportional"``            :class:`ProportionalController` alone
-    ============================  =================================================================
-
-    The mapping: ``"fixed"`` -> no mapper (the initial mapping throughout);
-    the others -> :func:`optformation.assignment.make_mapper` (``"exact"``
-    with ``free_translation`` for displacement formations).
-
-    Returns
-    -------
-    dict
-        ``controller``, ``mapper``, ``avoidance``, ``rotation``, ``dt``,
-        ``displacement``.
-
-    Raises
-    ------
-    ComponentUnavailable
-        When a part's module is not available.
-    """
-    m = problem.method
-    name = type(m).method_name
-    tol = float(problem.stop.tol)
-    why = f"method {name!r}"
-    avoidance = rotation = None
-    if name in ("thesis-ch2", "thesis-ch3"):
-        # Algorithm 5 (Chapter 2) or the adaptive update (3.7)-(3.12) (Chapter 3)
-        avoidance_class = "CollisionAngleAvoidance" if name == "thesis-ch2" else "AdaptiveAvoidance"
-        controller, displacement = _nominal_controller(name, m, tol, why)
-        avoidance = _import("optformation.thesis.avoidance", avoidance_class, why)(m)
-        if m.rotation:
-            rotation = _import("optformation.thesis.rotation", "SelfCentreRotation", why)(m)
-        dt = m.dt
-    elif name == "safety-filter":
-        from .control.safety_filter import SafetyFilter
-
-        controller, displacement = _nominal_controller(m.nominal, m.nominal_params, tol, why + f" (nominal {m.nominal!r})")
-        avoidance = SafetyFilter(m)
-        dt = m.dt
-    elif name == "proportional":
-        from .control.proportional import ProportionalController
-
-        controller, displacement = ProportionalController(m), False
-        dt = float(getattr(m, "dt", 0.1))
-    else:
-        raise ValidationError("method.name", name, "is not a formation method ('thesis-ch2', 'thesis-ch3', 'safety-filter')")
-    mp = problem.mapping
-    mapper = None
-    if mp.name != "fixed":
-        make_mapper = _import("optformation.assignment", "make_mapper", f"mapping {mp.name!r}")
-        options = {"free_translation": displacement} if mp.name == "exact" else {}
-        try:
-            mapper = make_mapper(mp.name, eta=mp.eta, kappa=mp.kappa, seed=problem.seed, **options)
-        except (ImportError, AttributeError) as exc:
-            raise ComponentUnavailable(f"mapping {mp.name!r} is not available ({exc})") from None
-    return {"controller": controller, "mapper": mapper, "avoidance": avoidance, "rotation": rotation,
-            "dt": float(dt), "displacement": bool(displacement)}
-
-
-def run_problem(problem: Any, out_dir: str | Path, *, progress: bool = True, animate: bool = False) -> dict:
-    """Simulate a ``formation`` problem and write its outputs (the runner of ``optformation run``).
-
-    Builds the parts with :func:`build_components`, runs :class:`Simulation`
-    with the problem's stop rules, initial mapping and seed, and writes into
-    ``out_dir``: ``result.json`` (the summary), ``trajectory.npz``, the PNG
-    figures of :func:`optformation.plotting.formation.save_figures` and, with
-    ``animate``, ``animation.gif``.
-
-    Returns
-    -------
-    dict
-        The summary (also in ``result.json``) with ``problem``, ``method``,
-        ``mapping`` and ``figures``.  A run that collided has
-        ``"collided": True``; a warning line is printed on standard error and
-        ``optformation run`` exits with status 3.
-    """
-    result = simulate_problem(problem, progress=progress)
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    from .plotting.formation import save_figures
-
-    figures = save_figures(result, out, animate=animate, title=getattr(problem, "title", "") or problem.name)
-    extra = {"figures": [p.name for p in figures]}
-    result.save(out, extra=extra)
-    summary = result.summary()
-    summary.update(extra)
-    if result.collided:
-        s, i, j, d = result.collisions[0]
-        print(
-            f"WARNING: COLLISION in {problem.name}: {len(result.collisions)} collision(s) "
-            f"between {summary['collided_pairs']} pair(s); first: agents {i + 1} and {j + 1} during step {s} "
-            f"(distance {d:.3g})",
-            file=sys.stderr,
-        )
-    return summary
-
-
-def simulate_problem(problem: Any, *, progress: bool = False) -> "SimulationResult":
-    """Simulate a ``formation`` problem (no files written) and return the :class:`SimulationResult`.
-
-    The parts come from :func:`build_components`; the stop rules, initial
-    mapping and seed from the problem.
-    """
-    kind = getattr(problem, "kind", None)
-    if kind != "formation":
-        raise ValidationError("problem.kind", kind, "must be 'formation' to be simulated")
-    comps = build_components(problem)
-    agents = problem.agents.ellipses()
-    n = problem.n
-    meta = {"problem": problem.name, "method": problem.method_name, "mapping_name": problem.mapping.name}
-    d_safe = getattr(problem.method, "d_safe", None)
-    if d_safe is not None:
-        meta["d_safe"] = float(d_safe)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", CollisionWarning)  # reported below, once
-        sim = Simulation(
-            agents,
-            problem.formation,
-            controller=comps["controller"],
-            mapper=comps["mapper"],
-            avoidance=comps["avoidance"],
-            rotation=comps["rotation"],
-            dt=comps["dt"],
-            max_steps=problem.stop.max_steps,
-            tol=problem.stop.tol,
-            max_time=problem.stop.max_time,
-            initial_mapping=problem.mapping.initial_array(n),
-            seed=problem.seed,
-            progress=progress,
-            displacement=comps["displacement"],
-            meta=meta,
-        )
-        return sim.run()
+__getattr__ = moved(__name__, {
+    "build_components": "optformation.runs.formation:build_components",
+    "run_problem": "optformation.runs.formation:run_problem",
+    "simulate_problem": "optformation.runs.formation:simulate_problem",
+    "ComponentUnavailable": "optformation.errors:MissingDependencyError",
+    "PairDistances": "optformation.proximity:PairDistances",
+})

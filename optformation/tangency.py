@@ -97,7 +97,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import SolverError, ValidationError
+from .errors import OverlapError, SolverError, ValidationError
 from ._kernels import distance_kernel, dual_terms
 from .geometry import Ellipse, EllipseArray, broadcast_pair
 
@@ -113,36 +113,6 @@ __all__ = [
 #: relative residual (of |g| or |f| against the pair's length scale) above
 #: which a computed tangent is rejected as unverified
 _VERIFY_RTOL = 1e-9
-
-
-class OverlapError(ValidationError):
-    """Two ellipses overlap or touch, so they have no (inner) common tangents.
-
-    Attributes
-    ----------
-    pair : tuple
-        The two ellipses.
-    distance : float
-        Their exact minimum distance (0).
-    """
-
-    def __init__(self, e1: Any, e2: Any, distance: float, what: str = "tangents"):
-        self.pair = (e1, e2)
-        self.distance = float(distance)
-        super().__init__(
-            "e1, e2",
-            (e1, e2),
-            f"the ellipses overlap or touch (distance {self.distance:.3g}); {what} exist only for disjoint ellipses",
-        )
-        # ValidationError shortens the value's repr; name both ellipses in full
-        self.args = (f"e1={e1!r}, e2={e2!r}: {self.reason}",)
-        self._what = what
-
-    def __reduce__(self):
-        return (type(self), (self.pair[0], self.pair[1], self.distance, self._what))
-
-    def __str__(self) -> str:
-        return self.args[0]
 
 
 @dataclass(frozen=True)

@@ -7,7 +7,7 @@ The nominal controller is the problem's thesis controller (eqs. 2.18-2.19 or
 import dataclasses
 
 from optformation.params import Ch2Params, Ch3Params, SafetyFilterParams
-from optformation.simulation import simulate_problem
+from optformation.runs.formation import simulate_problem
 
 TASK = "avoidance"
 NAME = "safety filter (thesis nominal)"

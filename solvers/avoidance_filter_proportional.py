@@ -3,7 +3,7 @@
 import dataclasses
 
 from optformation.params import SafetyFilterParams
-from optformation.simulation import simulate_problem
+from optformation.runs.formation import simulate_problem
 
 TASK = "avoidance"
 NAME = "safety filter (proportional nominal)"

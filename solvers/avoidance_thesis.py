@@ -9,7 +9,7 @@ search itself is benchmarked in the "distance" task).
 import dataclasses
 
 from optformation.params import Ch2Params, Ch3Params
-from optformation.simulation import simulate_problem
+from optformation.runs.formation import simulate_problem
 
 TASK = "avoidance"
 NAME = "thesis (Alg. 5 / eqs. 3.7-3.11)"

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from optformation import bench, demo
+from optformation.commands import bench, demo
 from optformation.cli import COMMANDS, main
 from optformation.errors import ValidationError
 

@@ -18,7 +18,7 @@ sim = pytest.importorskip("optformation.simulation")
 if not all(p.is_file() for p in FILES.values()):  # pragma: no cover - depends on the tree
     pytest.skip("the Chapter 4 problem files are not there", allow_module_level=True)
 
-from optformation.control.event_triggered import event_summary, run_problem, run_variant  # noqa: E402
+from optformation.runs.event_triggered import event_summary, run_problem, run_variant  # noqa: E402
 from optformation.problem import load_problem  # noqa: E402
 from optformation.separation import pairwise_distances  # noqa: E402
 from optformation.geometry import EllipseArray  # noqa: E402

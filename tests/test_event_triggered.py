@@ -10,15 +10,12 @@ import pytest
 from optformation.control.base import AgentState, StepContext
 from optformation.control.event_triggered import (
     EventTriggeredController,
-    collision_set,
-    collision_times,
     deviation_distance,
     deviation_time,
-    disc_collision_times,
     theorem2_bound,
     theorem2_bounds_per_agent,
-    time_of_impact,
 )
+from optformation.kinematics import collision_set, collision_times, disc_collision_times, time_of_impact
 from optformation.errors import ValidationError
 from optformation.geometry import Ellipse, EllipseArray
 from optformation.params import Ch4Params

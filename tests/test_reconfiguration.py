@@ -16,10 +16,9 @@ from optformation.problem import generate_problem, load_problem
 from optformation.reconfiguration import (
     OBJECTIVES,
     expected_cost,
-    reproduce_section_5_5,
-    run_problem,
     special_formation,
 )
+from optformation.runs.special_formation import reproduce_section_5_5, run_problem
 from optformation.separation import pairwise_distances
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -11,7 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from optformation import cli, runner
+from optformation import cli, registry
+from optformation.commands import run as runner
 from optformation.problem import load_problem
 from optformation.progress import is_enabled, progress
 
@@ -99,8 +100,8 @@ def fake_runner(tmp_path, monkeypatch):
     (mod_dir / "fake_runner_mod.py").write_text(textwrap.dedent(FAKE))
     monkeypatch.syspath_prepend(str(mod_dir))
     sys.modules.pop("fake_runner_mod", None)
-    monkeypatch.setitem(runner.RUNNERS, "formation", "fake_runner_mod:run_problem")
-    monkeypatch.setitem(runner.RUNNERS, "special_formation", "fake_runner_mod:run_problem")
+    monkeypatch.setitem(registry.TABLES["driver"], "formation", "fake_runner_mod")
+    monkeypatch.setitem(registry.TABLES["driver"], "special_formation", "fake_runner_mod")
     import fake_runner_mod
 
     yield fake_runner_mod
@@ -152,15 +153,17 @@ def test_default_out_dir(fake_runner, tmp_path, monkeypatch):
     assert (tmp_path / "optformation-out" / "ch2-example1" / "result.json").exists()
 
 
-def test_unavailable_kind(monkeypatch, tmp_path, capsys):
-    monkeypatch.setitem(runner.RUNNERS, "formation", "optformation.no_such_module_xyz:run_problem")
+def test_missing_dependency_is_one_line(monkeypatch, tmp_path, capsys):
+    # a driver whose module needs a package that is not installed: one line naming the package, status 2
+    mod_dir = tmp_path / "mods"
+    mod_dir.mkdir()
+    (mod_dir / "needs_missing_pkg.py").write_text("import no_such_package_xyz\n")
+    monkeypatch.syspath_prepend(str(mod_dir))
+    monkeypatch.setitem(registry.TABLES["driver"], "formation", "needs_missing_pkg")
     rc = cli.main(["run", str(CH2), "--out", str(tmp_path / "u")])
-    assert rc == runner.EXIT_UNAVAILABLE
+    assert rc == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "kind 'formation' is not available yet" in err[0]
-    monkeypatch.setitem(runner.RUNNERS, "formation", "optformation.errors:run_problem")
-    assert cli.main(["run", str(CH2), "--out", str(tmp_path / "u")]) == runner.EXIT_UNAVAILABLE
-    assert "not available yet" in capsys.readouterr().err
+    assert len(err) == 1 and "no_such_package_xyz" in err[0] and "pip install" in err[0]
 
 
 def test_collided_contract():
@@ -171,12 +174,13 @@ def test_collided_contract():
     assert not runner.collided({})
 
 
-def test_runner_registry_names():
-    assert runner.RUNNERS == {
-        "formation": "optformation.simulation:run_problem",
-        "event_triggered": "optformation.control.event_triggered:run_problem",
-        "special_formation": "optformation.reconfiguration:run_problem",
-    }
+def test_every_problem_kind_has_a_driver():
+    from optformation.problem import KINDS
+
+    assert set(registry.names("driver")) == set(KINDS)
+    for kind in KINDS:
+        mod = registry.get("driver", kind)
+        assert callable(mod.run_problem) and callable(mod.solve)
 
 
 # ---------------------------------------------------------------------------

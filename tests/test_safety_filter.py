@@ -16,7 +16,9 @@ from optformation.errors import SolverError, ValidationError
 from optformation.geometry import EllipseArray
 from optformation.params import ProportionalParams, SafetyFilterParams
 from optformation.separation import distances, pairwise_distances
-from optformation.simulation import CollisionWarning, ProximityCache, Simulation
+from optformation.errors import CollisionWarning
+from optformation.proximity import ProximityCache
+from optformation.simulation import Simulation
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -175,7 +177,7 @@ THESIS = sorted((ROOT / "problems" / "thesis").glob("ch[23]-*.toml"))
 @pytest.mark.parametrize("path", THESIS, ids=[p.stem for p in THESIS])
 def test_thesis_examples_with_the_filter_never_collide(path, tmp_path):
     from optformation.problem import load_problem
-    from optformation.simulation import run_problem
+    from optformation.runs.formation import run_problem
 
     p = load_problem(path, method="safety-filter")
     assert p.kind == "formation"
@@ -191,7 +193,7 @@ def test_thesis_examples_with_the_filter_never_collide(path, tmp_path):
 def test_thesis_examples_with_the_thesis_nominal_and_the_filter_never_collide(path):
     # the thesis's own controller (2.18-2.19 / 3.5-3.6) and mapping, with the filter instead of Algorithm 5
     from optformation.problem import load_problem
-    from optformation.simulation import build_components
+    from optformation.runs.formation import build_components
 
     base = load_problem(path)
     p = load_problem(path, method="safety-filter", overrides=[f'method.nominal="{base.method_name}"', "stop.max_steps=150"])

@@ -14,15 +14,12 @@ from optformation.errors import ValidationError
 from optformation.geometry import EllipseArray
 from optformation.params import ProportionalParams
 from optformation.separation import distances, pairwise_distances
+from optformation.errors import CollisionWarning, InitialOverlapError
+from optformation.proximity import ProximityCache, sweep_min_distance, swept_pairs
 from optformation.simulation import (
-    CollisionWarning,
-    InitialOverlapError,
-    ProximityCache,
     Simulation,
     formation_error,
     load_result,
-    sweep_min_distance,
-    swept_pairs,
 )
 
 
@@ -499,7 +496,7 @@ tol = 1e-3
 
 def test_run_problem_writes_outputs(tmp_path):
     from optformation.problem import loads_problem
-    from optformation.simulation import run_problem
+    from optformation.runs.formation import run_problem
 
     p = loads_problem(CROSSING)
     summary = run_problem(p, tmp_path, progress=False)
@@ -515,16 +512,17 @@ def test_run_problem_writes_outputs(tmp_path):
 def test_a_collided_run_is_loud_and_exits_3(tmp_path, monkeypatch, capsys):
     import argparse
 
-    from optformation import runner, simulation
+    from optformation.commands import run as runner
+    from optformation.runs import formation
 
-    real = simulation.build_components
+    real = formation.build_components
 
     def without_avoidance(problem):
         parts = real(problem)
         parts["avoidance"] = None  # the nominal controller alone: the agents cross
         return parts
 
-    monkeypatch.setattr(simulation, "build_components", without_avoidance)
+    monkeypatch.setattr(formation, "build_components", without_avoidance)
     path = tmp_path / "crossing.toml"
     path.write_text(CROSSING)
     args = argparse.Namespace(problem=str(path), out=str(tmp_path / "out"), method=None, overrides=[],

@@ -294,7 +294,7 @@ def test_converged_uses_tol():
 
 
 def test_edge_graph_from_proximity_cache_equals_neighbourhood_module():
-    from optformation.simulation import ProximityCache
+    from optformation.proximity import ProximityCache
 
     rng = np.random.default_rng(5)
     n = 12

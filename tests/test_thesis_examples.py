@@ -36,7 +36,8 @@ from optformation.control.displacement import displacement_error, theorem1_bound
 from optformation.neighbourhood import avoidance_graph
 from optformation.problem import load_problem
 from optformation.separation import contact_function, pairwise_distances
-from optformation.simulation import Simulation, build_components, run_problem
+from optformation.runs.formation import build_components, run_problem
+from optformation.simulation import Simulation
 
 PROBLEMS = Path(__file__).resolve().parents[1] / "problems" / "thesis"
 FAST = 'method.distance="fast"'
@@ -166,7 +167,7 @@ def test_ch2_dt_one_collides_at_once():
     E = problem.agents.ellipses()
     D = pairwise_distances(E)
     assert np.all(np.delete(D[0], 0) > problem.method.R_avo)  # empty avoidance group
-    from optformation.simulation import CollisionWarning
+    from optformation.errors import CollisionWarning
 
     with pytest.warns(CollisionWarning):
         _, result = simulate("ch2-example1", [FAST, "method.dt=1"], max_steps=1)

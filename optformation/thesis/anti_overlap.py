@@ -125,6 +125,7 @@ from .._validate import as_array, as_float, as_int, as_points, as_rng
 from ..errors import ValidationError
 from ..geometry import Ellipse, EllipseArray
 from ..proximity import candidate_pairs
+from ..reconfiguration import special_positions
 from ..separation import distances, relation
 
 __all__ = [
@@ -261,14 +262,6 @@ def _check_formations(formations, probabilities, n: int):
     if abs(math.fsum(q.tolist()) - 1.0) > 1e-9:
         raise ValidationError("probabilities", probabilities, f"must sum to 1 within 1e-9, got {math.fsum(q.tolist())!r}")
     return forms, q
-
-
-def special_positions(formations: Sequence[np.ndarray], probabilities, mappings: Sequence[np.ndarray]) -> np.ndarray:
-    r"""Eq. (5.13): :math:`p_j(a) = \sum_s q^s f^s_{m^s(j)}` for mappings ``perm[j]`` = slot of agent j."""
-    out = np.zeros_like(np.asarray(formations[0], dtype=float))
-    for qs, F, m in zip(probabilities, formations, mappings):
-        out += qs * np.asarray(F, dtype=float)[np.asarray(m)]
-    return out
 
 
 def _ch5_mapper(kappa: int, eta: int, r_min: int | None):
