@@ -359,7 +359,19 @@ class SafetyFilterParams(_Params):
         :math:`h_{k+1} \ge (1 - \gamma\,dt) h_k` keeps :math:`h \ge 0`.
         Default 1.
     u_max : float
-        Bound on each velocity component (> 0).  Default 1.
+        Bound on each velocity component (> 0), :math:`|u_{i,x}|, |u_{i,y}|
+        \le u_{max}` (the thesis controllers' bound).  Default 1.
+    v_max : float, optional
+        Euclidean speed bound (> 0), :math:`|u_i| \le v_{max}` exactly (a
+        second-order cone in the central QP, a disc in each agent's QP of
+        the decentralised filter); ``None`` (default): only ``u_max``.
+    filter : {"central", "decentralised"}
+        ``"central"``: one QP over the agents of the constrained components
+        (:class:`optformation.control.safety_filter.SafetyFilter`);
+        ``"decentralised"``: one small QP per agent with the reciprocal
+        split of every pair's barrier budget
+        (:class:`optformation.control.decentralised.DecentralisedFilter`).
+        Default ``"central"``.
     omega_max : float
         Bound on the turn rate, rad per unit time (>= 0; 0 disables
         rotation); file key ``omega_max_deg`` (deg per unit time).  Default
@@ -393,9 +405,14 @@ class SafetyFilterParams(_Params):
     dt: float = _p(0.1)
     deadlock_bias: float = _p(1.0)
     deadlock_window: float = _p(1.0)
+    v_max: float | None = _p(None)
+    filter: str = _p("central")
 
     def __post_init__(self):
         _set(self, "nominal", as_choice("nominal", self.nominal, tuple(_NOMINALS)))
+        if self.v_max is not None:
+            _set(self, "v_max", as_float("v_max", self.v_max, positive=True))
+        _set(self, "filter", as_choice("filter", self.filter, ("central", "decentralised")))
         cls = _NOMINALS[self.nominal]
         if self.nominal_params is None:
             _set(self, "nominal_params", cls())

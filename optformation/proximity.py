@@ -40,6 +40,7 @@ __all__ = [
     "PairDistances",
     "ProximityCache",
     "candidate_pairs",
+    "exact_pair_distances",
     "first_contact",
     "swept_pairs",
     "sweep_min_distance",
@@ -118,6 +119,53 @@ def candidate_pairs(centers, radii, reach: float, *, tree=None) -> np.ndarray:
     cd = s * np.hypot(d[:, 0] / s, d[:, 1] / s)  # no overflow for |d| up to 1e308
     keep = cd - r[i] - r[j] <= reach + 1e-12 * (np.abs(reach) + r[i] + r[j] + cd) if math.isfinite(reach) else np.ones(len(cd), bool)
     return pairs[keep]
+
+
+def exact_pair_distances(centers, a, b, headings, i, j) -> "PairDistances":
+    r"""Exact distances of pairs ``(i[k], j[k])`` of one state, circles in closed form.
+
+    For two circles (:math:`a = b` for both agents) the distance is
+    :math:`\max(|c_j - c_i| - r_i - r_j, 0)` with normal
+    :math:`n = (c_j - c_i)/|c_j - c_i|` and closest points :math:`c_i + r_i n`,
+    :math:`c_j - r_j n` (exact, a few flops); every other pair goes through
+    :func:`optformation.separation.distances`.  ``point1`` lies on agent
+    ``i[k]`` and ``normal`` points from it to ``j[k]`` (the order is kept).
+    """
+    centers = np.asarray(centers, dtype=float)
+    i = np.asarray(i, dtype=np.int64)
+    j = np.asarray(j, dtype=np.int64)
+    P = i.shape[0]
+    dist = np.empty(P)
+    p1 = np.empty((P, 2))
+    p2 = np.empty((P, 2))
+    nrm = np.empty((P, 2))
+    ov = np.zeros(P, dtype=bool)
+    if P == 0:
+        return PairDistances(i, j, dist, p1, p2, nrm, ov)
+    circ = (a == b)
+    cc = circ[i] & circ[j]
+    k = np.flatnonzero(cc)
+    if k.size:
+        ik, jk = i[k], j[k]
+        d = centers[jk] - centers[ik]
+        L = np.hypot(d[:, 0], d[:, 1])
+        ri, rj = a[ik], a[jk]
+        pos = L > 0
+        Ls = np.where(pos, L, 1.0)
+        n = np.where(pos[:, None], d / Ls[:, None], np.array([1.0, 0.0]))
+        gap = L - ri - rj
+        dist[k] = np.maximum(gap, 0.0)
+        ov[k] = gap < 0.0
+        nrm[k] = n
+        p1[k] = centers[ik] + ri[:, None] * n
+        p2[k] = centers[jk] - rj[:, None] * n
+    if k.size < P:
+        g = np.flatnonzero(~cc)
+        ig, jg = i[g], j[g]
+        res = distances(EllipseArray(centers[ig], a[ig], b[ig], headings[ig]),
+                        EllipseArray(centers[jg], a[jg], b[jg], headings[jg]))
+        dist[g], p1[g], p2[g], nrm[g], ov[g] = res.distance, res.point1, res.point2, res.normal, res.overlap
+    return PairDistances(i, j, dist, p1, p2, nrm, ov)
 
 
 def first_contact(ellipses, *, tol: float = CONTACT_TOL) -> tuple[int, int, float] | None:
@@ -288,9 +336,8 @@ class ProximityCache:
             miss = np.unique(keys[~known])
             i, j = miss // self.n, miss % self.n
             E = self.ellipses
-            res = distances(E[i], E[j])
             self.evaluations += miss.size
-            self.remember(PairDistances(i, j, res.distance, res.point1, res.point2, res.normal, res.overlap))
+            self.remember(exact_pair_distances(self.centers, E.a, E.b, E.headings, i, j))
         pos = np.searchsorted(self._keys, keys)
         return self._memo.subset(pos)
 
@@ -385,6 +432,30 @@ def swept_pairs(centers: np.ndarray, u: np.ndarray, radii: np.ndarray, dt: float
     return candidate_pairs(mid, R, margin)
 
 
+def _support(q11, q12, q22, nx, ny):
+    r"""Support radius :math:`\sqrt{n^\top Q n}` of centred ellipses along unit normals."""
+    return np.sqrt(np.maximum(q11 * nx * nx + 2.0 * q12 * nx * ny + q22 * ny * ny, 0.0))
+
+
+def _passes_side_by_side(centers, a, b, headings, i, j, wrel, tol) -> np.ndarray:
+    """Certificate 2 of :func:`sweep_min_distance`: a separating line parallel to the relative motion."""
+    wx, wy = wrel[:, 0], wrel[:, 1]
+    wn = np.hypot(wx, wy)
+    ok = wn > 0
+    wn = np.where(ok, wn, 1.0)
+    nx, ny = -wy / wn, wx / wn
+    hs = np.zeros(i.size)
+    for k in (i, j):
+        c, s_ = np.cos(headings[k]), np.sin(headings[k])
+        a2, b2 = a[k] ** 2, b[k] ** 2
+        hs = hs + _support(a2 * c * c + b2 * s_ * s_, (a2 - b2) * c * s_, a2 * s_ * s_ + b2 * c * c, nx, ny)
+    proj = nx * (centers[j, 0] - centers[i, 0]) + ny * (centers[j, 1] - centers[i, 1])
+    eps = 4.0 * np.finfo(float).eps
+    slack = eps * (np.abs(nx) * (np.abs(centers[i, 0]) + np.abs(centers[j, 0]))
+                   + np.abs(ny) * (np.abs(centers[i, 1]) + np.abs(centers[j, 1])) + hs + np.abs(proj))
+    return ok & (np.abs(proj) - hs > tol + slack)
+
+
 def sweep_min_distance(
     centers: np.ndarray,
     headings: np.ndarray,
@@ -403,19 +474,48 @@ def sweep_min_distance(
     r"""Certify, or refute, that pairs stay farther than ``tol`` apart during one step.
 
     The motion is :math:`c_i(s) = c_i + s u_i`, :math:`\phi_i(s) = \phi_i + s
-    u_{\phi_i}`, :math:`s \in [0, \Delta t]`.  Interval bound (see the module
-    docstring): :math:`\min d \ge \tfrac12 (d_a + d_b - V h)` with
-    :math:`V = |u_i| + |u_j| + r_i|u_{\phi_i}| + r_j|u_{\phi_j}|`; uncertified
-    intervals are bisected with exact distances at the midpoints.
+    u_{\phi_i}`, :math:`s \in [0, \Delta t]`.  A circle's heading rate moves
+    none of its points, so it counts as zero.  Three certificates, from the
+    cheapest:
+
+    1. *Lipschitz* (every pair; module docstring of
+       :mod:`optformation.simulation`): :math:`\min d \ge \tfrac12 (d_a + d_b
+       - V h)` on an interval of length :math:`h` with end-point distances
+       :math:`d_a, d_b`, :math:`V = |u_i| + |u_j| + r_i|u_{\phi_i}| +
+       r_j|u_{\phi_j}|`.
+    2. *Separating line along the motion* (pairs that do not turn): the
+       support-function dual :math:`g_s(n) = n\cdot(c_j(s) - c_i(s)) -
+       h_i(n) - h_j(-n) \le d(s)` is affine in :math:`s`; for
+       :math:`n \perp w`, :math:`w = u_j - u_i`, it is constant, so
+       :math:`g(n) > \tau` (both signs of :math:`n` are tried, with a
+       round-off allowance) certifies the whole step: the two agents pass
+       side by side.
+    3. *Tangents* (pairs that do not turn): the distance of two translating
+       convex sets is a convex function of :math:`s` with derivative
+       :math:`d'(s) = n(s)\cdot w` (:math:`n(s)` the unit normal from
+       :math:`E_i` to :math:`E_j`), so on :math:`[s_a, s_b]` it is at least
+       the meeting value of the tangents at the ends (or :math:`d_a` when
+       :math:`d'(s_a) \ge 0`, :math:`d_b` when :math:`d'(s_b) \le 0`).
+
+    Intervals that certificates 1 and 3 do not clear are bisected, with exact
+    distances at the midpoints; certificate 2 is tried on the pairs whose
+    bisection reaches the resolution or ``max_depth``, before they are
+    reported uncertified (so that ordinary pairs are still sampled near their
+    closest approach).
 
     Returns
     -------
     dict
-        ``"collided"`` (P,) bool: a sampled distance :math:`\le` ``tol``, or an
-        interval still uncertified at the resolution :math:`V h \le` ``tol``
-        or at ``max_depth``; ``"distance"`` (P,): the smallest sampled
-        distance; ``"s"`` (P,): the time offset of that sample;
-        ``"evaluations"``: the number of exact distances evaluated.
+        ``"collided"`` (P,) bool: *proven* contact, some exact sampled
+        distance :math:`\le` ``tol``; ``"uncertified"`` (P,) bool: no
+        contact found, but an interval was still uncertified at the
+        resolution :math:`V h \le` ``tol`` (on it the distance stays within
+        ``tol`` of its end values, all :math:`> \tau`: the pair came within
+        about :math:`2\tau` but did not touch) or at ``max_depth``
+        (floating-point resolution of the step, e.g. speeds of 1e147);
+        ``"distance"`` (P,): the smallest sampled distance; ``"s"`` (P,): the
+        time offset of that sample; ``"evaluations"``: the number of exact
+        distances evaluated.
     """
     pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
     P = pairs.shape[0]
@@ -424,15 +524,38 @@ def sweep_min_distance(
     dmin = np.minimum(d_start, d_end)
     smin = np.where(d_start <= d_end, 0.0, dt)
     collided = dmin <= tol
+    uncertified = np.zeros(P, dtype=bool)
     evaluations = 0
     if P == 0:
-        return {"collided": collided, "distance": dmin, "s": smin, "evaluations": 0}
+        return {"collided": collided, "uncertified": uncertified, "distance": dmin, "s": smin, "evaluations": 0}
+    centers = np.asarray(centers, dtype=float)
+    u = np.asarray(u, dtype=float)
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    headings = np.asarray(headings, dtype=float)
     i, j = pairs[:, 0], pairs[:, 1]
     r = np.maximum(a, b)
-    speed = np.hypot(u[:, 0], u[:, 1]) + r * np.abs(u_phi)
+    w_eff = np.where(a == b, 0.0, np.asarray(u_phi, dtype=float))
+    speed = np.hypot(u[:, 0], u[:, 1]) + r * np.abs(w_eff)
     V = speed[i] + speed[j]
-    # work list of intervals
-    k = np.flatnonzero(~collided)
+    still = (w_eff[i] == 0.0) & (w_eff[j] == 0.0)  # translation only: convex in s
+    wrel = u[j] - u[i]
+    # 1. Lipschitz on the whole step
+    k = np.flatnonzero(~collided & ~(0.5 * (d_start + d_end - V * dt) > tol))
+    if not k.size:
+        return {"collided": collided, "uncertified": uncertified, "distance": dmin, "s": smin, "evaluations": 0}
+    # end-point slopes of the translation-only pairs (for the tangent bound)
+    ka = np.zeros(k.size)
+    kb = np.zeros(k.size)
+    cv = still[k]
+    if np.any(cv):
+        kc = k[cv]
+        ic, jc = i[kc], j[kc]
+        e0 = exact_pair_distances(centers, a, b, headings, ic, jc)
+        e1 = exact_pair_distances(centers + dt * u, a, b, headings, ic, jc)
+        evaluations += 2 * kc.size
+        ka[cv] = np.einsum("pk,pk->p", e0.normal, wrel[kc])
+        kb[cv] = np.einsum("pk,pk->p", e1.normal, wrel[kc])
     s0 = np.zeros(k.size)
     s1 = np.full(k.size, float(dt))
     da = d_start[k]
@@ -440,22 +563,46 @@ def sweep_min_distance(
     depth = 0
     while k.size:
         h = s1 - s0
-        ok = 0.5 * (da + db - V[k] * h) > tol
+        bound = 0.5 * (da + db - V[k] * h)
+        cvx = still[k]
+        if np.any(cvx):
+            # meeting value of the tangents at the ends of the interval
+            with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+                den = kb - ka
+                sx = np.where(den > 0, (da - db - ka * s0 + kb * s1) / np.where(den > 0, den, 1.0), s0)
+                sx = np.clip(sx, s0, s1)
+                tb = np.where(ka >= 0, da, np.where(kb <= 0, db, da + ka * (sx - s0)))
+            tb = np.where(np.isfinite(tb), tb, -np.inf)
+            bound = np.where(cvx, np.maximum(bound, tb), bound)
+        ok = bound > tol
         keep = ~ok & ~collided[k]
-        k, s0, s1, da, db, h = k[keep], s0[keep], s1[keep], da[keep], db[keep], h[keep]
+        k, s0, s1, da, db, h, ka, kb = k[keep], s0[keep], s1[keep], da[keep], db[keep], h[keep], ka[keep], kb[keep]
         if not k.size:
             break
-        floor = (V[k] * h <= tol) | (depth >= max_depth)
+        sm = 0.5 * (s0 + s1)
+        floor = (V[k] * h <= tol) | (depth >= max_depth) | (sm <= s0) | (sm >= s1)
         if np.any(floor):
-            collided[k[floor]] = True
-            k, s0, s1, da, db = k[~floor], s0[~floor], s1[~floor], da[~floor], db[~floor]
+            f = k[floor]
+            st = still[f]
+            if np.any(st):
+                # last resort before "uncertified": the pair passes side by side (certificate 2)
+                g = f[st]
+                passed = np.zeros(f.size, dtype=bool)
+                passed[st] = _passes_side_by_side(centers, a, b, headings, i[g], j[g], wrel[g], tol)
+                f = f[~passed]
+            uncertified[f] = True
+            nf = ~floor
+            k, s0, s1, da, db, ka, kb, sm = k[nf], s0[nf], s1[nf], da[nf], db[nf], ka[nf], kb[nf], sm[nf]
             if not k.size:
                 break
-        sm = 0.5 * (s0 + s1)
         ik, jk = i[k], j[k]
-        E1 = EllipseArray(centers[ik] + sm[:, None] * u[ik], a[ik], b[ik], headings[ik] + sm * u_phi[ik])
-        E2 = EllipseArray(centers[jk] + sm[:, None] * u[jk], a[jk], b[jk], headings[jk] + sm * u_phi[jk])
-        dm = distances(E1, E2).distance
+        res = exact_pair_distances(
+            np.concatenate([centers[ik] + sm[:, None] * u[ik], centers[jk] + sm[:, None] * u[jk]]),
+            np.concatenate([a[ik], a[jk]]), np.concatenate([b[ik], b[jk]]),
+            np.concatenate([headings[ik] + sm * w_eff[ik], headings[jk] + sm * w_eff[jk]]),
+            np.arange(k.size), np.arange(k.size, 2 * k.size))
+        dm = res.distance
+        km = np.einsum("pk,pk->p", res.normal, wrel[k])
         evaluations += k.size
         # record the smallest sample per pair
         order = np.lexsort((dm, k))
@@ -468,9 +615,12 @@ def sweep_min_distance(
         smin[kf[better]] = sf[better]
         collided[kf[df <= tol]] = True
         live = ~collided[k]
-        k, s0, s1, sm, da, db, dm = k[live], s0[live], s1[live], sm[live], da[live], db[live], dm[live]
+        k, s0, s1, sm, da, db, dm, ka, kb, km = (k[live], s0[live], s1[live], sm[live], da[live], db[live], dm[live],
+                                                 ka[live], kb[live], km[live])
         k = np.concatenate([k, k])
         s0, s1 = np.concatenate([s0, sm]), np.concatenate([sm, s1])
         da, db = np.concatenate([da, dm]), np.concatenate([dm, db])
+        ka, kb = np.concatenate([ka, km]), np.concatenate([km, kb])
         depth += 1
-    return {"collided": collided, "distance": dmin, "s": smin, "evaluations": evaluations}
+    uncertified &= ~collided
+    return {"collided": collided, "uncertified": uncertified, "distance": dmin, "s": smin, "evaluations": evaluations}

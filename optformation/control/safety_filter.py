@@ -195,10 +195,9 @@ import numpy as np
 
 from .._validate import as_choice, as_float, as_int
 from ..errors import SolverError, ValidationError
-from ..geometry import EllipseArray
 from ..params import SafetyFilterParams
-from ..proximity import PairDistances, ProximityCache, sweep_min_distance
-from ..separation import distances
+from ..proximity import PairDistances, ProximityCache, exact_pair_distances, sweep_min_distance
+from ._agent_qp import bound_controls
 from .base import AgentState, AvoidanceStep, StepContext
 
 __all__ = ["SafetyFilter", "barrier_rows"]
@@ -233,10 +232,10 @@ def barrier_rows(centers: np.ndarray, i: np.ndarray, j: np.ndarray, point1: np.n
 class _DenseQP:
     """The filter's QP for a capacity of agents and rows, written once with cvxpy parameters (DPP)."""
 
-    def __init__(self, n_cap: int, p_cap: int):
+    def __init__(self, n_cap: int, p_cap: int, soc: bool = False):
         import cvxpy as cp
 
-        self.n_cap, self.p_cap = n_cap, p_cap
+        self.n_cap, self.p_cap, self.soc = n_cap, p_cap, soc
         m = 3 * n_cap
         self.y = cp.Variable(m, name="x")
         self.sw = cp.Parameter(m, name="sqrt_weights", nonneg=True)
@@ -244,15 +243,21 @@ class _DenseQP:
         self.G = cp.Parameter((p_cap, m), name="G")
         self.h = cp.Parameter(p_cap, name="h")
         self.ub = cp.Parameter(m, name="bounds", nonneg=True)
-        self.problem = cp.Problem(
-            cp.Minimize(cp.sum_squares(cp.multiply(self.sw, self.y) - self.c)),
-            [self.G @ self.y >= self.h, self.y <= self.ub, self.y >= -self.ub],
-        )
+        cons = [self.G @ self.y >= self.h, self.y <= self.ub, self.y >= -self.ub]
+        self.vmax = cp.Parameter(nonneg=True, name="v_max")
+        if soc:
+            # |u_i| <= v_max: a second-order cone per agent
+            Y = cp.reshape(self.y, (n_cap, 3), order="C")
+            cons.append(cp.norm(Y[:, :2], 2, axis=1) <= self.vmax)
+        self.problem = cp.Problem(cp.Minimize(cp.sum_squares(cp.multiply(self.sw, self.y) - self.c)), cons)
         assert self.problem.is_dcp(dpp=True)
 
-    def solve(self, G: np.ndarray, h: np.ndarray, yhat: np.ndarray, w: np.ndarray, ub: np.ndarray) -> tuple[str, np.ndarray | None]:
+    def solve(self, G: np.ndarray, h: np.ndarray, yhat: np.ndarray, w: np.ndarray, ub: np.ndarray,
+              v_max: float = math.inf) -> tuple[str, np.ndarray | None]:
         import cvxpy as cp
 
+        if self.soc:
+            self.vmax.value = float(v_max)
         m = 3 * self.n_cap
         k = yhat.size
         p = h.size
@@ -277,8 +282,10 @@ class _DenseQP:
         return status, np.asarray(self.y.value, dtype=float)[:k].copy()
 
 
-def _sparse_solve(G, h: np.ndarray, yhat: np.ndarray, w: np.ndarray, ub: np.ndarray) -> tuple[str, np.ndarray | None]:
-    """The same QP assembled as sparse matrices for clarabel (``G`` a scipy sparse matrix)."""
+def _sparse_solve(G, h: np.ndarray, yhat: np.ndarray, w: np.ndarray, ub: np.ndarray,
+                  v_max: float = math.inf) -> tuple[str, np.ndarray | None]:
+    """The same QP assembled as sparse matrices for clarabel (``G`` a scipy sparse matrix); with a finite
+    ``v_max``, one second-order cone :math:`(v_{max}, u_{i,x}, u_{i,y})` per agent."""
     import clarabel
     import scipy.sparse as sp
 
@@ -286,12 +293,25 @@ def _sparse_solve(G, h: np.ndarray, yhat: np.ndarray, w: np.ndarray, ub: np.ndar
     P = sp.diags(2.0 * w, format="csc")
     q = -2.0 * w * yhat
     I = sp.identity(k, format="csc")
-    A = sp.vstack([-G, I, -I], format="csc")
-    b = np.concatenate([-h, ub, ub])
+    blocks = [-G, I, -I]
+    b = [-h, ub, ub]
+    cones = [clarabel.NonnegativeConeT(G.shape[0] + 2 * k)]
+    if v_max < math.inf:
+        n = k // 3
+        # s = b - A x = (v_max, u_x, u_y) for each agent
+        rows = np.arange(3 * n).reshape(n, 3)[:, 1:].ravel()
+        cols = (3 * np.arange(n)[:, None] + np.arange(2)).ravel()
+        blocks.append(sp.csc_matrix((-np.ones(2 * n), (rows, cols)), shape=(3 * n, k)))
+        bs = np.zeros((n, 3))
+        bs[:, 0] = v_max
+        b.append(bs.ravel())
+        cones += [clarabel.SecondOrderConeT(3)] * n
+    A = sp.vstack(blocks, format="csc")
+    b = np.concatenate(b)
     settings = clarabel.DefaultSettings()
     settings.verbose = False
     settings.max_iter = 200
-    solver = clarabel.DefaultSolver(P, q, A, b, [clarabel.NonnegativeConeT(A.shape[0])], settings)
+    solver = clarabel.DefaultSolver(P, q, A, b, cones, settings)
     sol = solver.solve()
     status = str(sol.status)
     if status not in ("Solved", "AlmostSolved"):
@@ -376,6 +396,9 @@ class SafetyFilter(AvoidanceStep):
         self.d_safe = float(params.d_safe)
         self.gamma = float(params.gamma)
         self.u_max = float(params.u_max)
+        self.v_max = math.inf if params.v_max is None else float(params.v_max)
+        #: the largest speed any admissible control gives, :math:`\min(v_{max}, \sqrt2 u_{max})`
+        self.speed_max = min(self.v_max, _SQRT2 * self.u_max)
         self.omega_max = float(params.omega_max)
         self.backend = as_choice("backend", backend, ("auto", "cvxpy", "clarabel"))
         self.dense_limit = as_int("dense_limit", dense_limit, low=0)
@@ -395,13 +418,13 @@ class SafetyFilter(AvoidanceStep):
         self._count: np.ndarray | None = None
         self._detour: np.ndarray | None = None
         self._ub = np.array([self.u_max, self.u_max, self.omega_max])
-        self._qps: dict[tuple[int, int], _DenseQP] = {}
+        self._qps: dict[tuple[int, int, bool], _DenseQP] = {}
         self._info: dict[str, Any] = {}
         self._reset_stats()
 
     def __repr__(self) -> str:
         return (f"SafetyFilter(d_safe={self.d_safe:g}, gamma={self.gamma:g}, u_max={self.u_max:g}, "
-                f"omega_max={self.omega_max:g}, backend={self.backend!r})")
+                f"v_max={self.v_max:g}, omega_max={self.omega_max:g}, backend={self.backend!r})")
 
     def _reset_stats(self) -> None:
         self.stats = {"steps": 0, "qp_solves": 0, "dense_solves": 0, "sparse_solves": 0, "builds": 0,
@@ -427,9 +450,14 @@ class SafetyFilter(AvoidanceStep):
 
     # -- geometry ------------------------------------------------------------
     def reach(self, radii: np.ndarray) -> float:
-        r"""Largest distance at which a pair gets a row: :math:`d_{safe} + (2\sqrt2 u_{max} + 2 r_{max}\omega_{max})/\gamma`."""
+        r"""Largest distance at which a pair gets a row: :math:`d_{safe} + (2 s_{max} + 2 r_{max}\omega_{max})/\gamma`,
+        :math:`s_{max} = \min(v_{max}, \sqrt2 u_{max})` the largest admissible speed."""
         rmax = float(np.max(radii)) if len(radii) else 0.0
-        return self.d_safe + (2 * _SQRT2 * self.u_max + 2 * rmax * self.omega_max) / self.gamma
+        return self.d_safe + self.margin + (2 * self.speed_max + 2 * rmax * self.omega_max) / self.gamma
+
+    def _bound(self, xhat: np.ndarray) -> np.ndarray:
+        """The nominal controls projected on the bounds (``u_max``, ``v_max``, ``omega_max``)."""
+        return bound_controls(xhat, self.u_max, self.v_max, self.omega_max)
 
     def _weights(self, radii: np.ndarray) -> np.ndarray:
         wo = radii ** 2 if self.omega_weight == "radius" else np.full(radii.shape, self.omega_weight)
@@ -450,7 +478,7 @@ class SafetyFilter(AvoidanceStep):
         radii = prox.radii
         centers = np.asarray(state.positions, dtype=float)
         xhat = np.column_stack([np.asarray(u, dtype=float), np.asarray(u_phi, dtype=float)])
-        x0 = np.clip(xhat, -self._ub, self._ub)
+        x0 = self._bound(xhat)
         self.stats["steps"] += 1
         info = {"rows": 0, "violated": 0, "qp": 0, "active": 0, "frozen": 0, "backtracked": 0, "corrected": 0,
                 "detour": 0}
@@ -464,7 +492,7 @@ class SafetyFilter(AvoidanceStep):
         # rows: every pair some admissible control could bring within d_safe
         pd = prox.query(self.reach(radii))
         if len(pd):
-            vmax = 2 * _SQRT2 * self.u_max + (radii[pd.i] + radii[pd.j]) * self.omega_max
+            vmax = 2 * self.speed_max + (radii[pd.i] + radii[pd.j]) * self.omega_max
             pd = pd.subset(pd.distance <= self.d_safe + self.margin + vmax / self.gamma)
         P = len(pd)
         info["rows"] = P
@@ -490,7 +518,7 @@ class SafetyFilter(AvoidanceStep):
             k = np.flatnonzero(go_round)
             right = np.column_stack([toward[k, 1], -toward[k, 0]])
             xhat[k, :2] += self.deadlock_bias * push[k, None] * right
-            x0 = np.clip(xhat, -self._ub, self._ub)
+            x0 = self._bound(xhat)
             viol = self._row_values(x0, rows) < h
             info["detour"] = int(k.size)
             self.stats["detours"] += int(k.size)
@@ -517,13 +545,14 @@ class SafetyFilter(AvoidanceStep):
             y = sigma[:, None] * x
             c1 = centers + dt * y[:, :2]
             h1 = phi + dt * y[:, 2]
-            res = distances(EllipseArray(c1[i], a[i], b[i], h1[i]), EllipseArray(c1[j], a[j], b[j], h1[j]))
+            res = exact_pair_distances(c1, a, b, h1, i, j)
             bad = res.distance < required
-            turning = (y[i, 2] != 0.0) | (y[j, 2] != 0.0)
+            # a circle's turning moves none of its points
+            turning = ((y[i, 2] != 0.0) & (a[i] != b[i])) | ((y[j, 2] != 0.0) & (a[j] != b[j]))
             if np.any(turning):
                 sweep = sweep_min_distance(centers, phi, a, b, y[:, :2], y[:, 2], dt, pairs, d_now, res.distance,
                                            tol=self.contact_tol)
-                bad |= sweep["collided"]
+                bad |= sweep["collided"] | sweep["uncertified"]  # a step must be certified contact-free
             if not np.any(bad):
                 break
             agents = np.unique(np.concatenate([i[bad], j[bad]]))
@@ -665,7 +694,8 @@ class SafetyFilter(AvoidanceStep):
         self.stats["solve_seconds"] += time.perf_counter() - t0
         self.stats["last_status"] = status
         x = x0.copy()
-        x[agents] = np.clip(y, -ub, ub).reshape(n, 3)
+        # the bounds hold exactly (the solver's answer is within its tolerance)
+        x[agents] = bound_controls(np.clip(y, -ub, ub).reshape(n, 3), self.u_max, self.v_max, ub.reshape(n, 3)[:, 2])
         return x
 
     def _qp(self, n, p, cols, vals, h, yhat, w, ub) -> tuple[str, np.ndarray | None]:
@@ -674,17 +704,18 @@ class SafetyFilter(AvoidanceStep):
         self.stats["qp_solves"] += 1
         if dense:
             self.stats["dense_solves"] += 1
-            key = (n_cap, p_cap)
+            soc = self.v_max < math.inf
+            key = (n_cap, p_cap, soc)
             qp = self._qps.get(key)
             if qp is None:
-                qp = _DenseQP(n_cap, p_cap)
+                qp = _DenseQP(n_cap, p_cap, soc)
                 self._qps[key] = qp
                 self.stats["builds"] += 1
             G = np.zeros((p, 3 * n))
             np.put_along_axis(G, cols, vals, axis=1)
-            return qp.solve(G, h, yhat, w, ub)
+            return qp.solve(G, h, yhat, w, ub, self.v_max)
         import scipy.sparse as sp
 
         self.stats["sparse_solves"] += 1
         G = sp.csr_matrix((vals.ravel(), (np.repeat(np.arange(p), 6), cols.ravel())), shape=(p, 3 * n))
-        return _sparse_solve(G, h, yhat, w, ub)
+        return _sparse_solve(G, h, yhat, w, ub, self.v_max)

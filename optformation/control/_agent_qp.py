@@ -1,0 +1,407 @@
+r"""Many tiny QPs at once: one projection per agent onto its half-rows, boxes and speed disc.
+
+Shared low-level code of the safety filters (:mod:`optformation.control.decentralised`
+and :mod:`optformation.control.safety_filter`); no validation here.
+
+Problem
+-------
+For each agent (in the scaled variables :math:`z = (u_x, u_y, \sigma\omega)`,
+:math:`\sigma = \sqrt{w}` the square root of the heading-rate weight, so that
+the objective is Euclidean):
+
+.. math::
+
+    \min_z\ \|z - \hat z\|^2 \quad\text{s.t.}\quad
+    g_k\cdot z \ge c_k\ (k = 1..m),\quad |z_3| \le s_3,\quad
+    |z_1|, |z_2| \le u_{max},\quad \|(z_1, z_2)\| \le v_{max}.
+
+Method
+------
+The linear constraints are solved exactly by the dual active-set method of
+Goldfarb and Idnani [1]_ for the identity Hessian: start from the
+unconstrained minimum :math:`z = \hat z`, add the most violated constraint
+:math:`p` by a step along the projection :math:`d` of :math:`g_p` on the null
+space of the active normals (dropping an active constraint whose multiplier
+reaches zero first), until no constraint is violated; a constraint whose
+normal depends on the active ones with no multiplier that can decrease proves
+infeasibility.  The speed disc enters by lazily generated tangent cuts
+:math:`n\cdot u \le v_{max}` at the current direction
+:math:`n = u/|u|` (each a valid outer constraint, so the iterates are optima
+of outer relaxations and converge to the optimum), at most ``MAXCUTS`` per
+agent; a final radial scaling makes :math:`|u| \le v_{max}` hold exactly.
+
+Scaling :math:`z \to t z` with :math:`t \in [0, 1]` keeps every constraint
+with :math:`c_k \le 0` and every box satisfied; this is how a last round-off
+violation is removed, and why stopping (:math:`z = 0`) is always feasible
+when every :math:`c_k \le 0`.  An agent whose QP is infeasible (possible
+only with some :math:`c_k > 0`) or exceeds the iteration limit gets
+:math:`z = 0` and status 1.
+
+The kernel is compiled by numba when it is installed (``HAVE_NUMBA``), and
+runs as plain Python otherwise (same results, slower).
+
+References
+----------
+.. [1] D. Goldfarb and A. Idnani, "A numerically stable dual method for
+   solving strictly convex quadratic programs", Math. Programming 27 (1983)
+   1-33.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+try:  # pragma: no cover - exercised by the environment
+    import numba as _numba
+
+    HAVE_NUMBA = True
+    _njit = _numba.njit(cache=True, nogil=True)
+except ImportError:  # pragma: no cover
+    HAVE_NUMBA = False
+
+    def _njit(f):
+        return f
+
+
+__all__ = ["HAVE_NUMBA", "MAXCUTS", "bound_controls", "solve_agent_qps"]
+
+#: tangent cuts of the speed disc per agent
+MAXCUTS = 32
+
+
+@_njit
+def _solve_one(G, c, k0, k1, zh0, zh1, zh2, s3, umax, vmax, Gk, ck, act, lam, z):
+    """One agent; returns 0 (solved) or 1 (infeasible / limit: z = 0)."""
+    tol = 1e-12
+    m = 0
+    fixed3 = s3 <= 0.0
+    if fixed3:
+        zh2 = 0.0
+    # the agent's rows, normalised
+    for k in range(k0, k1):
+        g0 = G[k, 0]
+        g1 = G[k, 1]
+        g2 = 0.0 if fixed3 else G[k, 2]
+        nn = math.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
+        if nn < 1e-300:
+            if c[k] > 0.0:
+                z[0] = 0.0
+                z[1] = 0.0
+                z[2] = 0.0
+                return 1
+            continue
+        Gk[m, 0] = g0 / nn
+        Gk[m, 1] = g1 / nn
+        Gk[m, 2] = g2 / nn
+        ck[m] = c[k] / nn
+        m += 1
+    m_rows = m
+    if not fixed3:
+        Gk[m, 0] = 0.0
+        Gk[m, 1] = 0.0
+        Gk[m, 2] = -1.0
+        ck[m] = -s3
+        m += 1
+        Gk[m, 0] = 0.0
+        Gk[m, 1] = 0.0
+        Gk[m, 2] = 1.0
+        ck[m] = -s3
+        m += 1
+    if umax < vmax:
+        for sgn in (1.0, -1.0):
+            Gk[m, 0] = -sgn
+            Gk[m, 1] = 0.0
+            Gk[m, 2] = 0.0
+            ck[m] = -umax
+            m += 1
+            Gk[m, 0] = 0.0
+            Gk[m, 1] = -sgn
+            Gk[m, 2] = 0.0
+            ck[m] = -umax
+            m += 1
+    disc = vmax < math.inf
+    z[0] = zh0
+    z[1] = zh1
+    z[2] = zh2
+    nA = 0
+    cuts = 0
+    scale = 1.0 + abs(zh0) + abs(zh1) + abs(zh2)
+    r = np.zeros(3)
+    d = np.zeros(3)
+    max_outer = 4 * (m + MAXCUTS) + 20
+    converged = False
+    for _outer in range(max_outer):
+        # most violated constraint (rows are unit normals)
+        p = -1
+        worst = -tol * scale
+        for k in range(m):
+            inact = False
+            for q in range(nA):
+                if act[q] == k:
+                    inact = True
+            if inact:
+                continue
+            s = Gk[k, 0] * z[0] + Gk[k, 1] * z[1] + Gk[k, 2] * z[2] - ck[k]
+            if s < worst:
+                worst = s
+                p = k
+        if p < 0:
+            if disc and cuts < MAXCUTS:
+                sp = math.hypot(z[0], z[1])
+                if sp > vmax * (1.0 + 1e-13):
+                    Gk[m, 0] = -z[0] / sp
+                    Gk[m, 1] = -z[1] / sp
+                    Gk[m, 2] = 0.0
+                    ck[m] = -vmax
+                    p = m
+                    m += 1
+                    cuts += 1
+            if p < 0:
+                converged = True
+                break
+        lam_p = 0.0
+        gp0 = Gk[p, 0]
+        gp1 = Gk[p, 1]
+        gp2 = Gk[p, 2]
+        added = False
+        for _inner in range(8):
+            # r = (N^T N)^{-1} N^T g_p, d = g_p - N r
+            if nA == 0:
+                d[0] = gp0
+                d[1] = gp1
+                d[2] = gp2
+            elif nA == 1:
+                a = act[0]
+                r[0] = Gk[a, 0] * gp0 + Gk[a, 1] * gp1 + Gk[a, 2] * gp2
+                d[0] = gp0 - r[0] * Gk[a, 0]
+                d[1] = gp1 - r[0] * Gk[a, 1]
+                d[2] = gp2 - r[0] * Gk[a, 2]
+            elif nA == 2:
+                a = act[0]
+                b = act[1]
+                g12 = Gk[a, 0] * Gk[b, 0] + Gk[a, 1] * Gk[b, 1] + Gk[a, 2] * Gk[b, 2]
+                ra = Gk[a, 0] * gp0 + Gk[a, 1] * gp1 + Gk[a, 2] * gp2
+                rb = Gk[b, 0] * gp0 + Gk[b, 1] * gp1 + Gk[b, 2] * gp2
+                det = 1.0 - g12 * g12
+                if det < 1e-14:
+                    det = 1e-14
+                r[0] = (ra - g12 * rb) / det
+                r[1] = (rb - g12 * ra) / det
+                d[0] = gp0 - r[0] * Gk[a, 0] - r[1] * Gk[b, 0]
+                d[1] = gp1 - r[0] * Gk[a, 1] - r[1] * Gk[b, 1]
+                d[2] = gp2 - r[0] * Gk[a, 2] - r[1] * Gk[b, 2]
+            else:
+                # three independent normals span R^3: d = 0, r = N^{-1} g_p
+                a = act[0]
+                b = act[1]
+                e = act[2]
+                m00, m01, m02 = Gk[a, 0], Gk[b, 0], Gk[e, 0]
+                m10, m11, m12 = Gk[a, 1], Gk[b, 1], Gk[e, 1]
+                m20, m21, m22 = Gk[a, 2], Gk[b, 2], Gk[e, 2]
+                det = (m00 * (m11 * m22 - m12 * m21) - m01 * (m10 * m22 - m12 * m20)
+                       + m02 * (m10 * m21 - m11 * m20))
+                if abs(det) < 1e-14:
+                    det = 1e-14 if det >= 0 else -1e-14
+                r[0] = (gp0 * (m11 * m22 - m12 * m21) - m01 * (gp1 * m22 - m12 * gp2)
+                        + m02 * (gp1 * m21 - m11 * gp2)) / det
+                r[1] = (m00 * (gp1 * m22 - m12 * gp2) - gp0 * (m10 * m22 - m12 * m20)
+                        + m02 * (m10 * gp2 - gp1 * m20)) / det
+                r[2] = (m00 * (m11 * gp2 - gp1 * m21) - m01 * (m10 * gp2 - gp1 * m20)
+                        + gp0 * (m10 * m21 - m11 * m20)) / det
+                d[0] = 0.0
+                d[1] = 0.0
+                d[2] = 0.0
+            dd = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
+            t2 = math.inf
+            if dd > 1e-18:
+                viol = ck[p] - (gp0 * z[0] + gp1 * z[1] + gp2 * z[2])
+                t2 = viol / dd if viol > 0.0 else 0.0
+            t1 = math.inf
+            blk = -1
+            for q in range(nA):
+                if r[q] > 1e-12:
+                    ratio = lam[q] / r[q]
+                    if ratio < t1:
+                        t1 = ratio
+                        blk = q
+            if t1 == math.inf and t2 == math.inf:
+                z[0] = 0.0
+                z[1] = 0.0
+                z[2] = 0.0
+                return 1  # infeasible
+            if t2 <= t1:
+                for t in range(3):
+                    z[t] += t2 * d[t]
+                for q in range(nA):
+                    lam[q] -= t2 * r[q]
+                lam_p += t2
+                act[nA] = p
+                lam[nA] = lam_p
+                nA += 1
+                added = True
+                break
+            # partial step: drop the blocking constraint
+            if dd > 1e-18:
+                for t in range(3):
+                    z[t] += t1 * d[t]
+            for q in range(nA):
+                lam[q] -= t1 * r[q]
+            lam_p += t1
+            for q in range(blk, nA - 1):
+                act[q] = act[q + 1]
+                lam[q] = lam[q + 1]
+            nA -= 1
+        if not added:
+            z[0] = 0.0
+            z[1] = 0.0
+            z[2] = 0.0
+            return 1
+        if nA > 3:  # pragma: no cover - independence keeps at most 3
+            z[0] = 0.0
+            z[1] = 0.0
+            z[2] = 0.0
+            return 1
+    if not converged:
+        z[0] = 0.0
+        z[1] = 0.0
+        z[2] = 0.0
+        return 1
+    # exact bounds: the speed disc by a radial scaling, the boxes by clipping
+    if disc:
+        sp = math.hypot(z[0], z[1])
+        if sp > vmax:
+            f = vmax / sp
+            z[0] *= f
+            z[1] *= f
+            z[2] *= f
+            for _ in range(4):
+                if math.hypot(z[0], z[1]) <= vmax:
+                    break
+                z[0] *= 1.0 - 4e-16
+                z[1] *= 1.0 - 4e-16
+    if umax < math.inf:
+        z[0] = min(max(z[0], -umax), umax)
+        z[1] = min(max(z[1], -umax), umax)
+    if fixed3:
+        z[2] = 0.0
+    else:
+        z[2] = min(max(z[2], -s3), s3)
+    # the rows: a round-off violation is removed by scaling towards the stop
+    tfac = 1.0
+    for k in range(m_rows):
+        v = Gk[k, 0] * z[0] + Gk[k, 1] * z[1] + Gk[k, 2] * z[2]
+        if v < ck[k]:
+            if ck[k] >= 0.0:
+                if v < ck[k] - 1e-9 * scale:
+                    z[0] = 0.0
+                    z[1] = 0.0
+                    z[2] = 0.0
+                    return 1
+            else:
+                f = ck[k] / v
+                if f < tfac:
+                    tfac = f
+    if tfac < 1.0:
+        z[0] *= tfac
+        z[1] *= tfac
+        z[2] *= tfac
+    return 0
+
+
+@_njit
+def _solve_many(agents, ptr, G, c, zhat, s3, umax, vmax, out, status):
+    mmax = 0
+    for a in agents:
+        k = ptr[a + 1] - ptr[a]
+        if k > mmax:
+            mmax = k
+    cap = mmax + 6 + MAXCUTS + 1
+    Gk = np.empty((cap, 3))
+    ck = np.empty(cap)
+    act = np.zeros(4, dtype=np.int64)
+    lam = np.zeros(4)
+    z = np.zeros(3)
+    for a in agents:
+        st = _solve_one(G, c, ptr[a], ptr[a + 1], zhat[a, 0], zhat[a, 1], zhat[a, 2], s3[a], umax, vmax,
+                        Gk, ck, act, lam, z)
+        out[a, 0] = z[0]
+        out[a, 1] = z[1]
+        out[a, 2] = z[2]
+        status[a] = st
+
+
+def solve_agent_qps(agents, ptr, G, c, zhat, s3, u_max: float, v_max: float):
+    r"""Solve the QPs of ``agents`` (module docstring), in scaled variables.
+
+    Parameters
+    ----------
+    agents : int array (K,)
+        The agents to solve.
+    ptr : int array (N + 1,)
+        Rows of agent ``a`` are ``G[ptr[a]:ptr[a + 1]]``, ``c[...]``.
+    G : (R, 3), c : (R,)
+        Rows :math:`g\cdot z \ge c`.
+    zhat : (N, 3)
+        Targets :math:`\hat z`.
+    s3 : (N,)
+        Bounds of :math:`|z_3|` (0: :math:`z_3 = 0`).
+    u_max, v_max : float
+        Component and Euclidean speed bounds (``inf``: none).
+
+    Returns
+    -------
+    z : (N, 3)
+        Solutions for ``agents`` (other rows are zero).
+    status : int8 (N,)
+        0 solved, 1 stopped (infeasible or iteration limit).
+    """
+    N = zhat.shape[0]
+    out = np.zeros((N, 3))
+    status = np.zeros(N, dtype=np.int8)
+    agents = np.ascontiguousarray(agents, dtype=np.int64)
+    if agents.size:
+        _solve_many(agents, np.ascontiguousarray(ptr, dtype=np.int64), np.ascontiguousarray(G, dtype=float),
+                    np.ascontiguousarray(c, dtype=float), np.ascontiguousarray(zhat, dtype=float),
+                    np.ascontiguousarray(s3, dtype=float), float(u_max), float(v_max), out, status)
+    return out, status
+
+
+def bound_controls(xhat: np.ndarray, u_max: float, v_max: float, omega_max) -> np.ndarray:
+    r"""The projection of controls ``(N, 3)`` = ``(u_x, u_y, omega)`` on the bounds.
+
+    :math:`|\omega_i| \le \omega_{max}` (scalar or ``(N,)``) by clipping;
+    :math:`|u_{i,x}|, |u_{i,y}| \le u_{max}` and :math:`|u_i| \le v_{max}`:
+    a radial scaling when the disc lies inside the box (:math:`v_{max} \le
+    u_{max}`), a clip when the box lies inside the disc (:math:`\sqrt2 u_{max}
+    \le v_{max}`), otherwise the exact projection on their intersection by
+    :func:`solve_agent_qps` without rows.  The result satisfies the bounds
+    exactly.
+    """
+    x = np.array(xhat, dtype=float, copy=True)
+    om = np.broadcast_to(np.asarray(omega_max, dtype=float), x.shape[:1])
+    x[:, 2] = np.clip(x[:, 2], -om, om)
+    if v_max == math.inf or math.sqrt(2.0) * u_max <= v_max:
+        x[:, :2] = np.clip(x[:, :2], -u_max, u_max)
+        return x
+    if v_max <= u_max:
+        sp = np.hypot(x[:, 0], x[:, 1])
+        over = sp > v_max
+        if np.any(over):
+            f = v_max / sp[over]
+            x[over, :2] *= f[:, None]
+            # round-off: never above v_max
+            for _ in range(4):
+                sp2 = np.hypot(x[over, 0], x[over, 1])
+                again = sp2 > v_max
+                if not np.any(again):
+                    break
+                idx = np.flatnonzero(over)[again]
+                x[idx, :2] *= 1.0 - 4e-16
+        return x
+    n = x.shape[0]
+    z, _ = solve_agent_qps(np.arange(n), np.zeros(n + 1, dtype=np.int64), np.zeros((0, 3)), np.zeros(0),
+                           np.column_stack([x[:, :2], np.zeros(n)]), np.zeros(n), u_max, v_max)
+    x[:, :2] = z[:, :2]
+    return x
