@@ -43,12 +43,30 @@ def test_trajectories_show_paths_numbers_and_slots(result):
         assert texts.count(str(i + 1)) == 2  # at the start and at the end, 1-based
     offsets = [c.get_offsets() for c in ax.collections if hasattr(c, "get_offsets") and len(c.get_offsets())]
     assert any(np.allclose(o, result.positions[0]) for o in offsets)  # initial triangles
-    assert any(np.allclose(o, result.targets(-1)) for o in offsets)  # formation slots
+    slots = [ln for ln in ax.get_lines() if ln.get_label() == "formation slot"]
+    assert len(slots) == 1 and np.allclose(slots[0].get_xydata(), result.targets(-1))
+    assert slots[0].get_markerfacecolor() == "none"  # slots hollow
+    # agents: dashed outlines at the start, filled ellipses at the end, exactly the recorded poses
+    from matplotlib.patches import Ellipse as EllipsePatch
+
+    patches = [p for p in ax.patches if isinstance(p, EllipsePatch)]
+    assert len(patches) == 2 * result.n
+    for k, group in ((0, patches[: result.n]), (-1, patches[result.n:])):
+        E = result.ellipses(k)
+        for i, p in enumerate(group):
+            assert np.allclose(p.center, E.centers[i])
+            assert np.isclose(p.width, 2 * E.a[i]) and np.isclose(p.height, 2 * E.b[i])
+            assert np.isclose(np.radians(p.angle), E.headings[i])
+            assert (p.get_facecolor()[3] > 0) == (k == -1)  # filled only at the end
     # snapshots every 5 steps: 4 collections of n ellipses (steps 5, 10, 15, 20)
     from matplotlib.collections import LineCollection
 
     snaps = [c for c in ax.collections if isinstance(c, LineCollection)]
     assert len(snaps) == 4 and all(len(c.get_segments()) == result.n for c in snaps)
+    plt.close(fig)
+    # no snapshots unless asked for (they clutter the figure)
+    fig = pf.plot_trajectories(result)
+    assert not [c for c in fig.axes[0].collections if isinstance(c, LineCollection)]
     plt.close(fig)
 
 
@@ -68,11 +86,12 @@ def test_time_series_plot_the_records(result):
     fig = pf.plot_formation_error(result)
     assert _lines_with(fig.axes[0], result.formation_error)
     assert _lines_with(fig.axes[0], result.stop_error)
+    assert fig.axes[0].get_yscale() == "log"
     plt.close(fig)
 
     for comp, c in (("x", 0), ("y", 1)):
         fig = pf.plot_controls(result, comp)
-        assert fig.axes[0].get_ylabel() == f"u_{comp}"
+        assert fig.axes[0].get_ylabel().startswith(f"$u_{comp}$")
         for i in range(result.n):
             assert _lines_with(fig.axes[0], result.controls[:, i, c])
         plt.close(fig)
@@ -82,6 +101,7 @@ def test_time_series_plot_the_records(result):
 
     fig = pf.plot_communication(result)
     assert _lines_with(fig.axes[0], result.communications.astype(float))
+    assert _lines_with(fig.axes[1], np.cumsum(result.communications).astype(float))
     plt.close(fig)
 
 

@@ -1,10 +1,15 @@
-"""Thesis-style figures.
+"""Thesis-style figures, in one house style.
 
-One module per area (``formation``, ``reconfiguration``, ``geometry``, ...);
-this package holds the shared drawing primitives so that every figure draws
-ellipses, agent numbers and axes the same way.  Matplotlib is imported with
-the non-interactive Agg backend when no backend has been chosen, so figures
-can be written on a machine without a screen.
+One module per area: ``formation`` (a simulation, Chapters 2-3),
+``event_triggered`` (Chapter 4), ``reconfiguration`` (Chapter 5),
+``geometry`` (separation and tangents), ``mapping`` (the mapping
+comparison), ``bench`` (``optformation bench``).  :mod:`.style` fixes the
+sizes, the colour-blind-safe palette, the labels and the legends;
+:mod:`.marks` draws agents (filled ellipses), formation slots (hollow
+markers) and numbers that do not collide.  This package keeps the older
+primitives (:func:`draw_ellipses`, :func:`new_axes`, :func:`save`).
+Matplotlib is imported with the non-interactive Agg backend when no backend
+has been chosen, so figures can be written on a machine without a screen.
 """
 
 from __future__ import annotations
@@ -32,18 +37,13 @@ def _pyplot():
 
 plt = _pyplot()
 
-#: one colour per agent index (cycled), as in the thesis's figures
-AGENT_COLORS = plt.get_cmap("tab10").colors
-
-
-def agent_color(i: int):
-    """Colour of agent ``i`` (0-based)."""
-    return AGENT_COLORS[i % len(AGENT_COLORS)]
+from .style import AGENT_COLORS, DPI, RC, agent_color  # noqa: E402  (needs plt)
 
 
 def new_axes(title: str = "", *, equal: bool = True, figsize=(6.4, 5.2)):
-    """A new figure and axes with the house style (grid, equal aspect)."""
-    fig, ax = plt.subplots(figsize=figsize)
+    """A new figure (constrained layout) and axes with the house style (grid, equal aspect)."""
+    with plt.rc_context(RC):
+        fig, ax = plt.subplots(figsize=figsize, layout="constrained")
     if equal:
         ax.set_aspect("equal", adjustable="datalim")
     ax.grid(True, alpha=0.3)
@@ -87,10 +87,10 @@ def draw_ellipses(
     return artists
 
 
-def save(fig, path: str | Path, *, dpi: int = 120) -> Path:
-    """Save ``fig`` to ``path`` (parents created), close it, return the path."""
+def save(fig, path: str | Path, *, dpi: int = DPI) -> Path:
+    """Save ``fig`` to ``path`` (parents created; ``dpi`` default :data:`~.style.DPI`), close it, return the path."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=dpi, bbox_inches="tight")
+    fig.savefig(path, dpi=dpi, bbox_inches="tight", pad_inches=0.03)
     plt.close(fig)
     return path
