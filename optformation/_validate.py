@@ -22,6 +22,8 @@ __all__ = [
     "as_rng",
     "as_permutation",
     "as_choice",
+    "as_bool",
+    "as_agents_and_slots",
 ]
 
 
@@ -180,3 +182,23 @@ def as_choice(name: str, value: Any, choices: Sequence[str]) -> str:
     if not isinstance(value, str) or value not in choices:
         raise ValidationError(name, value, "must be one of " + ", ".join(repr(c) for c in choices))
     return value
+
+
+def as_bool(name: str, value: Any) -> bool:
+    """``value`` if it is a bool (``numpy.bool_`` too); anything else (``1``, ``"yes"``) is a :class:`ValidationError`."""
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    raise ValidationError(name, value, "must be True or False")
+
+
+def as_agents_and_slots(positions: Any, formation: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Agents ``(N, 2)`` (field ``positions``) and formation slots ``(M, 2)`` (field ``formation``) with ``M >= N >= 1``."""
+    P = as_points("positions", positions)
+    F = as_points("formation", formation)
+    if F.shape[0] < P.shape[0]:
+        raise ValidationError(
+            "formation",
+            formation,
+            f"has {F.shape[0]} slots for {P.shape[0]} agents; it needs at least as many slots as agents",
+        )
+    return P, F

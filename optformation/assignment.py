@@ -36,7 +36,9 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import maximum_flow
 from scipy.spatial.distance import cdist
 
-from ._validate import as_array, as_choice, as_float, as_int, as_permutation, as_points, as_rng
+from . import registry
+from ._validate import as_agents_and_slots, as_array, as_bool, as_choice, as_float, as_int, as_permutation, as_rng
+from ._deprecated import moved
 from .errors import SolverError, ValidationError
 
 __all__ = [
@@ -62,25 +64,6 @@ COSTS: tuple[str, ...] = ("sum", "sumsq", "bottleneck")
 # ---------------------------------------------------------------------------
 # validation helpers
 # ---------------------------------------------------------------------------
-
-
-def _pair(positions: Any, formation: Any) -> tuple[np.ndarray, np.ndarray]:
-    """Validate agents ``(N, 2)`` and slots ``(M, 2)`` with ``M >= N >= 1``."""
-    P = as_points("positions", positions)
-    F = as_points("formation", formation)
-    if F.shape[0] < P.shape[0]:
-        raise ValidationError(
-            "formation",
-            formation,
-            f"has {F.shape[0]} slots for {P.shape[0]} agents; it needs at least as many slots as agents",
-        )
-    return P, F
-
-
-def _as_bool(name: str, value: Any) -> bool:
-    if isinstance(value, (bool, np.bool_)):
-        return bool(value)
-    raise ValidationError(name, value, "must be True or False")
 
 
 def _offset(value: Any) -> np.ndarray:
@@ -391,35 +374,48 @@ def assign(
     >>> res.permutation.tolist()
     [1, 0]
     """
-    P, F = _pair(positions, formation)
+    P, F = as_agents_and_slots(positions, formation)
     kind = as_choice("cost", cost, COSTS)
-    free = _as_bool("free_translation", free_translation)
+    free = as_bool("free_translation", free_translation)
     max_iter = as_int("max_iter", max_iter, low=1)
     tol = as_float("tol", tol, nonnegative=True)
     N, M = P.shape[0], F.shape[0]
+    # the assignment is invariant under a uniform scaling: solve in coordinates
+    # scaled by a power of two (exact) when they are so large or so small that
+    # squared distances would overflow or underflow
+    s = _scale_of(P, F)
+    Ps, Fs = P * s, F * s
 
     c = np.zeros(2)
     exact = True
     rounds = 0
     history: list[float] = []
     if not free:
-        perm = _solve_fixed(kind, P, F)
+        perm = _solve_fixed(kind, Ps, Fs)
     elif kind == "sumsq" and N == M:
-        c = P.mean(axis=0) - F.mean(axis=0)
-        perm = _solve_fixed(kind, P, F + c)
-        history = [_key(kind, _distances(P, F, perm, c))[0]]
+        c = Ps.mean(axis=0) - Fs.mean(axis=0)
+        perm = _solve_fixed(kind, Ps, Fs + c)
+        history = [_key(kind, _distances(Ps, Fs, perm, c))[0]]
     else:
         exact = False
         centre = _Centre(kind, N)
         best = None
-        for c0 in (np.zeros(2), P.mean(axis=0) - F.mean(axis=0)):
-            run = _alternate(kind, P, F, c0, centre, max_iter, tol)
+        for c0 in (np.zeros(2), Ps.mean(axis=0) - Fs.mean(axis=0)):
+            run = _alternate(kind, Ps, Fs, c0, centre, max_iter, tol)
             if best is None or run[2] < best[2]:
                 best = run
         perm, c, _, history, rounds = best
 
-    d = _distances(P, F, perm, c)
-    value = {"sum": d.sum(), "sumsq": np.dot(d, d), "bottleneck": d.max()}[kind]
+    power = 2 if kind == "sumsq" else 1
+    if s != 1.0:
+        c = c / s
+        history = [h / s ** power for h in history]
+    d = _distances(Ps, Fs, perm, c * s) / s
+    with np.errstate(over="ignore"):
+        value = d.sum() if kind == "sum" else (np.dot(d, d) if kind == "sumsq" else d.max())
+    if not math.isfinite(float(value)):
+        raise ValidationError("positions", f"<coordinates up to {max(np.abs(P).max(), np.abs(F).max()):.3g}>",
+                              f"the {kind!r} cost of these points overflows double precision")
     targets = F[perm] + c
     for arr in (perm, c, d, targets):
         arr.setflags(write=False)
@@ -435,6 +431,14 @@ def assign(
         iterations=rounds,
         history=tuple(float(h) for h in history),
     )
+
+
+def _scale_of(P: np.ndarray, F: np.ndarray) -> float:
+    """1, or a power of two that brings the coordinates near 1 when squares would overflow or underflow."""
+    m = max(float(np.abs(P).max(initial=0.0)), float(np.abs(F).max(initial=0.0)))
+    if m == 0.0 or 2.0 ** -300 <= m <= 2.0 ** 300:
+        return 1.0
+    return 2.0 ** -math.frexp(m)[1]
 
 
 # ---------------------------------------------------------------------------
@@ -465,7 +469,7 @@ class DistanceCost:
     _MAX_CACHE = 25_000_000
 
     def __init__(self, positions: Any, formation: Any, cost: str = "sum", offset: Any = None):
-        P, F = _pair(positions, formation)
+        P, F = as_agents_and_slots(positions, formation)
         self.kind = as_choice("cost", cost, COSTS)
         self.offset = _offset(offset)
         self.positions = P
@@ -583,7 +587,7 @@ class MappingContext:
     previous: Any = None
 
     def __post_init__(self):
-        P, F = _pair(self.positions, self.formation)
+        P, F = as_agents_and_slots(self.positions, self.formation)
         object.__setattr__(self, "positions", P)
         object.__setattr__(self, "formation", F)
         if self.cost is None:
@@ -862,7 +866,7 @@ class ExactMapper(Mapper):
 
     def __init__(self, cost: str = "sum", free_translation: bool = False, *, seed: Any = None):
         self.cost = as_choice("cost", cost, COSTS)
-        self.free_translation = _as_bool("free_translation", free_translation)
+        self.free_translation = as_bool("free_translation", free_translation)
         self.last_result: AssignmentResult | None = None
         super().__init__(seed=seed)
 
@@ -894,30 +898,30 @@ class FixedMapper(Mapper):
 
 
 def make_mapper(name: str, *, eta: int | None = None, kappa: int | None = None, seed: Any = None, **options) -> Mapper:
-    """Build a mapper by the names of :data:`optformation.params.MAPPING_NAMES`.
+    """Build a mapper by its name in :mod:`optformation.registry` (table ``"mapper"``).
 
     ``"fixed"``, ``"exact"`` (options ``cost``, ``free_translation``),
     ``"random"`` (``eta``), ``"adaptive"`` (``eta``, ``kappa``),
     ``"nearest"``, ``"ch5-random"`` (``eta``, ``kappa``, ``r_min``).
-    ``None`` for ``eta``/``kappa`` means the mapper's default.
-    """
-    from .thesis import mappers as tm
+    ``None`` for ``eta``/``kappa`` means the mapper's default (from
+    :mod:`optformation.params`).
 
-    classes = {
-        "fixed": FixedMapper,
-        "exact": ExactMapper,
-        "random": tm.RandomMapper,
-        "adaptive": tm.AdaptiveRandomMapper,
-        "nearest": tm.NearestMapper,
-        "ch5-random": tm.Ch5RandomMapper,
-    }
-    name = as_choice("name", name, tuple(classes))
+    Examples
+    --------
+    >>> make_mapper("exact").name
+    'exact'
+    """
+    cls = registry.get("mapper", as_choice("name", name, registry.names("mapper")))
     kwargs = dict(options)
     if eta is not None:
         kwargs["eta"] = eta
     if kappa is not None:
         kwargs["kappa"] = kappa
     try:
-        return classes[name](seed=seed, **kwargs)
+        return cls(seed=seed, **kwargs)
     except TypeError as exc:
         raise ValidationError("options", kwargs, f"not accepted by mapper {name!r}: {exc}") from None
+
+
+__getattr__ = moved(__name__, {"_pair": "optformation._validate:as_agents_and_slots",
+                               "_as_bool": "optformation._validate:as_bool"})

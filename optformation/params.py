@@ -42,7 +42,8 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from ._validate import as_choice, as_float, as_int, as_permutation
+from . import registry
+from ._validate import as_bool, as_choice, as_float, as_int, as_permutation
 from .errors import ValidationError
 
 __all__ = [
@@ -80,12 +81,6 @@ def _p(default: Any = dataclasses.MISSING, *, file_key: str | None = None, unit:
 
 def _set(obj: Any, name: str, value: Any) -> None:
     object.__setattr__(obj, name, value)
-
-
-def _as_bool(name: str, value: Any) -> bool:
-    if isinstance(value, (bool, np.bool_)):
-        return bool(value)
-    raise ValidationError(name, value, "must be true or false")
 
 
 _DEG = math.pi / 180.0
@@ -216,7 +211,7 @@ def _check_ranges(p) -> None:
 def _check_motion(p) -> None:
     """Validate the rotation step gamma, rotation, dt and the distance routine (Chapters 2-3)."""
     _set(p, "gamma", _angle("gamma", p.gamma, low=0.0, high=math.pi, low_open=True, high_open=True))
-    _set(p, "rotation", _as_bool("rotation", p.rotation))
+    _set(p, "rotation", as_bool("rotation", p.rotation))
     _set(p, "dt", as_float("dt", p.dt, positive=True))
     _set(p, "distance", as_choice("distance", p.distance, ("search", "fast", "qp")))
 
@@ -518,7 +513,7 @@ class Ch4Params(_Params):
         for k, r in enumerate(rho):
             _angle(f"rho[{k}]", r, low=-math.pi, high=math.pi, low_open=True, high_open=True)
         _set(self, "rho", rho)
-        _set(self, "rotation", _as_bool("rotation", self.rotation))
+        _set(self, "rotation", as_bool("rotation", self.rotation))
         _set(self, "theta_max", _angle("theta_max", self.theta_max, low=0.0, high=math.pi / 2))
         _set(self, "collision_time", as_choice("collision_time", self.collision_time, ("thesis", "toi")))
 
@@ -593,7 +588,7 @@ class SpecialNLPParams(_Params):
     def __post_init__(self):
         _set(self, "objective", as_choice("objective", self.objective, ("sum", "sumsq", "makespan")))
         _set(self, "clearance", as_float("clearance", self.clearance, nonnegative=True))
-        _set(self, "free_headings", _as_bool("free_headings", self.free_headings))
+        _set(self, "free_headings", as_bool("free_headings", self.free_headings))
         if self.n_starts != "auto":
             _set(self, "n_starts", as_int("n_starts", self.n_starts, low=1))
         _set(self, "max_iter", as_int("max_iter", self.max_iter, low=1))
@@ -648,7 +643,8 @@ class SpecialThesisParams(_Params):
 # Mapping and stopping rules
 # ---------------------------------------------------------------------------
 
-MAPPING_NAMES: tuple[str, ...] = ("fixed", "random", "adaptive", "nearest", "exact", "ch5-random")
+#: the mapper names (the keys of :mod:`optformation.registry`'s ``"mapper"`` table)
+MAPPING_NAMES: tuple[str, ...] = registry.names("mapper")
 
 #: Default (eta, kappa) per mapping; None: the parameter is not used.
 _MAPPING_DEFAULTS: dict[str, tuple[int | None, int | None]] = {

@@ -30,6 +30,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from ..assignment import sum_of_distances_cost
 from ..geometry import EllipseArray
 
 __all__ = ["AgentState", "StepContext", "Controller", "AvoidanceStep", "RotationStep"]
@@ -134,14 +135,7 @@ class Controller(ABC):
 
         The default is the sum of distances from the agents to their slots.
         """
-        p = ctx.state.positions
-        f = ctx.formation
-
-        def cost(perms: np.ndarray) -> np.ndarray:
-            perms = np.atleast_2d(perms)
-            return np.linalg.norm(f[perms] - p[None, :, :], axis=-1).sum(axis=1)
-
-        return cost
+        return sum_of_distances_cost(ctx.state.positions, ctx.formation)
 
     def converged(self, ctx: StepContext, desired: np.ndarray) -> bool:
         """Whether the formation is reached (the loop also has its own tolerance)."""

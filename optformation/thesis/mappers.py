@@ -36,7 +36,8 @@ import numpy as np
 from scipy.spatial.distance import cdist
 
 from .._validate import as_choice, as_int, as_permutation
-from ..assignment import Mapper, _as_bool, _pair
+from .._validate import as_agents_and_slots, as_bool
+from ..assignment import Mapper
 
 __all__ = [
     "RandomMapper",
@@ -279,7 +280,7 @@ class AdaptiveRandomMapper(Mapper):
     def __init__(self, eta: int = 5, kappa: int = 6, *, keep_previous: bool = True, seed: Any = None):
         self.eta = _eta(eta, low=1)
         self.kappa = _kappa(kappa)
-        self.keep_previous = _as_bool("keep_previous", keep_previous)
+        self.keep_previous = as_bool("keep_previous", keep_previous)
         super().__init__(seed=seed)
 
     def _reset_state(self):
@@ -332,7 +333,7 @@ def nearest_choice(positions: Any, formation: Any) -> np.ndarray:
     resolves that; this function returns the raw choice (an ``(N,)`` int
     array, 0-based).
     """
-    P, F = _pair(positions, formation)
+    P, F = as_agents_and_slots(positions, formation)
     D = cdist(P, F)
     N = P.shape[0]
     idx = np.arange(N)
@@ -420,7 +421,7 @@ class NearestMapper(Mapper):
     def resolve_choice(positions: Any, formation: Any, resolve: str = "greedy") -> tuple[np.ndarray, int]:
         """Algorithm 8 with conflicts resolved; returns ``(perm, displaced)``."""
         resolve = as_choice("resolve", resolve, ("greedy", "assignment"))
-        P, F = _pair(positions, formation)
+        P, F = as_agents_and_slots(positions, formation)
         choice = nearest_choice(P, F)
         N, M = P.shape[0], F.shape[0]
         if np.unique(choice).size == N:
