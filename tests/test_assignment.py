@@ -531,3 +531,32 @@ def test_make_mapper_builds_every_named_mapper():
         make_mapper("genetic")
     with pytest.raises(ValidationError):
         make_mapper("nearest", kappa=3)
+
+
+# ---------------------------------------------------------------------------
+# scale: the assignment is invariant under uniform scaling (issue 11, item 3)
+# ---------------------------------------------------------------------------
+
+def test_huge_coordinates_from_the_issue():
+    res = assign([[0, 0]], [[1e155, 0]])
+    assert res.permutation.tolist() == [0] and res.cost == 1e155
+
+
+@pytest.mark.parametrize("k", [-700, -400, 520, 700])
+@pytest.mark.parametrize("cost", ["sum", "bottleneck", "sumsq"])
+def test_power_of_two_scaling_gives_the_same_assignment(k, cost):
+    rng = np.random.default_rng(k + 1000)
+    P, F = rng.uniform(-10, 10, (2, 7, 2))
+    ref = assign(P, F, cost=cost)
+    s = 2.0 ** k
+    power = 2 if cost == "sumsq" else 1
+    if cost == "sumsq" and abs(k) > 500:
+        # the squared distances are beyond double precision: an error naming the field, or 0 for underflow
+        if k > 0:
+            with pytest.raises(ValidationError, match="positions"):
+                assign(P * s, F * s, cost=cost)
+        return
+    res = assign(P * s, F * s, cost=cost)
+    assert res.permutation.tolist() == ref.permutation.tolist()
+    assert res.cost == pytest.approx(ref.cost * s ** power, rel=1e-12)
+    assert np.allclose(res.distances / s, ref.distances, rtol=1e-12)
