@@ -1,4 +1,4 @@
-"""Shared test configuration."""
+"""Shared test configuration (the test suite and the doctests of optformation/)."""
 
 import os
 

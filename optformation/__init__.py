@@ -63,7 +63,7 @@ from .problem import (
     loads_problem,
 )
 
-__version__ = "0.1.0"
+from ._version import __version__
 
 __all__ = [
     "__version__",

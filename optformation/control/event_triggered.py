@@ -177,6 +177,7 @@ from .._validate import as_array, as_choice, as_float, as_int, as_rng
 from ..errors import ValidationError
 from ..params import Ch4Params
 from ..kinematics import collision_set, collision_times, disc_collision_times, time_of_impact
+from .. import registry
 from .._deprecated import moved
 from .base import AgentState, Controller, StepContext
 
@@ -718,10 +719,10 @@ class EventTriggeredController(Controller):
         rates = np.zeros(st.n)
         alg9 = None
         if p.rotation:
-            from ..thesis.rotation_ch4 import algorithm9_increments
-
+            # Algorithm 9 is the thesis's rotation step: reached by name (registry)
+            increments = registry.get("rotation", "algorithm9").increments
             rho = np.asarray(p.rho, dtype=float)
-            inc, dmin9, chosen9 = algorithm9_increments(st.ellipses(), U, ids, rho, collision_set(U))
+            inc, dmin9, chosen9 = increments(st.ellipses(), U, ids, rho, collision_set(U))
             alg9 = {"u": U.copy(), "rho": rho, "increment": inc, "min_collision_distance": dmin9,
                     "chosen_collision_distance": chosen9}
             rates = inc / dt

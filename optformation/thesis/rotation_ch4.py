@@ -156,6 +156,9 @@ class Algorithm9Rotation(RotationStep):
 
     name = "algorithm-9"
 
+    #: Algorithm 9's increments (4.31)-(4.35) for given controls (used by the Chapter 4 controller)
+    increments = staticmethod(algorithm9_increments)
+
     def __init__(self, params: Ch4Params | None = None, *, controller: Any = None):
         if params is None:
             params = Ch4Params()
