@@ -48,7 +48,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
 
     print(f"# bench_assignment  (python {platform.python_version()}, numpy {np.__version__}, {platform.machine()})")
-    assign(*random_instance(5, 0), "bottleneck")  # warm-up (imports)
+    assign(*random_instance(5, seed=0), "bottleneck")  # warm-up (imports)
     print()
     print("## exact assignment, wall time (best of repeats)")
     print()
@@ -56,13 +56,13 @@ def main(argv=None) -> int:
     print("| ---: | --- | ---: | ---: | --- |")
     exact_sum = {}
     for n in args.n:
-        P, F = random_instance(n, args.seed)
+        P, F = random_instance(n, seed=args.seed)
         rep = args.repeat if n <= 1000 else 1
         cases = [("sum", False), ("sumsq", False), ("bottleneck", False), ("sumsq", True)]
         if n <= 1000:  # the alternation re-solves the assignment several times
             cases.append(("sum", True))
         for kind, free in cases:
-            t, res = best_time(lambda: assign(P, F, kind, free_translation=free), rep)
+            t, res = best_time(lambda: assign(P, F, cost=kind, free_translation=free), rep)
             label = kind + (" + free translation" + (" (exact)" if res.exact else f" (local, {res.iterations} rounds)") if free else "")
             target = TARGETS_MS.get((n, kind)) if not free else None
             verdict = "" if target is None else f"<= {target:g} ms: {'met' if t * 1e3 <= target else 'not met'}"
@@ -75,7 +75,7 @@ def main(argv=None) -> int:
     print("| n | eta | gap (cost / exact - 1) | rounds | capped | time (ms) |")
     print("| ---: | ---: | ---: | ---: | --- | ---: |")
     for n in args.n:
-        P, F = random_instance(n, args.seed)
+        P, F = random_instance(n, seed=args.seed)
         cost = distance_cost(P, F)
         for eta in (5, 30):
             t0 = time.perf_counter()

@@ -497,7 +497,7 @@ MAPPING = [
     P, F = random_instance(1000, seed=0)
     for cost in ("sum", "sumsq", "bottleneck"):
         t0 = time.perf_counter()
-        res = of.assign(P, F, cost)
+        res = of.assign(P, F, cost=cost)
         print(f"n = 1000, {cost:10s}: cost {res.cost:12.2f}, exact {res.exact}, {1e3 * (time.perf_counter() - t0):.1f} ms")
     '''),
     md(r'''

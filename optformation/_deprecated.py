@@ -15,11 +15,13 @@ moved name never closes an import cycle.
 
 from __future__ import annotations
 
+import functools
 import importlib
+import inspect
 import warnings
 from typing import Any, Callable
 
-__all__ = ["moved", "warn_renamed"]
+__all__ = ["moved", "warn_renamed", "keyword_only"]
 
 
 def moved(module: str, table: dict[str, str]) -> Callable[[str], Any]:
@@ -47,3 +49,51 @@ def warn_renamed(where: str, old: str, new: str, *, stacklevel: int = 3) -> None
         DeprecationWarning,
         stacklevel=stacklevel,
     )
+
+
+def keyword_only(func: Callable) -> Callable:
+    """Accept, for one release, options passed by position that are now keyword-only.
+
+    ``func`` declares its options after ``*``; a call that still passes them
+    by position gets them mapped onto those names in order, with a
+    :class:`DeprecationWarning` naming them.  Calls with too many positional
+    arguments still fail as usual.
+
+    Examples
+    --------
+    >>> @keyword_only
+    ... def f(x, *, scale=1.0):
+    ...     return x * scale
+    >>> import warnings
+    >>> with warnings.catch_warnings(record=True) as w:
+    ...     warnings.simplefilter("always")
+    ...     f(2, 3.0), w[0].category.__name__
+    (6.0, 'DeprecationWarning')
+    """
+    sig = inspect.signature(func)
+    params = list(sig.parameters.values())
+    positional = [p for p in params if p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD)]
+    kwonly = [p.name for p in params if p.kind is p.KEYWORD_ONLY]
+
+    @functools.wraps(func)
+    def wrapper(*args, **kwargs):
+        n = len(positional)
+        if len(args) > n and kwonly:
+            extra = args[n:]
+            if len(extra) > len(kwonly):
+                return func(*args, **kwargs)  # let Python raise its TypeError
+            names = kwonly[: len(extra)]
+            clash = [k for k in names if k in kwargs]
+            if clash:
+                return func(*args, **kwargs)
+            warnings.warn(
+                f"{func.__qualname__}(): pass {', '.join(names)} by keyword "
+                f"({', '.join(f'{k}=...' for k in names)}); positional options will be refused in the next release",
+                DeprecationWarning,
+                stacklevel=2,
+            )
+            kwargs.update(zip(names, extra))
+            args = args[:n]
+        return func(*args, **kwargs)
+
+    return wrapper

@@ -38,7 +38,7 @@ from scipy.spatial.distance import cdist
 
 from . import registry
 from ._validate import as_agents_and_slots, as_array, as_bool, as_choice, as_float, as_int, as_permutation, as_rng
-from ._deprecated import moved
+from ._deprecated import keyword_only, moved
 from .errors import SolverError, ValidationError
 
 __all__ = [
@@ -291,12 +291,13 @@ def _alternate(kind, P, F, c0, centre, max_iter, tol):
     return perm, c, key, history, rounds
 
 
+@keyword_only
 def assign(
     positions: Any,
     formation: Any,
+    *,
     cost: str = "sum",
     free_translation: bool = False,
-    *,
     max_iter: int = 100,
     tol: float = 1e-10,
 ) -> AssignmentResult:
@@ -468,7 +469,8 @@ class DistanceCost:
     #: Cache the N x M distance matrix only below this many entries (~200 MB).
     _MAX_CACHE = 25_000_000
 
-    def __init__(self, positions: Any, formation: Any, cost: str = "sum", offset: Any = None):
+    @keyword_only
+    def __init__(self, positions: Any, formation: Any, *, cost: str = "sum", offset: Any = None):
         P, F = as_agents_and_slots(positions, formation)
         self.kind = as_choice("cost", cost, COSTS)
         self.offset = _offset(offset)
@@ -513,19 +515,21 @@ class DistanceCost:
         )
 
 
-def distance_cost(positions: Any, formation: Any, cost: str = "sum", offset: Any = None) -> DistanceCost:
+@keyword_only
+def distance_cost(positions: Any, formation: Any, *, cost: str = "sum", offset: Any = None) -> DistanceCost:
     """Vectorised cost callable ``(K, N) -> (K,)`` of kind ``cost`` (see :class:`DistanceCost`)."""
-    return DistanceCost(positions, formation, cost, offset)
+    return DistanceCost(positions, formation, cost=cost, offset=offset)
 
 
-def sum_of_distances_cost(positions: Any, formation: Any, offset: Any = None) -> DistanceCost:
+@keyword_only
+def sum_of_distances_cost(positions: Any, formation: Any, *, offset: Any = None) -> DistanceCost:
     r"""The thesis's cost :math:`L_s = \sum_i |p_i - (f_{r_s(i)} + c)|` (eqs. 2.22, 3.21, 5.9).
 
     Returns a callable mapping a ``(K, N)`` int array of candidate
     permutations to their ``(K,)`` costs; ``offset`` is the translation
     :math:`c` of the formation (default zero).
     """
-    return DistanceCost(positions, formation, "sum", offset)
+    return DistanceCost(positions, formation, cost="sum", offset=offset)
 
 
 # ---------------------------------------------------------------------------
@@ -864,14 +868,15 @@ class ExactMapper(Mapper):
 
     name = "exact"
 
-    def __init__(self, cost: str = "sum", free_translation: bool = False, *, seed: Any = None):
+    @keyword_only
+    def __init__(self, *, cost: str = "sum", free_translation: bool = False, seed: Any = None):
         self.cost = as_choice("cost", cost, COSTS)
         self.free_translation = as_bool("free_translation", free_translation)
         self.last_result: AssignmentResult | None = None
         super().__init__(seed=seed)
 
     def _step(self, ctx, current):
-        res = assign(ctx.positions, ctx.formation, self.cost, self.free_translation)
+        res = assign(ctx.positions, ctx.formation, cost=self.cost, free_translation=self.free_translation)
         self.last_result = res
         perm = np.array(res.permutation, dtype=np.int64)
         cost = self._evaluate(ctx, perm[None, :])[0]

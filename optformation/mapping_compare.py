@@ -38,7 +38,7 @@ from typing import Any, Iterable, Sequence
 import numpy as np
 
 from ._validate import as_choice, as_int, as_rng
-from ._deprecated import moved
+from ._deprecated import keyword_only, moved
 from .assignment import COSTS, ExactMapper, distance_cost, make_mapper
 from .errors import ValidationError
 
@@ -104,7 +104,8 @@ def _rng(*keys: int) -> np.random.Generator:
     return as_rng(np.random.default_rng(np.random.SeedSequence([int(k) for k in keys])))
 
 
-def random_instance(n: int, seed: int = 0, *, m: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+@keyword_only
+def random_instance(n: int, *, seed: int = 0, m: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     r"""A random mapping instance: ``n`` agents and ``m`` (default ``n``) slots.
 
     Agents and slots are drawn independently and uniformly in the square
@@ -396,7 +397,7 @@ def compare_mapping(
     from .progress import progress as _progress
 
     # warm-up, so that the first timed run does not pay for lazy imports
-    ExactMapper(cost).solve(*random_instance(3, 0), patience=1, max_rounds=1)
+    ExactMapper(cost=cost).solve(*random_instance(3, seed=0), patience=1, max_rounds=1)
 
     records: list[dict] = []
     tasks = [(n, s) for n in ns_ for s in seeds_]
@@ -404,11 +405,11 @@ def compare_mapping(
     for n, seed in bar:
         if hasattr(bar, "set_postfix"):
             bar.set_postfix(n=n)
-        P, F = random_instance(n, seed)
+        P, F = random_instance(n, seed=seed)
         # each run builds its own cost callable inside its timing (the callable
         # caches the distance matrix for large batches)
         t0 = time.perf_counter()
-        exact = ExactMapper(cost).solve(P, F, cost=distance_cost(P, F, cost), patience=1, max_rounds=1)
+        exact = ExactMapper(cost=cost).solve(P, F, cost=distance_cost(P, F, cost=cost), patience=1, max_rounds=1)
         t_exact = time.perf_counter() - t0
         exact_cost = exact.cost
         records.append(_record("exact", n, None, seed, exact, exact_cost, t_exact))
@@ -428,7 +429,7 @@ def compare_mapping(
                     opts["r_min"] = r_min
                 mapper = make_mapper(name, eta=eta, seed=_rng(seed, n, mi, 0 if eta is None else eta + 1), **opts)
                 t0 = time.perf_counter()
-                res = mapper.solve(P, F, cost=distance_cost(P, F, cost), patience=patience, max_rounds=max_rounds)
+                res = mapper.solve(P, F, cost=distance_cost(P, F, cost=cost), patience=patience, max_rounds=max_rounds)
                 dt = time.perf_counter() - t0
                 records.append(_record(name, n, eta, seed, res, exact_cost, dt))
 

@@ -109,7 +109,7 @@ def rand_instance(seed, n, m=None, scale=10.0):
 @given(instances())
 def test_sum_matches_brute_force(inst):
     P, F = inst
-    res = assign(P, F, "sum")
+    res = assign(P, F, cost="sum")
     check_result(res, P, F, "sum")
     assert res.cost == pytest.approx(brute(P, F, "sum"), rel=1e-9, abs=1e-9)
     assert res.exact and not res.free_translation
@@ -119,7 +119,7 @@ def test_sum_matches_brute_force(inst):
 @given(instances())
 def test_sumsq_matches_brute_force(inst):
     P, F = inst
-    res = assign(P, F, "sumsq")
+    res = assign(P, F, cost="sumsq")
     check_result(res, P, F, "sumsq")
     assert res.cost == pytest.approx(brute(P, F, "sumsq"), rel=1e-9, abs=1e-9)
 
@@ -127,7 +127,7 @@ def test_sumsq_matches_brute_force(inst):
 @given(instances())
 def test_bottleneck_matches_brute_force_with_sum_tie_break(inst):
     P, F = inst
-    res = assign(P, F, "bottleneck")
+    res = assign(P, F, cost="bottleneck")
     check_result(res, P, F, "bottleneck")
     best_max, best_sum = brute(P, F, "bottleneck")
     assert res.cost == pytest.approx(best_max, rel=1e-9, abs=1e-9)
@@ -139,10 +139,10 @@ def test_bottleneck_matches_brute_force_with_sum_tie_break(inst):
 def test_all_costs_brute_force_up_to_n8(n, m, seed):
     P, F = rand_instance(100 * n + seed, n, m)
     for kind in ("sum", "sumsq"):
-        res = assign(P, F, kind)
+        res = assign(P, F, cost=kind)
         check_result(res, P, F, kind)
         assert res.cost == pytest.approx(brute(P, F, kind), rel=1e-10)
-    res = assign(P, F, "bottleneck")
+    res = assign(P, F, cost="bottleneck")
     best_max, best_sum = brute(P, F, "bottleneck")
     assert res.cost == pytest.approx(best_max, rel=1e-10)
     assert res.total_distance == pytest.approx(best_sum, rel=1e-10)
@@ -153,7 +153,7 @@ def test_bottleneck_breaks_ties_by_smallest_sum():
     # can keep their slots (sum 0) or swap (sum 2): both have max 10
     P = np.array([[0.0, 0.0], [0.0, 1.0], [100.0, 0.0]])
     F = np.array([[0.0, 1.0], [0.0, 0.0], [100.0, 10.0]])
-    res = assign(P, F, "bottleneck")
+    res = assign(P, F, cost="bottleneck")
     assert res.cost == pytest.approx(10.0)
     assert res.permutation.tolist() == [1, 0, 2]
     assert res.total_distance == pytest.approx(10.0)
@@ -168,7 +168,7 @@ def test_sum_optimum_equals_lp_relaxation_at_n30():
     A_cols = np.kron(np.ones(n), np.eye(m))  # each slot at most once
     lp = linprog(D.ravel(), A_ub=A_cols, b_ub=np.ones(m), A_eq=A_rows, b_eq=np.ones(n), bounds=(0, 1), method="highs")
     assert lp.status == 0
-    res = assign(P, F, "sum")
+    res = assign(P, F, cost="sum")
     assert res.cost == pytest.approx(lp.fun, rel=1e-9)
 
 
@@ -179,7 +179,7 @@ def test_bottleneck_certificate(seed, n, m):
     # n*m above 4096 exercises the max-flow feasibility test, below it the 0/1
     # assignment test
     P, F = rand_instance(seed, n, m)
-    res = assign(P, F, "bottleneck")
+    res = assign(P, F, cost="bottleneck")
     check_result(res, P, F, "bottleneck")
     t = res.cost
     D = np.linalg.norm(P[:, None, :] - F[None, :, :], axis=2)
@@ -199,7 +199,7 @@ def test_bottleneck_certificate(seed, n, m):
 @given(instances(max_n=6, extra=0))
 def test_free_sumsq_square_is_exact(inst):
     P, F = inst
-    res = assign(P, F, "sumsq", free_translation=True)
+    res = assign(P, F, cost="sumsq", free_translation=True)
     check_result(res, P, F, "sumsq")
     assert res.exact and res.free_translation
     assert res.cost == pytest.approx(brute(P, F, "sumsq", free=True), rel=1e-9, abs=1e-9)
@@ -210,9 +210,9 @@ def test_free_sumsq_square_is_exact(inst):
 def test_free_sumsq_exact_n7_n8(n):
     P, F = rand_instance(n, n)
     F = F + np.array([30.0, -20.0])  # far away: translation matters
-    res = assign(P, F, "sumsq", free_translation=True)
+    res = assign(P, F, cost="sumsq", free_translation=True)
     assert res.cost == pytest.approx(brute(P, F, "sumsq", free=True), rel=1e-10)
-    assert res.cost < assign(P, F, "sumsq").cost
+    assert res.cost < assign(P, F, cost="sumsq").cost
 
 
 def assert_assignment_optimal_at_offset(res, P, F, kind):
@@ -246,8 +246,8 @@ def best_offset_for(P, F, perm, kind, starts):
 @settings(max_examples=25)
 def test_free_translation_is_a_local_optimum_never_worse(kind, inst):
     P, F = inst
-    fixed = assign(P, F, kind)
-    res = assign(P, F, kind, free_translation=True)
+    fixed = assign(P, F, cost=kind)
+    res = assign(P, F, cost=kind, free_translation=True)
     check_result(res, P, F, kind)
     assert not res.exact
     # never worse than no translation
@@ -271,7 +271,7 @@ def test_free_translation_against_global_brute_force(kind, seed):
     # global optimum: for every permutation, the best offset by a continuous optimiser
     P, F = rand_instance(seed, 4)
     F = F + np.array([5.0, 3.0])
-    res = assign(P, F, kind, free_translation=True)
+    res = assign(P, F, cost=kind, free_translation=True)
     glob = math.inf
     for perm in injections(4, 4):
         R = P - F[perm]
@@ -284,10 +284,10 @@ def test_free_translation_against_global_brute_force(kind, seed):
 @pytest.mark.parametrize("n, m", [(4, 6), (5, 7)])
 def test_free_sumsq_rectangular_is_local_optimum(n, m):
     P, F = rand_instance(3 * n + m, n, m)
-    res = assign(P, F, "sumsq", free_translation=True)
+    res = assign(P, F, cost="sumsq", free_translation=True)
     check_result(res, P, F, "sumsq")
     assert not res.exact
-    assert res.cost <= assign(P, F, "sumsq").cost * (1 + 1e-12)
+    assert res.cost <= assign(P, F, cost="sumsq").cost * (1 + 1e-12)
     # offset = mean residual of its permutation (closed form) ...
     np.testing.assert_allclose(res.offset, (P - F[res.permutation]).mean(axis=0), atol=1e-9)
     # ... and the permutation optimal at its offset
@@ -307,11 +307,11 @@ def test_free_translation_recovers_a_translated_permuted_copy(kind):
     shift = np.array([40.0, -25.0])
     F = np.empty_like(P)
     F[perm] = P - shift  # slot perm[i] is agent i minus the shift
-    res = assign(P, F, kind, free_translation=True)
+    res = assign(P, F, cost=kind, free_translation=True)
     assert res.cost == pytest.approx(0.0, abs=1e-6)
     assert res.permutation.tolist() == perm.tolist()
     np.testing.assert_allclose(res.offset, shift, atol=1e-6)
-    assert assign(P, F, kind).cost > 1.0
+    assert assign(P, F, cost=kind).cost > 1.0
 
 
 # ---------------------------------------------------------------------------
@@ -360,9 +360,9 @@ def test_result_is_frozen_and_read_only():
 
 
 def test_single_agent_and_rectangular():
-    res = assign([[0.0, 0.0]], [[5.0, 0.0], [1.0, 0.0], [3.0, 0.0]], "bottleneck")
+    res = assign([[0.0, 0.0]], [[5.0, 0.0], [1.0, 0.0], [3.0, 0.0]], cost="bottleneck")
     assert res.permutation.tolist() == [1] and res.cost == pytest.approx(1.0)
-    res = assign([[0.0, 0.0]], [[5.0, 0.0], [1.0, 1.0]], "sum", free_translation=True)
+    res = assign([[0.0, 0.0]], [[5.0, 0.0], [1.0, 1.0]], cost="sum", free_translation=True)
     assert res.cost == pytest.approx(0.0, abs=1e-7)
 
 
@@ -381,9 +381,9 @@ def test_distance_cost_matches_loop_and_paths_agree_bitwise(kind):
     for p in perms:
         d = [math.dist(P[i], F[p[i]] + offset) for i in range(6)]
         expect.append({"sum": sum(d), "sumsq": sum(x * x for x in d), "bottleneck": max(d)}[kind])
-    small = distance_cost(P, F, kind, offset)
+    small = distance_cost(P, F, cost=kind, offset=offset)
     got_small = np.concatenate([small(perms[i : i + 1]) for i in range(len(perms))])
-    big = distance_cost(P, F, kind, offset)
+    big = distance_cost(P, F, cost=kind, offset=offset)
     got_big = big(perms)  # large batch: cached distance matrix
     assert big._matrix is not None and small._matrix is None
     np.testing.assert_allclose(got_small, expect, rtol=1e-12)
@@ -429,23 +429,23 @@ def test_mapping_context_validates_and_defaults():
 
 def test_exact_mapper_solves_and_reports_the_context_cost():
     P, F = rand_instance(3, 7)
-    sq = distance_cost(P, F, "sumsq")
-    m = ExactMapper("sum")
+    sq = distance_cost(P, F, cost="sumsq")
+    m = ExactMapper(cost="sum")
     perm = m.step(MappingContext(P, F, cost=sq))
-    ref = assign(P, F, "sum")
+    ref = assign(P, F, cost="sum")
     assert perm.tolist() == ref.permutation.tolist()
     # the reported cost is the context's (sum of squares), not the sum
     assert m.last_cost == pytest.approx(float(np.sum(np.linalg.norm(F[perm] - P, axis=1) ** 2)))
     assert m.stats.iterations == 1 and m.stats.cost_evaluations == 1
     assert m.finished
-    res = ExactMapper("bottleneck").solve(P, F, cost=distance_cost(P, F, "bottleneck"))
+    res = ExactMapper(cost="bottleneck").solve(P, F, cost=distance_cost(P, F, cost="bottleneck"))
     assert res.cost == pytest.approx(brute(P, F, "bottleneck")[0])
     assert res.rounds == 1 and res.converged
 
 
 def test_exact_mapper_free_translation_keeps_offset():
     P, F = rand_instance(4, 5)
-    m = ExactMapper("sumsq", free_translation=True)
+    m = ExactMapper(cost="sumsq", free_translation=True)
     m.step(MappingContext(P, F))
     np.testing.assert_allclose(m.last_result.offset, P.mean(axis=0) - F.mean(axis=0))
 

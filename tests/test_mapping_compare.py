@@ -39,13 +39,13 @@ def small():
 
 
 def test_random_instance_is_deterministic_and_validated():
-    a = random_instance(5, 2)
-    b = random_instance(5, 2)
-    c = random_instance(5, 3)
+    a = random_instance(5, seed=2)
+    b = random_instance(5, seed=2)
+    c = random_instance(5, seed=3)
     np.testing.assert_array_equal(a[0], b[0])
     assert not np.array_equal(a[0], c[0])
     assert a[0].shape == (5, 2) and a[1].shape == (5, 2)
-    assert random_instance(3, 0, m=6)[1].shape == (6, 2)
+    assert random_instance(3, seed=0, m=6)[1].shape == (6, 2)
     with pytest.raises(ValidationError):
         random_instance(0)
     with pytest.raises(ValidationError):
@@ -54,7 +54,7 @@ def test_random_instance_is_deterministic_and_validated():
 
 def test_exact_cost_and_gaps_against_brute_force(small):
     for rec in small.records:
-        P, F = random_instance(rec["n"], rec["seed"])
+        P, F = random_instance(rec["n"], seed=rec["seed"])
         best = brute_min(P, F)
         assert rec["exact_cost"] == pytest.approx(best, rel=1e-12)
         assert rec["gap"] == pytest.approx(rec["cost"] / best - 1, rel=1e-9, abs=1e-12)
@@ -152,7 +152,7 @@ def test_bad_arguments(kwargs, field):
 def test_other_costs_use_the_same_cost_for_all():
     res = compare_mapping(ns=(4,), etas=(3,), seeds=2, cost="bottleneck", patience=5)
     for rec in res.records:
-        P, F = random_instance(4, rec["seed"])
+        P, F = random_instance(4, seed=rec["seed"])
         best = min(max(math.dist(P[i], F[p[i]]) for i in range(4)) for p in itertools.permutations(range(4)))
         assert rec["exact_cost"] == pytest.approx(best)
         assert rec["cost"] >= best - 1e-12

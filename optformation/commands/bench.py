@@ -204,7 +204,7 @@ def bench_mapping(contenders, quick, progress):
 
     rows = []
     for label, P, F in mapping_instances(quick):
-        cost = distance_cost(P, F, "sum")
+        cost = distance_cost(P, F, cost="sum")
         results = []
         for c in contenders:
             try:

@@ -176,7 +176,7 @@ import numpy as np
 from .._validate import as_array, as_choice, as_float, as_int, as_rng
 from ..errors import ValidationError
 from ..params import Ch4Params
-from ..kinematics import collision_set, collision_times, disc_collision_times, time_of_impact
+from .. import kinematics
 from .. import registry
 from .._deprecated import moved
 from .base import AgentState, Controller, StepContext
@@ -579,7 +579,7 @@ class EventTriggeredController(Controller):
         ctx.cache["ch4"] = {
             "events": events.copy(),
             "u": self.u.copy(),
-            "collision_set": collision_set(self.u),
+            "collision_set": kinematics.collision_set(self.u),
             "params": p,
             **info,
         }
@@ -645,7 +645,7 @@ class EventTriggeredController(Controller):
         if others is not None:
             keep &= np.asarray(others, dtype=bool)[J]
         if p.collision_time == "thesis":
-            M = collision_set(U)
+            M = kinematics.collision_set(U)
             keep &= M[I, J]
         I, J = I[keep], J[keep]
         tau = np.full(ids.size, np.inf)
@@ -657,7 +657,7 @@ class EventTriggeredController(Controller):
         row = np.array([pos[int(a)] for a in I])
         R = E.bounding_radii
         V = U[J] - U[I]
-        tdisc = disc_collision_times(E.centers[I], R[I], E.centers[J], R[J], V)
+        tdisc = kinematics.disc_collision_times(E.centers[I], R[I], E.centers[J], R[J], V)
         # the bounding discs contain the ellipses, also when they rotate about their centres
         cand = tdisc <= horizon[row]
         w = np.zeros(n) if rates is None else np.asarray(rates, dtype=float)
@@ -665,10 +665,10 @@ class EventTriggeredController(Controller):
             return tau, partner, dcol
         I, J, row, V = I[cand], J[cand], row[cand], V[cand]
         if p.collision_time == "thesis":
-            ct = collision_times(E[I], E[J], V, exit=False)
+            ct = kinematics.collision_times(E[I], E[J], V, exit=False)
             t, d = ct.time, ct.distance
         else:
-            toi = time_of_impact(E[I], E[J], U[I], U[J], w[I], w[J], horizon=horizon[row] * (1 + 1e-9) + 1e-12,
+            toi = kinematics.time_of_impact(E[I], E[J], U[I], U[J], w[I], w[J], horizon=horizon[row] * (1 + 1e-9) + 1e-12,
                                  tol=1e-6 * max(1.0, float(np.max(R))), rate_time=self._dt)
             t = toi.time
             d = np.where(np.isfinite(t), t * np.hypot(V[:, 0], V[:, 1]), np.inf)
@@ -722,7 +722,7 @@ class EventTriggeredController(Controller):
             # Algorithm 9 is the thesis's rotation step: reached by name (registry)
             increments = registry.get("rotation", "algorithm9").increments
             rho = np.asarray(p.rho, dtype=float)
-            inc, dmin9, chosen9 = increments(st.ellipses(), U, ids, rho, collision_set(U))
+            inc, dmin9, chosen9 = increments(st.ellipses(), U, ids, rho, kinematics.collision_set(U))
             alg9 = {"u": U.copy(), "rho": rho, "increment": inc, "min_collision_distance": dmin9,
                     "chosen_collision_distance": chosen9}
             rates = inc / dt
