@@ -22,6 +22,20 @@ or heuristic, swappable (see ``DEVELOPERS.md``): :class:`Mapper` with
 ``reset`` / ``step`` / ``solve``, :class:`MappingContext`, :class:`MapperStats`,
 :class:`ExactMapper` and :class:`FixedMapper`.  The thesis's heuristics live in
 :mod:`optformation.thesis.mappers`.
+
+References
+----------
+.. [1] Y. Liu, *Formation Control and Reconfiguration Strategy of
+   Multi-Agent Systems*, PhD thesis, University of Adelaide (Algorithm 4,
+   Sections 3.4 and 5.2: the random mappers this module's exact assignment replaces).
+.. [2] R. Burkard, M. Dell'Amico and S. Martello, *Assignment Problems*,
+   SIAM, 2009 (linear and bottleneck assignment, threshold algorithms).
+.. [3] D. F. Crouse, "On implementing 2D rectangular assignment
+   algorithms", IEEE Trans. Aerospace and Electronic Systems 52 (2016)
+   1679-1696 (the algorithm of ``scipy.optimize.linear_sum_assignment``).
+.. [4] M. Turpin, N. Michael and V. Kumar, "CAPT: Concurrent assignment and
+   planning of trajectories for multiple robots", Int. J. Robotics Research
+   33 (2014) 98-112 (the ``sumsq`` cost).
 """
 
 from __future__ import annotations

@@ -22,6 +22,14 @@ machine.
 The command ``optformation compare-mapping`` (:func:`add_arguments`,
 :func:`run`) prints the Markdown table and writes ``compare-mapping.md``,
 ``compare-mapping.csv`` and ``compare-mapping.png``.
+
+References
+----------
+.. [1] Y. Liu, *Formation Control and Reconfiguration Strategy of
+   Multi-Agent Systems*, PhD thesis, University of Adelaide, Tables 2.1-2.2
+   and Sections 2.4, 3.4, 4.3 and 5.2 (the mappers compared).
+.. [2] R. Burkard, M. Dell'Amico and S. Martello, *Assignment Problems*,
+   SIAM, 2009 (the exact reference).
 """
 
 from __future__ import annotations

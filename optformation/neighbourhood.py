@@ -33,6 +33,12 @@ centres are farther apart than :math:`R` plus the two bounding radii (such
 pairs can be neither), and only the remaining candidates go through the
 exact batched kernel of :mod:`optformation.separation`; for agents of
 bounded size and density this is about :math:`N\log N`.
+
+References
+----------
+.. [1] Y. Liu, *Formation Control and Reconfiguration Strategy of
+   Multi-Agent Systems*, PhD thesis, University of Adelaide, Assumption 2,
+   eqs. (2.8)-(2.9) and the ovals of eq. (3.4).
 """
 
 from __future__ import annotations

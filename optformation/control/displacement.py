@@ -37,6 +37,15 @@ The neighbourhood graphs come from :mod:`optformation.neighbourhood` and are
 shared through the step's ``cache`` (keys ``"sensing_graph"`` and
 ``"avoidance_graph"``), so that the avoidance steps of
 :mod:`optformation.thesis.avoidance` reuse them.
+
+References
+----------
+.. [1] Y. Liu, *Formation Control and Reconfiguration Strategy of
+   Multi-Agent Systems*, PhD thesis, University of Adelaide, Chapter 2
+   (eqs. 2.10-2.19, Theorem 1) and Chapter 3 (eqs. 3.5-3.6, 3.12).
+.. [2] K.-K. Oh, M.-C. Park and H.-S. Ahn, "A survey of multi-agent
+   formation control", Automatica 53 (2015) 424-440 (displacement-based
+   formation control).
 """
 
 from __future__ import annotations

@@ -163,6 +163,15 @@ over agents).
 Thesis note: Section 4.4, Example 2 says "the mapping adaptive algorithm
 given in Algorithm 2"; Chapter 4's mapping algorithm is Algorithm 8
 (mapping ``"nearest"``).
+
+References
+----------
+.. [1] Y. Liu, *Formation Control and Reconfiguration Strategy of
+   Multi-Agent Systems*, PhD thesis, University of Adelaide, Chapter 4
+   (eqs. 4.8-4.18, Theorem 2, Algorithms 7-9).
+.. [2] D. V. Dimarogonas, E. Frazzoli and K. H. Johansson, "Distributed
+   event-triggered control for multi-agent systems", IEEE Trans. Automatic
+   Control 57 (2012) 1291-1297.
 """
 
 from __future__ import annotations

@@ -63,6 +63,12 @@ Thesis note: Algorithm 6 (lines 18-24) updates :math:`p_i^c` inside the loop
 over the agents, so that, read literally, later agents see the earlier ones
 already moved; that Gauss-Seidel order is not the one the analysis uses and
 depends on the agents' numbering, so the synchronous order is used.
+
+References
+----------
+.. [1] Y. Liu, *Formation Control and Reconfiguration Strategy of
+   Multi-Agent Systems*, PhD thesis, University of Adelaide, Algorithm 5 and
+   eqs. (2.23)-(2.25) (Chapter 2), eqs. (3.7)-(3.12) (Chapter 3).
 """
 
 from __future__ import annotations

@@ -17,6 +17,12 @@ All :math:`3N` distances are computed in one batched call of the exact kernel
 search (Algorithm 1,
 :func:`optformation.thesis.search.search_min_distance`) when it is
 ``"search"``.
+
+References
+----------
+.. [1] Y. Liu, *Formation Control and Reconfiguration Strategy of
+   Multi-Agent Systems*, PhD thesis, University of Adelaide, Section 2.3.5
+   (self-centre-based rotation; also used in Chapter 3).
 """
 
 from __future__ import annotations

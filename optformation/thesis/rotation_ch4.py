@@ -33,6 +33,12 @@ velocity), the minimum of (4.33) is undefined and the heading is kept
 
 Without the event-triggered controller (no ``ctx.cache["ch4"]`` and no linked
 controller), every step counts as an event of every agent.
+
+References
+----------
+.. [1] Y. Liu, *Formation Control and Reconfiguration Strategy of
+   Multi-Agent Systems*, PhD thesis, University of Adelaide, Algorithm 9
+   and eqs. (4.31)-(4.35).
 """
 
 from __future__ import annotations

@@ -15,6 +15,12 @@ from random start angles :math:`2\pi\,\mathrm{rand}(1)` (drawn from
 :func:`optformation._validate.as_rng`, so a seed fixes the result).  The
 exact replacements are :func:`optformation.separation.min_distance`
 (``method="fast"``) and :func:`optformation.tangency.tangents`.
+
+References
+----------
+.. [1] Y. Liu, *Formation Control and Reconfiguration Strategy of
+   Multi-Agent Systems*, PhD thesis, University of Adelaide, Section 2.2.2
+   (Algorithm 1) and Section 2.3.3 (Algorithms 2-3).
 """
 
 from __future__ import annotations
