@@ -35,6 +35,7 @@ number and unit (radians) in files.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import numbers
 from dataclasses import dataclass, field
@@ -43,7 +44,8 @@ from typing import Any, ClassVar
 import numpy as np
 
 from . import registry
-from ._validate import as_bool, as_choice, as_float, as_int, as_permutation
+from ._deprecated import warn_renamed
+from ._validate import as_bool, as_choice, as_float, as_int, as_permutation, did_you_mean
 from .errors import ValidationError
 
 __all__ = [
@@ -56,6 +58,7 @@ __all__ = [
     "SpecialThesisParams",
     "MappingParams",
     "StopParams",
+    "GoalParams",
     "METHODS",
     "KIND_METHODS",
     "MAPPING_NAMES",
@@ -64,6 +67,7 @@ __all__ = [
     "from_file_table",
     "to_file_table",
     "file_keys",
+    "carried_keys",
 ]
 
 
@@ -71,9 +75,16 @@ __all__ = [
 # helpers
 # ---------------------------------------------------------------------------
 
-def _p(default: Any = dataclasses.MISSING, *, file_key: str | None = None, unit: str | None = None, **kw):
-    """A dataclass field with file metadata (``file_key``, ``unit``)."""
-    md = {"file_key": file_key, "unit": unit}
+def _p(default: Any = dataclasses.MISSING, *, file_key: str | None = None, unit: str | None = None,
+       local: bool = False, **kw):
+    """A dataclass field with file metadata (``file_key``, ``unit``).
+
+    ``local=True`` marks a parameter whose meaning is particular to its
+    method although another method has a key of the same name (the thesis's
+    loop cap ``max_iter`` against ipopt's iteration limit): a ``--method``
+    switch does not carry it over (:func:`carried_keys`).
+    """
+    md = {"file_key": file_key, "unit": unit, "local": bool(local)}
     if default is dataclasses.MISSING:
         return field(metadata=md, **kw)
     return field(default=default, metadata=md, **kw)
@@ -540,6 +551,113 @@ class Ch4Params(_Params):
 # Chapter 5
 # ---------------------------------------------------------------------------
 
+#: the objectives of the special formation (Chapter 5): expected sum of
+#: distances (the thesis's eq. 5.9), of squared distances, of the largest
+#: distance ("bottleneck", as in :func:`optformation.assignment.assign`;
+#: ``"makespan"`` is its deprecated name)
+SPECIAL_OBJECTIVES: tuple[str, ...] = ("sum", "sumsq", "bottleneck")
+
+#: ``d_safe`` (and the thesis's :math:`\varepsilon`) may be at most this many
+#: times the extent :math:`L` of the scene (see
+#: :func:`optformation.reconfiguration.check_scene`)
+D_SAFE_SCENE_RATIO: float = 1e6
+
+#: ipopt's ``max_iter`` is a C ``int``
+IPOPT_MAX_ITER_LIMIT: int = 2**31 - 1
+
+#: the thesis's own loop bound, Algorithm 10 line 3: "for k = 1 : 10000000"
+THESIS_MAX_ITER_LIMIT: int = 10_000_000
+
+#: upper bound of :math:`\eta` (mappings per round) and :math:`\kappa`
+#: (initial rounds) of the random mappings: a round holds :math:`\eta`
+#: mappings of N entries in memory (the thesis uses 5 and 10)
+MAPPINGS_LIMIT: int = 100_000
+
+
+def as_objective(value: Any, name: str = "objective") -> str:
+    """A special-formation objective; ``"makespan"`` is accepted as ``"bottleneck"`` with a DeprecationWarning."""
+    if isinstance(value, str) and value == "makespan":
+        warn_renamed(name, "makespan", "bottleneck", stacklevel=3)
+        return "bottleneck"
+    return as_choice(name, value, SPECIAL_OBJECTIVES)
+
+
+def _renamed_fields(cls):
+    """Class decorator: the deprecated names of ``cls.renamed`` (old -> new) keep working for one release.
+
+    As constructor keywords (a :class:`DeprecationWarning`; an error names
+    the old name the caller wrote; old and new together are an error) and as
+    read-only attributes (a warning).  Problem files get the same through
+    :func:`from_file_table`.  They are not dataclass fields, so
+    :func:`file_keys` (and ``--method``, which keeps only the new method's
+    keys) never sees them.
+    """
+    init = cls.__init__
+    renamed = dict(cls.renamed)
+
+    @functools.wraps(init)
+    def __init__(self, *args, **kwargs):
+        used = {}
+        for old, new in renamed.items():
+            if old in kwargs:
+                if new in kwargs:
+                    raise ValidationError(old, kwargs[old], f"is the deprecated name of {new!r}, which is given too")
+                warn_renamed(cls.__name__, old, new)
+                kwargs[new] = kwargs.pop(old)
+                used[new] = old
+        try:
+            init(self, *args, **kwargs)
+        except ValidationError as exc:
+            if exc.field in used:
+                raise ValidationError(used[exc.field], exc.value, exc.reason) from None
+            raise
+
+    cls.__init__ = __init__
+
+    def alias(old: str, new: str):
+        def get(self):
+            warn_renamed(cls.__name__, old, new)
+            return getattr(self, new)
+
+        return property(get, doc=f"Deprecated name of :attr:`{new}`.")
+
+    for old, new in renamed.items():
+        setattr(cls, old, alias(old, new))
+    return cls
+
+
+def _optional(name: str, value: Any, **kw) -> float | None:
+    return None if value is None else as_float(name, value, **kw)
+
+
+def _auto_bool(name: str, value: Any) -> bool | str:
+    if value == "auto" and isinstance(value, str):
+        return "auto"
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    raise ValidationError(name, value, "must be true, false or 'auto'")
+
+
+def _starts(value: Any) -> tuple | None:
+    if value is None:
+        return None
+    if isinstance(value, (str, bytes)) or not hasattr(value, "__len__"):
+        raise ValidationError("starts", value, "must be a sequence of (N, 2) arrays of positions")
+    out = []
+    for k, s in enumerate(list(value)):
+        try:
+            arr = np.asarray(s, dtype=float)
+        except (TypeError, ValueError):
+            raise ValidationError(f"starts[{k}]", s, "must be an (N, 2) array of numbers") from None
+        if arr.ndim != 2 or arr.shape[1] != 2 or arr.shape[0] < 1:
+            raise ValidationError(f"starts[{k}]", s, f"must be an (N, 2) array, got shape {arr.shape}")
+        if not np.all(np.isfinite(arr)):
+            raise ValidationError(f"starts[{k}]", s, "must contain only finite numbers")
+        out.append(tuple((float(x), float(y)) for x, y in arr))
+    return tuple(out)
+
+
+@_renamed_fields
 @dataclass(frozen=True)
 class SpecialNLPParams(_Params):
     r"""The special formation (Chapter 5) as a nonlinear program (casadi + ipopt).
@@ -552,49 +670,122 @@ class SpecialNLPParams(_Params):
 
         \text{sum: } \sum_s q^s \sum_j \|p_j - f^s_{\pi_s(j)}\|,\quad
         \text{sumsq: } \sum_s q^s \sum_j \|p_j - f^s_{\pi_s(j)}\|^2,\quad
-        \text{makespan: } \sum_s q^s \max_j \|p_j - f^s_{\pi_s(j)}\|,
+        \text{bottleneck: } \sum_s q^s \max_j \|p_j - f^s_{\pi_s(j)}\|,
 
-    subject to non-overlap with clearance, :math:`d(E_j, E_l) \ge` ``clearance``
-    (replacing eq. 5.13 and the anti-overlap Theorems 3-4).
+    subject to non-overlap with a gap, :math:`d(E_j, E_l) \ge` ``d_safe``
+    (replacing eq. 5.13 and the anti-overlap Theorems 3-4).  See
+    :mod:`optformation.reconfiguration` for the method.
 
     Parameters
     ----------
-    objective : {"sum", "sumsq", "makespan"}
-        Default ``"sum"`` (the thesis's distances, eq. 5.9).
-    clearance : float
-        Minimum distance kept between agents (>= 0).  Default 0.2 (the
-        thesis's :math:`\varepsilon` of Examples 2-3).
+    objective : {"sum", "sumsq", "bottleneck"}
+        Default ``"sum"`` (the thesis's distances, eq. 5.9).  ``"makespan"``
+        is the deprecated name of ``"bottleneck"``.
+    d_safe : float
+        The gap kept between agents (exact distance, >= 0; the word of the
+        safety filter).  Default 0.2 (the thesis's :math:`\varepsilon` of
+        Examples 2-3).  At most :data:`D_SAFE_SCENE_RATIO` times the extent
+        of the scene (checked when solving).
     free_headings : bool
-        Optimise the headings too (the thesis keeps them).  Default False.
+        Optimise the headings of non-circular agents too.  Default False.
     n_starts : int or "auto"
-        Number of starting points of the NLP (>= 1), or ``"auto"`` (the
-        default: 4 for N <= 10, 2 for N <= 50, else 1; see
-        :func:`optformation.reconfiguration.special_formation`).
-    max_iter : int
-        Iteration limit of ipopt (>= 1).  Default 3000.
+        Own starts, 1..1000: the barycenter of the exact assignments from the
+        current positions, then (for "sum" and "bottleneck") the "sumsq"
+        answer, then random perturbations of the barycenter.  ``"auto"`` (the
+        default): 4 for N <= 10, 2 for N <= 50, else 1.
+    starts : sequence of (N, 2) arrays, optional
+        Extra starting positions (feasible ones are candidates too).
+    thesis_start : bool or "auto"
+        Also start from the thesis heuristic's answer (reached through
+        :mod:`optformation.registry`); ``"auto"`` (default): for shaped agents
+        with N <= 20.
+    max_alternations : int
+        Cap on the assignment / NLP alternations per start (1..10000).
+        Default 30.
+    ipopt_max_iter : int
+        ipopt's iteration limit per NLP call (1 .. 2**31 - 1, ipopt's C int).
+        Default 3000.  (Formerly ``max_iter``, which is now only the thesis's
+        loop cap of :class:`SpecialThesisParams`.)
+    ipopt_max_wall_time : float
+        ipopt's wall-clock limit per NLP call, seconds (> 0).  Default 120.
     tol : float
-        Tolerance of ipopt (> 0).  Default 1e-8.
+        ipopt's tolerance (> 0).  Default 1e-8.
+    smoothing : float
+        The smoothing :math:`\epsilon` of the norms relative to the slot
+        spacing (0 < smoothing <= 1).  Default 1e-2.
+    alternation_tol : float, optional
+        Relative improvement below which an alternation counts as no progress
+        (>= 0); default (None): 1e-12 for points, 1e-5 for N <= 50, else 1e-4.
+    patience : int
+        Non-improving alternations tolerated in a row (0..1000).  Default 1.
+    polish : bool or "auto"
+        Re-solve the best answer with :math:`\epsilon/100` ("sum",
+        "bottleneck") and keep it if better; ``"auto"`` (default): N <= 50.
+    time_limit : float, optional
+        Seconds after which no new start or alternation is begun (the best
+        verified answer so far is returned).  Default None (no limit; each
+        ipopt call is still limited by ``ipopt_max_wall_time``).
+    all_pairs_max : int
+        Constrain all pairs up to this N (>= 0).  Default 40.
+    neighbour_margin : float, optional
+        The distance between bounding discs within which pairs are
+        constrained (>= 0); default (None): :math:`2R_{max} + d_{safe} +`
+        spacing.
+    max_repairs : int
+        Repair rounds of the neighbour audit (0..1000).  Default 8.
+
+    Notes
+    -----
+    Deprecated names (one release, with a DeprecationWarning): ``clearance``
+    for ``d_safe``, ``max_iter`` for ``ipopt_max_iter``, the objective
+    ``"makespan"`` for ``"bottleneck"``.
     """
 
     method_name: ClassVar[str] = "nlp"
+    renamed: ClassVar[dict[str, str]] = {"clearance": "d_safe", "max_iter": "ipopt_max_iter"}
 
     objective: str = _p("sum")
-    clearance: float = _p(0.2)
+    d_safe: float = _p(0.2)
     free_headings: bool = _p(False)
     n_starts: int | str = _p("auto")
-    max_iter: int = _p(3000)
+    starts: tuple | None = _p(None)
+    thesis_start: bool | str = _p("auto")
+    max_alternations: int = _p(30)
+    ipopt_max_iter: int = _p(3000)
+    ipopt_max_wall_time: float = _p(120.0)
     tol: float = _p(1e-8)
+    smoothing: float = _p(1e-2)
+    alternation_tol: float | None = _p(None)
+    patience: int = _p(1)
+    polish: bool | str = _p("auto")
+    time_limit: float | None = _p(None)
+    all_pairs_max: int = _p(40)
+    neighbour_margin: float | None = _p(None)
+    max_repairs: int = _p(8)
 
     def __post_init__(self):
-        _set(self, "objective", as_choice("objective", self.objective, ("sum", "sumsq", "makespan")))
-        _set(self, "clearance", as_float("clearance", self.clearance, nonnegative=True))
+        _set(self, "objective", as_objective(self.objective))
+        _set(self, "d_safe", as_float("d_safe", self.d_safe, nonnegative=True))
         _set(self, "free_headings", as_bool("free_headings", self.free_headings))
-        if self.n_starts != "auto":
-            _set(self, "n_starts", as_int("n_starts", self.n_starts, low=1))
-        _set(self, "max_iter", as_int("max_iter", self.max_iter, low=1))
+        if not (isinstance(self.n_starts, str) and self.n_starts == "auto"):
+            _set(self, "n_starts", as_int("n_starts", self.n_starts, low=1, high=1000))
+        _set(self, "starts", _starts(self.starts))
+        _set(self, "thesis_start", _auto_bool("thesis_start", self.thesis_start))
+        _set(self, "max_alternations", as_int("max_alternations", self.max_alternations, low=1, high=10_000))
+        _set(self, "ipopt_max_iter", as_int("ipopt_max_iter", self.ipopt_max_iter, low=1, high=IPOPT_MAX_ITER_LIMIT))
+        _set(self, "ipopt_max_wall_time", as_float("ipopt_max_wall_time", self.ipopt_max_wall_time, positive=True))
         _set(self, "tol", as_float("tol", self.tol, positive=True))
+        _set(self, "smoothing", as_float("smoothing", self.smoothing, low=0.0, high=1.0, low_open=True))
+        _set(self, "alternation_tol", _optional("alternation_tol", self.alternation_tol, nonnegative=True))
+        _set(self, "patience", as_int("patience", self.patience, low=0, high=1000))
+        _set(self, "polish", _auto_bool("polish", self.polish))
+        _set(self, "time_limit", _optional("time_limit", self.time_limit, positive=True))
+        _set(self, "all_pairs_max", as_int("all_pairs_max", self.all_pairs_max, low=0))
+        _set(self, "neighbour_margin", _optional("neighbour_margin", self.neighbour_margin, nonnegative=True))
+        _set(self, "max_repairs", as_int("max_repairs", self.max_repairs, low=0, high=1000))
 
 
+@_renamed_fields
 @dataclass(frozen=True)
 class SpecialThesisParams(_Params):
     r"""The thesis's two-stage reconfiguration (Algorithm 10, Theorems 3-4).
@@ -602,10 +793,11 @@ class SpecialThesisParams(_Params):
     Parameters
     ----------
     kappa : int
-        Initial iterations :math:`\kappa \ge 1` of the random mapping of
-        Section 5.2 (eqs. 5.6-5.12).  Section 5.5: 10.
+        Initial iterations :math:`\kappa` of the random mapping of Section 5.2
+        (eqs. 5.6-5.12), 1 .. :data:`MAPPINGS_LIMIT`.  Section 5.5: 10.
     eta : int
-        Mappings generated per iteration, :math:`\eta \ge 1`.  Section 5.5: 5.
+        Mappings generated per iteration, :math:`\eta`, 1 ..
+        :data:`MAPPINGS_LIMIT`.  Section 5.5: 5.
     mu : float
         Moving coefficient :math:`0 < \mu < 1` of Theorems 3 and 4
         (eqs. 5.24-5.30, 5.44, 5.55).  Section 5.5: 0.3.
@@ -615,28 +807,53 @@ class SpecialThesisParams(_Params):
         the extra moving length of eq. (5.44) for ellipses.  Section 5.5: 0.2.
     max_iter : int
         Cap on the anti-overlap loop of Remarks 7-8 ("the algorithm will loop
-        until ...") and on the mapping iterations (>= 1).  Default 1000.
+        until ...") and on the mapping iterations of Algorithm 10, 1 ..
+        :data:`THESIS_MAX_ITER_LIMIT` (the thesis's own ``for k = 1 :
+        10000000``).  Default 1000.  (The NLP's ipopt limit is
+        :attr:`SpecialNLPParams.ipopt_max_iter`: the two never share a name.)
+    objective : {"sum", "sumsq", "bottleneck"}
+        The objective the answer is evaluated under (with exact assignments);
+        the heuristic itself minimises the thesis's sum of distances (5.9).
+        Default ``"sum"``.
+    d_safe : float, optional
+        The gap the answer is judged against (``clearance_met`` and
+        ``warnings`` of the result; the heuristic does not take it).  Default
+        (None): :math:`\varepsilon`, the thesis's own clearance.
 
     Notes
     -----
     Thesis note: :math:`\kappa` and :math:`\eta` are stated for Example 1
     only; Examples 2 and 3 reuse them.
+
+    Deprecated names (one release): ``clearance`` for ``d_safe``,
+    ``thesis_max_iter`` (the old keyword of ``special_formation``) for
+    ``max_iter``.
     """
 
     method_name: ClassVar[str] = "thesis"
+    renamed: ClassVar[dict[str, str]] = {"clearance": "d_safe", "thesis_max_iter": "max_iter"}
 
     kappa: int = _p(10)
     eta: int = _p(5)
     mu: float = _p(0.3)
     epsilon: float = _p(0.2)
-    max_iter: int = _p(1000)
+    max_iter: int = _p(1000, local=True)
+    objective: str = _p("sum")
+    d_safe: float | None = _p(None)
 
     def __post_init__(self):
-        _set(self, "kappa", as_int("kappa", self.kappa, low=1))
-        _set(self, "eta", as_int("eta", self.eta, low=1))
+        _set(self, "kappa", as_int("kappa", self.kappa, low=1, high=MAPPINGS_LIMIT))
+        _set(self, "eta", as_int("eta", self.eta, low=1, high=MAPPINGS_LIMIT))
         _set(self, "mu", as_float("mu", self.mu, low=0.0, high=1.0, low_open=True, high_open=True))
         _set(self, "epsilon", as_float("epsilon", self.epsilon, positive=True))
-        _set(self, "max_iter", as_int("max_iter", self.max_iter, low=1))
+        _set(self, "max_iter", as_int("max_iter", self.max_iter, low=1, high=THESIS_MAX_ITER_LIMIT))
+        _set(self, "objective", as_objective(self.objective))
+        _set(self, "d_safe", _optional("d_safe", self.d_safe, nonnegative=True))
+
+    @property
+    def required_gap(self) -> float:
+        """``d_safe``, or :math:`\\varepsilon` when it is not set."""
+        return self.epsilon if self.d_safe is None else self.d_safe
 
 
 # ---------------------------------------------------------------------------
@@ -653,7 +870,8 @@ _MAPPING_DEFAULTS: dict[str, tuple[int | None, int | None]] = {
     "adaptive": (5, 6),
     "nearest": (None, None),
     "exact": (None, None),
-    "ch5-random": (5, 10),
+    # Algorithm 10's kappa and eta: one source, SpecialThesisParams (Section 5.5)
+    "ch5-random": (SpecialThesisParams.eta, SpecialThesisParams.kappa),
 }
 
 
@@ -677,12 +895,13 @@ class MappingParams(_Params):
         thesis's 1-based identities and are converted); ``None`` means the
         identity.
     eta : int, optional
-        Mappings generated per round (>= 1) for ``random``, ``adaptive`` and
-        ``ch5-random``; default 5 (Section 2.4, Section 5.5).  Must be ``None``
-        for the other mappings.
+        Mappings generated per round (1 .. :data:`MAPPINGS_LIMIT`) for
+        ``random``, ``adaptive`` and ``ch5-random``; default 5 (Section 2.4,
+        Section 5.5).  Must be ``None`` for the other mappings.
     kappa : int, optional
-        Initial iterations (>= 1) for ``adaptive`` (default 6, Section 3.5) and
-        ``ch5-random`` (default 10, Section 5.5); ``None`` for the others.
+        Initial iterations (1 .. :data:`MAPPINGS_LIMIT`) for ``adaptive``
+        (default 6, Section 3.5) and ``ch5-random`` (default 10, Section 5.5,
+        :class:`SpecialThesisParams`); ``None`` for the others.
     """
 
     method_name: ClassVar[str] = "mapping"
@@ -703,7 +922,7 @@ class MappingParams(_Params):
             elif value is None:
                 _set(self, fname, default)
             else:
-                _set(self, fname, as_int(fname, value, low=1))
+                _set(self, fname, as_int(fname, value, low=1, high=MAPPINGS_LIMIT))
         if self.initial is not None:
             if isinstance(self.initial, (str, bytes)) or not hasattr(self.initial, "__len__"):
                 raise ValidationError("initial", self.initial, "must be a sequence of integers")
@@ -735,6 +954,9 @@ class StopParams(_Params):
         (> 0); the thesis stops at "= 0".  Default 1e-3.
     max_time : float, optional
         Maximum simulated time (> 0); ``None``: no limit.
+    max_wall_s : float, optional
+        Maximum wall-clock time of the run in seconds (> 0); the run stops
+        and says so.  ``None``: no limit.
     """
 
     method_name: ClassVar[str] = "stop"
@@ -742,12 +964,52 @@ class StopParams(_Params):
     max_steps: int = _p(5000)
     tol: float = _p(1e-3)
     max_time: float | None = _p(None)
+    max_wall_s: float | None = _p(None)
 
     def __post_init__(self):
         _set(self, "max_steps", as_int("max_steps", self.max_steps, low=1))
         _set(self, "tol", as_float("tol", self.tol, positive=True))
         if self.max_time is not None:
             _set(self, "max_time", as_float("max_time", self.max_time, positive=True))
+        if self.max_wall_s is not None:
+            _set(self, "max_wall_s", as_float("max_wall_s", self.max_wall_s, positive=True))
+
+
+@dataclass(frozen=True)
+class GoalParams(_Params):
+    r"""Goal navigation: explicit goals instead of a formation (the ``[goals]`` table of a problem file).
+
+    The goal points themselves are the problem's data (``[goals] points``,
+    one per agent); these are the rules around them.
+
+    Parameters
+    ----------
+    mapping : {"fixed", "exact"}
+        ``"fixed"``: agent ``i`` goes to goal ``i``; ``"exact"``: the goals
+        are assigned once at the start by the exact assignment
+        (:func:`optformation.assignment.assign`, cost ``"sumsq"``: for equal
+        discs moving on straight lines at equal times the minimiser has no
+        crossing paths, the CAPT result of Turpin, Michael and Kumar), and
+        again only on request.  Default ``"fixed"``.
+    arrival_tol : float
+        An agent has arrived when its centre is within ``arrival_tol`` (> 0)
+        of its goal; the run stops when every agent has.  Default 0.1.
+    deadlock_time : float
+        The run is *deadlocked* (and stops) when the remaining distance to the
+        goals has fallen by less than ``arrival_tol`` over the last
+        ``deadlock_time`` (> 0) time units.  Default 20.
+    """
+
+    method_name: ClassVar[str] = "goals"
+
+    mapping: str = _p("fixed")
+    arrival_tol: float = _p(0.1)
+    deadlock_time: float = _p(20.0)
+
+    def __post_init__(self):
+        _set(self, "mapping", as_choice("mapping", self.mapping, ("fixed", "exact")))
+        _set(self, "arrival_tol", as_float("arrival_tol", self.arrival_tol, positive=True))
+        _set(self, "deadlock_time", as_float("deadlock_time", self.deadlock_time, positive=True))
 
 
 # ---------------------------------------------------------------------------
@@ -791,6 +1053,24 @@ def method_params(name: str, **values) -> Any:
 # file tables <-> dataclasses
 # ---------------------------------------------------------------------------
 
+def carried_keys(old: str, new: str) -> set[str]:
+    """File keys of method ``old``'s table that a switch to method ``new`` keeps (``--method``).
+
+    A key is kept when both methods take it with the same meaning: it is a
+    file key of both parameter classes and neither marks it ``local`` (see
+    :func:`_p`).  Switching to the same method keeps every key.
+    """
+    old_cls, new_cls = METHODS.get(old), METHODS[new]
+    new_keys = {(f.metadata.get("file_key") or f.name): f for f in dataclasses.fields(new_cls)}
+    if old_cls is new_cls:
+        return set(new_keys)
+    if old_cls is None:
+        return set()
+    old_keys = {(f.metadata.get("file_key") or f.name): f for f in dataclasses.fields(old_cls)}
+    return {k for k in old_keys.keys() & new_keys.keys()
+            if not old_keys[k].metadata.get("local") and not new_keys[k].metadata.get("local")}
+
+
 def file_keys(cls) -> dict[str, str]:
     """Map each field of a parameter dataclass to its key in problem files."""
     out = {}
@@ -826,8 +1106,13 @@ def from_file_table(cls, table: dict, *, where: str) -> Any:
     by_key = {(f.metadata.get("file_key") or f.name): f for f in fields.values()}
     kwargs: dict[str, Any] = {}
     file_values: dict[str, Any] = {}
+    renamed = getattr(cls, "renamed", {})  # deprecated keys (old -> new), one release
     for key, value in table.items():
-        f = by_key.get(key)
+        f = by_key.get(renamed.get(key, key))
+        if f is not None and key in renamed:
+            if renamed[key] in table:
+                raise ValidationError(f"{where}.{key}", value, f"is the deprecated name of {renamed[key]!r}, which is given too")
+            warn_renamed(f"[{where}]", key, renamed[key], stacklevel=4)
         if f is None:
             allowed = ", ".join(sorted(by_key))
             hint = ""
@@ -835,6 +1120,8 @@ def from_file_table(cls, table: dict, *, where: str) -> Any:
                 fk = fl.metadata.get("file_key")
                 if fk and key == fname:
                     hint = f" (write it as {fk!r})"
+            if not hint:
+                hint = did_you_mean(key, list(by_key))
             raise ValidationError(f"{where}.{key}", value, f"unknown key{hint}; allowed keys: {allowed}")
         file_values[f.name] = (key, value)
         if f.name == "nominal_params":

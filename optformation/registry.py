@@ -22,7 +22,8 @@ interface                     names
                               (Section 3.4), ``nearest`` (Algorithm 8), ``ch5-random`` (Section 5.2)
 ``"avoidance"``               ``thesis-ch2`` (Algorithm 5), ``thesis-ch3`` (eqs. 3.7-3.12),
                               ``safety-filter`` (the QP safety filter)
-``"filter"``                  ``central`` (one QP over all agents)
+``"filter"``                  ``central`` (one QP over all agents), ``decentralised`` (one QP
+                              per agent, reciprocal split)
 ``"rotation"``                ``self-centre`` (Section 2.3.5), ``algorithm9`` (Chapter 4)
 ``"controller"``              ``proportional``, ``thesis-ch2`` (2.18-2.19), ``thesis-ch3``
                               (3.5-3.6), ``event-triggered`` (Chapter 4)
@@ -76,6 +77,7 @@ TABLES: dict[str, dict[str, str]] = {
     },
     "filter": {
         "central": "optformation.control.safety_filter:SafetyFilter",
+        "decentralised": "optformation.control.decentralised:DecentralisedFilter",
     },
     "rotation": {
         "self-centre": "optformation.thesis.rotation:SelfCentreRotation",

@@ -148,6 +148,7 @@ __all__ = [
     "SimulationResult",
     "formation_error",
     "load_result",
+    "UncertifiedStepWarning",
 ]
 
 
@@ -202,7 +203,14 @@ def _formation_errors(positions: np.ndarray, formation: np.ndarray, mapping: np.
 
 _STATE_ARRAYS = ("t", "positions", "headings", "mapping", "desired", "min_distance", "nearest",
                  "formation_error", "stop_error", "communications")
+#: a step that moves an agent by more than this many times the extent of the scene is refused (``dt``)
+_MAX_STEP_RATIO = 1e12
+
 _STEP_ARRAYS = ("controls", "heading_rates", "nominal_controls", "nominal_heading_rates", "audit_min_distance")
+
+
+class UncertifiedStepWarning(UserWarning):
+    """The audit could not certify some steps of a run (see :attr:`SimulationResult.uncertified`); not a collision."""
 
 
 @dataclass
@@ -246,11 +254,26 @@ class SimulationResult:
         Semi-axes.
     formation : ndarray (M, 2)
     collisions : list of (step, i, j, distance)
-        Pairs that came within the contact tolerance during step ``step``.
+        Pairs proven to have come within the contact tolerance during step
+        ``step`` (an exact sampled distance at most the tolerance).
+    uncertified : list of (step, i, j, distance)
+        Pairs whose step the audit could neither certify contact-free nor
+        prove in contact (the resolution of the step or of floating point
+        was reached; ``distance`` is the smallest sampled distance): not
+        collisions, counted and reported on their own.
     collision_times : ndarray (K,)
         The time of the closest sample of each collision.
     converged : bool
-        The formation was reached (module docstring).
+        The formation was reached (module docstring), or with
+        ``arrival_tol`` every agent arrived.
+    deadlocked : bool
+        Goal navigation stopped for lack of progress (see ``stop_reason``).
+    stop_reason : str
+        Why the loop stopped, in words: ``"converged"``, ``"arrived"``,
+        ``"stalled"``, ``"max_steps"``, ``"max_time"``, ``"deadlocked: ..."``
+        or ``"wall-clock limit: ..."``.
+    arrival_tol : float or None
+        The arrival tolerance of goal navigation (``None``: a formation run).
     stalled : bool
         The run stopped at a fixed point of the controller short of the
         formation (:math:`\sum_i |g_i - p_i| \le` ``tol``).
@@ -287,6 +310,10 @@ class SimulationResult:
     formation: np.ndarray
     collisions: list = field(default_factory=list)
     collision_times: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    uncertified: list = field(default_factory=list)
+    deadlocked: bool = False
+    stop_reason: str = ""
+    arrival_tol: float | None = None
     converged: bool = False
     stalled: bool = False
     dt: float = 1.0
@@ -349,7 +376,13 @@ class SimulationResult:
         (the first 100 as ``[step, i, j, distance]``), ``communication``
         (total of :attr:`communications`), ``mapping_changes`` (states whose
         mapping changed), ``path_length`` (total), ``path_length_max``,
-        ``timing`` (seconds, with ``per_step``), and the ``meta`` entries.
+        ``timing`` (seconds, with ``per_step``), ``n_uncertified`` and
+        ``uncertified`` (the first 100, as the collisions), ``deadlocked``,
+        ``stop_reason``, and the ``meta`` entries.  Goal navigation
+        (``arrival_tol`` set) adds ``arrived`` (every agent within
+        ``arrival_tol`` of its goal at the end), ``n_arrived``,
+        ``arrival_time`` (the first time every agent was within
+        ``arrival_tol``, else None) and ``arrival_tol``.
         """
         md = self.min_distance.min(axis=1) if self.min_distance.size else np.zeros(0)
         finite = md[np.isfinite(md)]
@@ -384,7 +417,20 @@ class SimulationResult:
             "path_length": float(pl.sum()),
             "path_length_max": float(pl.max()) if pl.size else 0.0,
             "timing": timing,
+            "n_uncertified": len(self.uncertified),
+            "uncertified": [[int(s), int(i), int(j), float(d)] for s, i, j, d in self.uncertified[:100]],
+            "deadlocked": bool(self.deadlocked),
+            "stop_reason": self.stop_reason,
         }
+        if self.arrival_tol is not None:
+            dg = self.desired - self.positions
+            gap = np.hypot(dg[..., 0], dg[..., 1])  # (T, N)
+            within = gap <= self.arrival_tol
+            all_in = np.flatnonzero(within.all(axis=1))
+            out["arrival_tol"] = float(self.arrival_tol)
+            out["arrived"] = bool(within[-1].all())
+            out["n_arrived"] = int(np.count_nonzero(within[-1]))
+            out["arrival_time"] = float(self.t[all_in[0]]) if all_in.size else None
         for k, v in self.meta.items():
             out.setdefault(k, v)
         return _jsonable(out)
@@ -400,6 +446,7 @@ class SimulationResult:
         coll = np.array([[s, i, j, d] for s, i, j, d in self.collisions], dtype=float).reshape(-1, 4)
         arrays["collisions"] = coll
         arrays["collision_times"] = np.asarray(self.collision_times, dtype=float)
+        arrays["uncertified"] = np.array([[s, i, j, d] for s, i, j, d in self.uncertified], dtype=float).reshape(-1, 4)
         for k, v in self.info.items():
             arrays["info__" + k] = v
         npz = out / "trajectory.npz"
@@ -407,6 +454,8 @@ class SimulationResult:
         summary = self.summary()
         summary["_result"] = _jsonable({"dt": self.dt, "tol": self.tol, "displacement": self.displacement,
                                         "converged": self.converged, "stalled": self.stalled,
+                                        "deadlocked": self.deadlocked, "stop_reason": self.stop_reason,
+                                        "arrival_tol": self.arrival_tol,
                                         "timing": self.timing, "meta": self.meta})
         if extra:
             summary.update(_jsonable(extra))
@@ -428,11 +477,17 @@ def load_result(out_dir: str | Path) -> SimulationResult:
         arrays = {k: data[k] for k in data.files}
     coll = arrays.pop("collisions")
     collisions = [(int(s), int(i), int(j), float(d)) for s, i, j, d in coll]
+    unc = arrays.pop("uncertified", np.zeros((0, 4)))
+    uncertified = [(int(s), int(i), int(j), float(d)) for s, i, j, d in unc]
     info = {k[len("info__"):]: arrays.pop(k) for k in list(arrays) if k.startswith("info__")}
     return SimulationResult(
         **{k: arrays[k] for k in _STATE_ARRAYS + _STEP_ARRAYS + ("a", "b", "formation")},
         collisions=collisions,
         collision_times=arrays.get("collision_times", np.zeros(0)),
+        uncertified=uncertified,
+        deadlocked=bool(extra.get("deadlocked", False)),
+        stop_reason=str(extra.get("stop_reason", "")),
+        arrival_tol=extra.get("arrival_tol"),
         converged=bool(extra.get("converged", summary.get("converged", False))),
         stalled=bool(extra.get("stalled", summary.get("stalled", False))),
         dt=float(extra.get("dt", summary.get("dt", 1.0))),
@@ -543,6 +598,23 @@ class Simulation:
         Maximum bisection depth of the between-steps audit (>= 1).
     meta : dict, optional
         Extra entries for the summary.
+    arrival_tol : float, optional
+        Goal navigation: the run has *arrived* (converged, and stops) when
+        every agent is within ``arrival_tol`` (> 0) of its desired position,
+        :math:`\max_i |g_i - p_i| \le` ``arrival_tol`` (instead of the
+        formation error test).  ``None`` (default): the formation tests.
+    deadlock_time : float, optional
+        With ``arrival_tol``: the run is *deadlocked* (and stops) when the
+        remaining distance :math:`\sum_i \max(|g_i - p_i| - \text{arrival\_tol},
+        0)` has not decreased by at least ``arrival_tol`` over the last
+        ``deadlock_time`` (> 0) of simulated time.  ``None``: no test.
+    max_wall_s : float, optional
+        Stop when the loop has run for this many seconds of wall-clock time
+        (> 0); the result says so (``stop_reason``).
+    remap_every : int, optional
+        Call the mapper at state 0 and then every ``remap_every`` (>= 1)
+        states; ``None``: only at state 0 (e.g. an exact assignment of goals
+        done once).  Default 1 (every state, as the thesis's mappers do).
 
     Raises
     ------
@@ -576,6 +648,10 @@ class Simulation:
         contact_tol: float = CONTACT_TOL,
         audit_depth: int = 60,
         meta: dict | None = None,
+        arrival_tol: float | None = None,
+        deadlock_time: float | None = None,
+        max_wall_s: float | None = None,
+        remap_every: int | None = 1,
     ):
         t0 = time.perf_counter()
         self.agents = as_ellipse_array(agents, "agents")
@@ -623,6 +699,12 @@ class Simulation:
         self.contact_tol = as_float("contact_tol", contact_tol, nonnegative=True)
         self.audit_depth = as_int("audit_depth", audit_depth, low=1)
         self.meta = dict(meta or {})
+        self.arrival_tol = None if arrival_tol is None else as_float("arrival_tol", arrival_tol, positive=True)
+        self.deadlock_time = None if deadlock_time is None else as_float("deadlock_time", deadlock_time, positive=True)
+        self.max_wall_s = None if max_wall_s is None else as_float("max_wall_s", max_wall_s, positive=True)
+        self.remap_every = None if remap_every is None else as_int("remap_every", remap_every, low=1)
+        if self.max_time is not None and self.max_time / self.dt > 1e12:
+            raise ValidationError("max_time", max_time, f"is more than 1e12 steps of dt = {self.dt:g}")
         # Assumption 3
         self._prox0 = ProximityCache(self.agents)
         d, j = self._prox0.nearest()
@@ -655,6 +737,8 @@ class Simulation:
         perm = self.initial_mapping.copy()
         perm.setflags(write=False)
         prox = self._prox0
+        # the scene's extent (for the step-size check): spread of the centres plus the largest radius
+        extent = float(np.max(np.abs(p - p.mean(axis=0)))) + float(radii.max()) if N else 1.0
         timing = dict.fromkeys(("mapper", "controller", "avoidance", "rotation", "audit", "records"), 0.0)
 
         state0 = AgentState(0.0, 0, p, phi, a, b, v)
@@ -669,8 +753,11 @@ class Simulation:
         rec: dict[str, list] = {k: [] for k in _STATE_ARRAYS + _STEP_ARRAYS}
         ctrl_info, avo_info, rot_info = [], [], []
         collisions: list[tuple[int, int, int, float]] = []
+        uncertified: list[tuple[int, int, int, float]] = []
         coll_times: list[float] = []
-        converged = stalled = False
+        converged = stalled = deadlocked = False
+        stop_reason = ""
+        remaining: list[float] = []
 
         from .progress import progress as _progress
 
@@ -682,7 +769,8 @@ class Simulation:
                 ctx = StepContext(state, F, perm, dt, rng, cache={"proximity": prox, "ellipses": prox.ellipses})
                 # 1. mapping
                 changed = 0
-                if self.mapper is not None:
+                remap = k == 0 or (self.remap_every is not None and k % self.remap_every == 0)
+                if self.mapper is not None and remap:
                     t0 = time.perf_counter()
                     cost = self.controller.mapping_cost(ctx)
                     mctx = self._mapping_context(p, cost, perm)
@@ -715,15 +803,41 @@ class Simulation:
                 rec["communications"].append(changed)
                 timing["records"] += time.perf_counter() - t0
                 fe = float(_formation_errors(p[None], F, perm[None], self.displacement)[0])
-                if done or fe <= self.tol:
+                if self.arrival_tol is not None:
+                    gap = np.hypot(dg[:, 0], dg[:, 1])
+                    if float(gap.max()) <= self.arrival_tol:
+                        converged = True
+                        stop_reason = "arrived"
+                        ctrl_info.append(dict(self.controller.info() or {}))
+                        break
+                    if self.deadlock_time is not None:
+                        remaining.append(float(np.maximum(gap - self.arrival_tol, 0.0).sum()))
+                        W = max(1, int(math.ceil(self.deadlock_time / dt - 1e-9)))
+                        if len(remaining) > W and remaining[-1 - W] - remaining[-1] < self.arrival_tol:
+                            deadlocked = True
+                            stuck = np.flatnonzero(gap > self.arrival_tol)
+                            stop_reason = (f"deadlocked: the remaining distance to the goals fell by less than "
+                                           f"{self.arrival_tol:g} over the last {W * dt:g} time units, with "
+                                           f"{stuck.size} agent(s) not arrived (0-based: "
+                                           f"{', '.join(map(str, stuck[:10].tolist()))}{', ...' if stuck.size > 10 else ''})")
+                            ctrl_info.append(dict(self.controller.info() or {}))
+                            break
+                elif done or fe <= self.tol:
                     converged = True
+                    stop_reason = "converged"
                     ctrl_info.append(dict(self.controller.info() or {}))
                     break
-                if stop_err <= self.stall_tol:
+                if self.max_wall_s is not None and time.perf_counter() - t_start >= self.max_wall_s:
+                    stop_reason = f"wall-clock limit: stopped after {time.perf_counter() - t_start:.3g} s (max_wall_s = {self.max_wall_s:g})"
+                    ctrl_info.append(dict(self.controller.info() or {}))
+                    break
+                if self.arrival_tol is None and stop_err <= self.stall_tol:
                     stalled = True  # g = p: a fixed point of the controller short of the formation
+                    stop_reason = "stalled"
                     ctrl_info.append(dict(self.controller.info() or {}))
                     break
                 if k == self.max_steps or (self.max_time is not None and t >= self.max_time * (1 - 1e-12)):
+                    stop_reason = "max_steps" if k == self.max_steps else "max_time"
                     ctrl_info.append(dict(self.controller.info() or {}))
                     break
                 # 3. controls
@@ -752,6 +866,12 @@ class Simulation:
                 t0 = time.perf_counter()
                 p1 = p + dt * u
                 phi1 = phi + dt * w
+                move = float(np.max(np.hypot(u[:, 0], u[:, 1]))) * dt if N else 0.0
+                if not (np.all(np.isfinite(p1)) and np.all(np.isfinite(phi1)) and move <= _MAX_STEP_RATIO * extent):
+                    raise ValidationError(
+                        "dt", dt, f"the step {k} -> {k + 1} moves an agent by {move:.3g}, more than "
+                        f"{_MAX_STEP_RATIO:.0e} times the extent of the scene ({extent:.3g}) or beyond the "
+                        f"floating-point range: the step is meaningless; use a smaller dt")
                 for arr in (p1, phi1, u):
                     arr.setflags(write=False)
                 new_prox = ProximityCache(EllipseArray(p1, a, b, phi1))
@@ -770,6 +890,8 @@ class Simulation:
                         for q in np.flatnonzero(res["collided"]):
                             collisions.append((k, int(cands[q, 0]), int(cands[q, 1]), float(res["distance"][q])))
                             coll_times.append(t + float(res["s"][q]))
+                        for q in np.flatnonzero(res["uncertified"]):
+                            uncertified.append((k, int(cands[q, 0]), int(cands[q, 1]), float(res["distance"][q])))
                 rec["audit_min_distance"].append(step_min)
                 timing["audit"] += time.perf_counter() - t0
                 p, phi, v, prox = p1, phi1, u, new_prox
@@ -805,6 +927,10 @@ class Simulation:
             formation=np.array(F),
             collisions=collisions,
             collision_times=np.array(coll_times, dtype=float),
+            uncertified=uncertified,
+            deadlocked=deadlocked,
+            stop_reason=stop_reason,
+            arrival_tol=self.arrival_tol,
             converged=converged,
             stalled=stalled,
             dt=dt,
@@ -842,6 +968,16 @@ class Simulation:
                 CollisionWarning(
                     f"COLLISION: {len(collisions)} collision(s); first: agents {i + 1} and {j + 1} "
                     f"(0-based {i}, {j}) during step {s} (distance {d:.3g})"
+                ),
+                stacklevel=2,
+            )
+        if result.uncertified:
+            s, i, j, d = uncertified[0]
+            warnings.warn(
+                UncertifiedStepWarning(
+                    f"UNCERTIFIED: {len(uncertified)} step(s) of a pair the audit could neither certify contact-free "
+                    f"nor prove in contact (not collisions); first: agents {i + 1} and {j + 1} (0-based {i}, {j}) "
+                    f"during step {s} (smallest sampled distance {d:.3g})"
                 ),
                 stacklevel=2,
             )

@@ -72,7 +72,7 @@ def build_components(problem: Any) -> dict[str, Any]:
         dt = m.dt
     elif name == "safety-filter":
         controller, displacement = _nominal_controller(m.nominal, m.nominal_params, tol)
-        avoidance = registry.get("avoidance", "safety-filter")(m)
+        avoidance = registry.get("filter", m.filter)(m)  # "central" or "decentralised"
         dt = m.dt
     elif name == "proportional":
         controller, displacement = _nominal_controller("proportional", m, tol)

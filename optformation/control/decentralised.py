@@ -1,0 +1,427 @@
+r"""A decentralised safety filter: one small QP per agent, the barrier budget of every pair split in half.
+
+The central filter (:mod:`optformation.control.safety_filter`) solves one QP
+over all the agents of the constrained components.  Here every agent
+:math:`i` solves its own QP over its own controls :math:`x_i = (u_i,
+\omega_i)`, as each robot of a swarm would on board, and all :math:`N` of
+them are solved at once (:mod:`optformation.control._agent_qp`).
+
+Formulation
+-----------
+With the notation of :mod:`optformation.control.safety_filter` (exact
+distance :math:`d_{ij}`, margin :math:`h_{ij} = d_{ij} - d_{safe} - m`,
+gradients :math:`G_i, G_j` of the exact distance with respect to each
+agent's controls, from the closest points and the separating normal), the
+pair condition of the central filter is
+
+.. math::
+
+    G_i\cdot x_i + G_j\cdot x_j \;\ge\; -\gamma\,h_{ij}.
+
+The *reciprocal split* (Wang, Ames and Egerstedt [1]_; ORCA [2]_ splits the
+velocity obstacle in half the same way) gives each agent half of the budget:
+
+.. math::
+
+    G_i\cdot x_i \;\ge\; c_{ij} := \min\bigl(-\tfrac12\gamma h_{ij},\ 0\bigr),\qquad
+    G_j\cdot x_j \;\ge\; c_{ij},
+
+and agent :math:`i` solves
+
+.. math::
+
+    \min_{x_i}\ \|u_i - \hat u_i\|^2 + w_i(\omega_i - \hat\omega_i)^2
+    \quad\text{s.t.}\quad G_i\cdot x_i \ge c_{ij}\ \text{for its close pairs},\quad
+    |u_i| \le v_{max},\ |u_{i,x}|, |u_{i,y}| \le u_{max},\ |\omega_i| \le \omega_{max}.
+
+When both agents of a pair hold their halves, the pair condition holds
+(for :math:`h_{ij} \ge 0`, :math:`2c_{ij} = -\gamma h_{ij}`; a pair already
+inside the margin, possible only initially, gets "do not approach",
+:math:`\ge 0`).  Since every :math:`c_{ij} \le 0`, *stopping* (:math:`x_i =
+0`) satisfies every row and every bound: each QP is feasible, and an agent
+whose QP still fails (round-off) stops.  The same holds for any scaling
+:math:`t x_i`, :math:`t \in [0, 1]`, of a feasible answer, which is what the
+backtracking below relies on.  An agent holding its halves keeps every pair
+it is in safe to first order *whatever the other agent does among its own
+feasible controls, the stop included*.
+
+Rows exist only for the pairs that some admissible controls could bring
+within :math:`d_{safe}` in one step, or whose half rows could bind: with
+:math:`s_i = s_{max} + r_i\omega_{max}` the largest speed of a boundary
+point (:math:`s_{max} = \min(v_{max}, \sqrt2 u_{max})`), a pair with
+:math:`d_{ij} > d_{safe} + m + 2\max(s_i, s_j)/\gamma` satisfies both halves
+for all admissible controls and cannot come within :math:`d_{safe}`, since
+its distance falls by at most :math:`(s_i + s_j)\Delta t \le (s_i +
+s_j)/\gamma`.
+
+Exactness
+---------
+The first-order argument is exact for pairs that do not turn (the distance
+of two translating convex sets is convex in the translation; see the central
+filter).  Every step is verified with the exact distance as in the central
+filter: each row pair must have :math:`d_{k+1} \ge \min(d_{safe}, d_k)`, and
+a pair with a turning agent (a turning circle moves none of its points and
+does not count) must be certified contact-free during the step
+(:func:`optformation.proximity.sweep_min_distance`).  A failing pair with a
+turning agent first gets the second-order correction (each half tightened by
+half the observed defect, :math:`c_{ij} \leftarrow c_{ij} +
+\tfrac1{2\Delta t}\max(\delta_{ij}, \min(d_{safe}, d_k) - d_{k+1})`, and
+the QPs of its two agents re-solved, at most ``max_corrections`` rounds);
+then its agents' heading rates are frozen and their QPs re-solved; a pair
+that still fails has the controls of both its agents halved (each agent at
+most ``max_backtracks`` times, then stopped).  An agent whose every pair
+fails with it stopped, and the other agent of each such pair stopped too,
+has its distances unchanged: the loop ends, at the latest, with the agents
+of the failing pairs at rest, which is safe.  So no agent is ever left
+without a safe control and no unverified control is returned.
+
+Liveness
+--------
+The right-hand-traffic detour of the central filter (a blocked agent's
+nominal turned to its right around its main blocker) is applied the same
+way, agent by agent, from the half rows its clipped nominal violates.
+
+Thesis note: the thesis has no decentralised optimisation-based filter; its
+avoidance (Algorithm 5, eqs. 2.23-2.31) is per agent and heuristic.  This
+filter keeps the per-agent structure and replaces the heuristic by the
+barrier condition on the exact distance.
+
+References
+----------
+.. [1] L. Wang, A. D. Ames and M. Egerstedt, "Safety barrier certificates
+   for collision-free multirobot systems", IEEE Trans. Robotics 33 (2017)
+   661-674.
+.. [2] J. van den Berg, S. J. Guy, M. Lin and D. Manocha, "Reciprocal
+   n-body collision avoidance", Robotics Research, Springer (2011) 3-19.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any
+
+import numpy as np
+
+from ..errors import ValidationError
+from ..params import SafetyFilterParams
+from ..proximity import PairDistances, ProximityCache, exact_pair_distances, sweep_min_distance
+from ._agent_qp import HAVE_NUMBA, solve_agent_qps
+from .base import StepContext
+from .safety_filter import SafetyFilter, barrier_rows
+
+__all__ = ["DecentralisedFilter"]
+
+
+class DecentralisedFilter(SafetyFilter):
+    r"""One QP per agent with the reciprocal split of each pair's barrier budget (module docstring).
+
+    Parameters
+    ----------
+    params : SafetyFilterParams, optional
+        ``d_safe``, ``gamma``, ``u_max``, ``v_max``, ``omega_max``,
+        ``deadlock_bias``, ``deadlock_window`` (``filter`` is ignored here).
+    omega_weight, max_backtracks, contact_tol, margin, max_corrections, deadlock_ratio
+        As for :class:`~optformation.control.safety_filter.SafetyFilter`.
+
+    Notes
+    -----
+    ``info()`` has the keys of the central filter plus ``solved`` (agents
+    whose QP was solved at the step) and ``stopped`` (agents stopped because
+    their QP failed); ``summary()`` adds ``agent_qps``, ``agent_stops`` and
+    ``kernel`` (``"numba"`` or ``"python"``).
+    """
+
+    name = "decentralised-filter"
+    requires_last = True
+
+    def __init__(
+        self,
+        params: SafetyFilterParams | None = None,
+        *,
+        omega_weight: Any = "radius",
+        max_backtracks: int = 30,
+        contact_tol: float = 1e-9,
+        margin: float = 1e-6,
+        max_corrections: int = 3,
+        deadlock_ratio: float = 0.1,
+        exchange_plans: bool = True,
+    ):
+        super().__init__(params, omega_weight=omega_weight, max_backtracks=max_backtracks, contact_tol=contact_tol,
+                         margin=margin, max_corrections=max_corrections, deadlock_ratio=deadlock_ratio)
+        if not isinstance(exchange_plans, (bool, np.bool_)):
+            raise ValidationError("exchange_plans", exchange_plans, "must be true or false")
+        self.exchange_plans = bool(exchange_plans)
+
+    def __repr__(self) -> str:
+        return (f"DecentralisedFilter(d_safe={self.d_safe:g}, gamma={self.gamma:g}, u_max={self.u_max:g}, "
+                f"v_max={self.v_max:g}, omega_max={self.omega_max:g})")
+
+    def _reset_stats(self) -> None:
+        super()._reset_stats()
+        self.stats.update({"agent_qps": 0, "agent_stops": 0, "kernel": "numba" if HAVE_NUMBA else "python"})
+
+    def reach(self, radii: np.ndarray) -> float:
+        r"""Largest distance at which a pair gets rows: :math:`d_{safe} + m + 2(s_{max} + r_{max}\omega_{max})/\gamma`."""
+        rmax = float(np.max(radii)) if len(radii) else 0.0
+        return self.d_safe + self.margin + 2.0 * (self.speed_max + rmax * self.omega_max) / self.gamma
+
+    # -- the step ------------------------------------------------------------
+    def apply(self, ctx: StepContext, u: np.ndarray, u_phi: np.ndarray, desired: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Return the filtered ``(u, u_phi)`` (see the module docstring)."""
+        dt = float(ctx.dt)
+        if self.gamma * dt > 1.0 + 1e-12:
+            raise ValidationError("gamma", self.gamma, f"gamma*dt = {self.gamma * dt:g} must be <= 1 (discrete barrier condition)")
+        state = ctx.state
+        N = state.n
+        prox = ctx.cache.get("proximity")
+        if prox is None:
+            prox = ProximityCache(state.ellipses())
+            ctx.cache["proximity"] = prox
+        radii = prox.radii
+        a = np.asarray(state.a, dtype=float)
+        b = np.asarray(state.b, dtype=float)
+        circle = a == b
+        centers = np.asarray(state.positions, dtype=float)
+        phi = np.asarray(state.headings, dtype=float)
+        xhat = np.column_stack([np.asarray(u, dtype=float), np.asarray(u_phi, dtype=float)])
+        x0 = self._bound(xhat)
+        self.stats["steps"] += 1
+        info = {"rows": 0, "violated": 0, "qp": 0, "active": 0, "frozen": 0, "backtracked": 0, "corrected": 0,
+                "detour": 0, "solved": 0, "stopped": 0, "optimistic": 0}
+        self._info = info
+        count, detour = self._liveness_memory(N)
+        if N < 2:
+            count[:] = 0
+            detour[:] = False
+            return x0[:, :2].copy(), x0[:, 2].copy()
+
+        # rows: the pairs whose half rows can bind or that can come within d_safe
+        pd = prox.query(self.reach(radii))
+        if len(pd):
+            s = self.speed_max + radii * self.omega_max
+            lim = self.d_safe + self.margin + 2.0 * np.maximum(s[pd.i], s[pd.j]) / self.gamma
+            pd = pd.subset(pd.distance <= lim)
+        P = len(pd)
+        info["rows"] = P
+        self.stats["rows"] += P
+        self.stats["max_rows"] = max(self.stats["max_rows"], P)
+        if P == 0:
+            count[:] = 0
+            detour[:] = False
+            return x0[:, :2].copy(), x0[:, 2].copy()
+        i, j = pd.i, pd.j
+        Gi, Gj = barrier_rows(centers, i, j, pd.point1, pd.point2, pd.normal)
+        # a circle's heading rate moves none of its points
+        Gi[circle[i], 2] = 0.0
+        Gj[circle[j], 2] = 0.0
+        h = -self.gamma * (pd.distance - self.d_safe - self.margin)
+        half = np.minimum(0.5 * h, 0.0)
+
+        # the agents' rows, grouped by agent (scaled variables z = (u, sigma * omega))
+        sig = np.sqrt(self._weights(radii)[:, 2])
+        owner = np.concatenate([i, j])
+        order = np.argsort(owner, kind="stable")
+        owner = owner[order]
+        pair_of = np.concatenate([np.arange(P), np.arange(P)])[order]
+        G = np.concatenate([Gi, Gj])[order]
+        G[:, 2] /= sig[owner]
+        ptr = np.zeros(N + 1, dtype=np.int64)
+        np.cumsum(np.bincount(owner, minlength=N), out=ptr[1:])
+        s3 = sig * self.omega_max
+        frozen = np.zeros(N, dtype=bool)
+        corr = np.zeros(P)
+
+        def half_rows() -> np.ndarray:
+            return (half + 0.5 * corr)[pair_of]
+
+        def row_values(x: np.ndarray) -> np.ndarray:
+            z = x[owner]
+            return G[:, 0] * z[:, 0] + G[:, 1] * z[:, 1] + G[:, 2] * z[:, 2] * sig[owner]
+
+        c = half_rows()
+        viol_rows = row_values(x0) < c
+        viol_pair = np.zeros(P, dtype=bool)
+        viol_pair[pair_of[viol_rows]] = True
+        info["violated"] = int(np.count_nonzero(viol_pair))
+        # liveness: agents stuck for a window of steps go round their main blocker
+        u_unbiased = x0[:, :2].copy()
+        blocker, push, toward = self._blockers(N, i, j, pd.normal, u_unbiased, viol_pair)
+        blocked = blocker >= 0
+        go_round = detour & blocked
+        if self.deadlock_bias > 0.0 and np.any(go_round):
+            # go round: the nominal turned to the right (right-hand traffic), by deadlock_bias
+            k = np.flatnonzero(go_round)
+            right = np.column_stack([xhat[k, 1], -xhat[k, 0]])
+            xhat[k, :2] += self.deadlock_bias * right
+            x0 = self._bound(xhat)
+            viol_rows = row_values(x0) < c
+            info["detour"] = int(k.size)
+            self.stats["detours"] += int(k.size)
+
+        x = x0.copy()
+        need = np.zeros(N, dtype=bool)
+        need[owner[viol_rows]] = True
+        # rows of the plan exchange: the pair's whole budget less the other agent's announced contribution
+        other = np.concatenate([j, i])[order]
+        G_other = np.concatenate([Gj, Gi])[order]
+
+        def plan_rows() -> np.ndarray:
+            contrib = np.einsum("pk,pk->p", G_other, x0[other])
+            return 2.0 * (half + 0.5 * corr)[pair_of] - contrib
+
+        def solve(agents_mask: np.ndarray, cons: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            ag = np.flatnonzero(agents_mask)
+            out = x.copy()
+            ok = np.zeros(N, dtype=bool)
+            if not ag.size:
+                return out, ok
+            zhat = np.column_stack([xhat[:, :2], xhat[:, 2] * sig])
+            s3f = np.where(frozen, 0.0, s3)
+            t0 = time.perf_counter()
+            z, status = solve_agent_qps(ag, ptr, G, cons, zhat, s3f, self.u_max, self.v_max)
+            self.stats["solve_seconds"] += time.perf_counter() - t0
+            out[ag, :2] = z[ag, :2]
+            out[ag, 2] = np.clip(z[ag, 2] / sig[ag], -self.omega_max, self.omega_max)
+            out[ag[frozen[ag]], 2] = 0.0
+            ok[ag] = status[ag] == 0
+            out[ag[~ok[ag]]] = 0.0
+            info["qp"] = 1
+            info["solved"] += int(ag.size)
+            self.stats["qp_solves"] += 1
+            self.stats["agent_qps"] += int(ag.size)
+            return out, ok
+
+        def solve_safe(agents_mask: np.ndarray) -> None:
+            """The conservative answer (equal split) for ``agents_mask``; failures stop."""
+            out, ok = solve(agents_mask, half_rows())
+            x[agents_mask] = out[agents_mask]
+            stopped = int(np.count_nonzero(agents_mask & ~ok))
+            info["stopped"] += stopped
+            self.stats["agent_stops"] += stopped
+
+        solve_safe(need)
+        x_safe = x.copy()
+        optimistic = np.zeros(N, dtype=bool)
+        if self.exchange_plans and np.any(need):
+            # plan exchange: every agent announces its (bounded) nominal, and takes the pair's
+            # budget that its neighbour's announced plan leaves; kept only where the joint
+            # first-order condition and then the exact verification hold
+            out, ok = solve(need, plan_rows())
+            optimistic = need & ok
+            x[optimistic] = out[optimistic]
+            pair_need = 2.0 * half + corr
+            while True:
+                lhs = np.einsum("pk,pk->p", Gi, x[i]) + np.einsum("pk,pk->p", Gj, x[j])
+                fail = (lhs < pair_need - 1e-9 * (1.0 + np.abs(pair_need))) & (optimistic[i] | optimistic[j])
+                if not np.any(fail):
+                    break
+                back = np.zeros(N, dtype=bool)
+                back[i[fail]] = True
+                back[j[fail]] = True
+                back &= optimistic
+                optimistic &= ~back
+                x[back] = x_safe[back]
+            info["optimistic"] = int(np.count_nonzero(optimistic))
+
+        # exact verification of the next state: correct, then freeze rotations, then backtrack
+        d_now = pd.distance
+        required = np.minimum(self.d_safe, d_now)
+        pairs = np.stack([i, j], axis=1)
+        sigma = np.ones(N)
+        halvings = np.zeros(N, dtype=np.int64)
+        corrections = 0
+        d1 = np.empty(P)
+        p1 = np.empty((P, 2))
+        p2 = np.empty((P, 2))
+        n1 = np.empty((P, 2))
+        ov1 = np.zeros(P, dtype=bool)
+        check = np.ones(P, dtype=bool)  # pairs whose next state must be (re-)evaluated
+        swept_ok = np.ones(P, dtype=bool)
+        w_geo = np.zeros(N)
+        rounds = 0
+        while True:
+            rounds += 1
+            y = sigma[:, None] * x
+            w_geo[:] = np.where(circle, 0.0, y[:, 2])
+            q = np.flatnonzero(check)
+            if q.size:
+                c1 = centers + dt * y[:, :2]
+                h1 = phi + dt * y[:, 2]
+                res = exact_pair_distances(c1, a, b, h1, i[q], j[q])
+                d1[q], p1[q], p2[q], n1[q], ov1[q] = res.distance, res.point1, res.point2, res.normal, res.overlap
+                turning_q = (w_geo[i[q]] != 0.0) | (w_geo[j[q]] != 0.0)
+                swept_ok[q] = True
+                if np.any(turning_q):
+                    t = q[turning_q]
+                    sw = sweep_min_distance(centers, phi, a, b, y[:, :2], y[:, 2], dt, pairs[t], d_now[t], d1[t],
+                                            tol=self.contact_tol)
+                    swept_ok[t] = ~(sw["collided"] | sw["uncertified"])
+            turning = (w_geo[i] != 0.0) | (w_geo[j] != 0.0)
+            bad = (d1 < required) | ~swept_ok
+            if not np.any(bad):
+                break
+            agents_bad = np.zeros(N, dtype=bool)
+            agents_bad[i[bad]] = True
+            agents_bad[j[bad]] = True
+            back = agents_bad & optimistic
+            if np.any(back):
+                # an exchanged plan that fails the exact check: back to the conservative answer
+                optimistic &= ~back
+                x[back] = x_safe[back]
+                check = back[i] | back[j]
+                continue
+            tb = bad & turning
+            if np.any(tb) and corrections < self.max_corrections:
+                # second-order correction of the failing turning pairs; re-solve their agents
+                lin = d_now + dt * (np.einsum("pk,pk->p", Gi, y[i]) + np.einsum("pk,pk->p", Gj, y[j]))
+                defect = np.maximum(lin - d1, required - d1)
+                corr[tb] += np.maximum(defect[tb], 0.0) / dt
+                again = np.zeros(N, dtype=bool)
+                again[i[tb]] = True
+                again[j[tb]] = True
+                sigma[again] = 1.0
+                halvings[again] = 0
+                solve_safe(again)
+                x_safe[again] = x[again]
+                corrections += 1
+                info["corrected"] = corrections
+                self.stats["corrections"] += 1
+                check = again[i] | again[j]
+                continue
+            turning_bad = np.zeros(N, dtype=bool)
+            turning_bad[i[tb]] = w_geo[i[tb]] != 0.0
+            turning_bad[j[tb]] |= w_geo[j[tb]] != 0.0
+            turning_bad &= ~frozen
+            if np.any(turning_bad):
+                # the rotation made the linearisation optimistic: hold those headings and re-solve
+                frozen |= turning_bad
+                sigma[turning_bad] = 1.0
+                halvings[turning_bad] = 0
+                solve_safe(turning_bad)
+                x[frozen, 2] = 0.0
+                x_safe[turning_bad] = x[turning_bad]
+                info["frozen"] = int(np.count_nonzero(frozen))
+                check = turning_bad[i] | turning_bad[j]
+                continue
+            # backtrack: halve the controls of the agents of failing pairs, then stop them
+            move = agents_bad & (sigma > 0.0)
+            halvings[move] += 1
+            sigma[move] = np.where(halvings[move] > self.max_backtracks, 0.0, sigma[move] * 0.5)
+            info["backtracked"] = int(np.count_nonzero(sigma < 1.0))
+            check = move[i] | move[j]
+            if not np.any(move):  # pragma: no cover - pairs of agents at rest keep their distance
+                raise RuntimeError("decentralised filter: a pair of agents at rest failed the verification")
+        self.stats["backtracks"] += int(np.count_nonzero(sigma < 1.0))
+        self.stats["frozen"] += int(np.count_nonzero(frozen))
+        if info["qp"]:
+            lhs = row_values(y)
+            cb = half_rows()
+            info["active"] = int(np.count_nonzero(lhs <= cb + 1e-7 * (1.0 + np.abs(cb))))
+        u_out, w_out = y[:, :2].copy(), y[:, 2].copy()
+        nominal_speed = np.hypot(u_unbiased[:, 0], u_unbiased[:, 1])
+        stuck = blocked & (np.hypot(u_out[:, 0], u_out[:, 1]) <= self.deadlock_ratio * nominal_speed)
+        count[:] = np.where(stuck, count + 1, 0)
+        detour[:] = blocked & (detour | (count >= self._window(dt)))
+        ctx.cache["next_state"] = {"u": u_out, "u_phi": w_out, "pairs": PairDistances(i, j, d1, p1, p2, n1, ov1)}
+        return u_out, w_out

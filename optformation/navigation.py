@@ -1,0 +1,284 @@
+r"""Goal navigation: every agent to its own goal, safely, from arrays or from a problem file.
+
+:func:`simulate` is the one-call API of a swarm engineer: agents (ellipses
+or circles) and one goal per agent in, a
+:class:`~optformation.simulation.SimulationResult` out.
+
+The problem
+-----------
+Agent :math:`i` (centre :math:`p_i`, single integrator, eq. 2.7) goes to the
+goal :math:`g_{\pi(i)}` with
+
+- ``mapping="fixed"``: :math:`\pi = \mathrm{id}` (agent ``i`` to goal ``i``);
+- ``mapping="exact"``: :math:`\pi` the exact assignment
+  (:func:`optformation.assignment.assign`) with the cost
+  :math:`\sum_i |p_i - g_{\pi(i)}|^2`, solved *once* at the start: for
+  equal discs moving on straight lines in equal time its minimiser has no
+  crossing paths (Turpin, Michael and Kumar [1]_), and re-solving it at every
+  step would cost more than the rest of the step at swarm sizes.
+
+The nominal control is the saturated proportional law :math:`\hat u_i = k
+(g_{\pi(i)} - p_i)`, bounded by the filter to :math:`|u_i| \le v_{max}`
+(so an agent heads straight for its goal at full speed until it is within
+:math:`v_{max}/k`), and the safety filter
+(:class:`~optformation.control.decentralised.DecentralisedFilter` by
+default, or the central
+:class:`~optformation.control.safety_filter.SafetyFilter`) keeps every pair
+at least ``d_safe`` apart, verified with the exact distance at every step
+and swept between steps by the loop's audit.
+
+The run stops when every agent is within ``arrival_tol`` of its goal
+(*arrived*), when the remaining distance :math:`\sum_i \max(|p_i -
+g_{\pi(i)}| - \text{arrival\_tol}, 0)` has fallen by less than
+``arrival_tol`` over the last ``deadlock_time`` (*deadlocked*, said in
+words in ``summary()["stop_reason"]``), at ``max_time`` or after
+``max_wall_s`` seconds of wall-clock time.
+
+A safe final state must exist: two goals closer than the sum of the two
+agents' semi-minor axes plus ``d_safe`` cannot both be reached (the agents
+could at best face each other with their minor axes), and are refused.
+
+References
+----------
+.. [1] M. Turpin, N. Michael and V. Kumar, "CAPT: Concurrent assignment and
+   planning of trajectories for multiple robots", Int. J. Robotics Research
+   33 (2014) 98-112.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from typing import Any
+
+import numpy as np
+
+from ._validate import as_choice, as_float, as_points
+from .errors import CollisionWarning, ValidationError
+from .geometry import EllipseArray, as_ellipse_array
+from .params import GoalParams, ProportionalParams, SafetyFilterParams
+from .proximity import candidate_pairs
+from .simulation import Simulation, SimulationResult
+
+__all__ = ["simulate", "simulate_goal_problem", "check_goals", "default_max_time"]
+
+#: nominal gain k (1/time) of the saturated proportional law
+DEFAULT_GAIN = 2.0
+
+
+def check_goals(goals: np.ndarray, b: np.ndarray, d_safe: float, *, field: str = "goals") -> None:
+    r"""Refuse goals that no safe final state can reach.
+
+    Goals :math:`g_k, g_l` (of agents with semi-minor axes :math:`b_k, b_l`)
+    must satisfy :math:`|g_k - g_l| \ge b_k + b_l + d_{safe}`: otherwise the
+    two agents, centred on their goals, are closer than ``d_safe`` whatever
+    their headings.  The pairs are found with the k-d tree culling of
+    :func:`optformation.proximity.candidate_pairs`.
+
+    Raises
+    ------
+    ValidationError
+        Naming ``field``, the two goals and their distance.
+    """
+    g = np.asarray(goals, dtype=float)
+    if g.shape[0] < 2:
+        return
+    pairs = candidate_pairs(g, np.asarray(b, dtype=float), d_safe)
+    if not len(pairs):
+        return
+    k, l = pairs[:, 0], pairs[:, 1]
+    d = np.hypot(g[k, 0] - g[l, 0], g[k, 1] - g[l, 1])
+    need = b[k] + b[l] + d_safe
+    bad = np.flatnonzero(d < need)
+    if bad.size:
+        q = int(bad[np.argmin(d[bad] - need[bad])])
+        raise ValidationError(
+            field, f"<{g.shape[0]} points>",
+            f"goals {int(k[q])} and {int(l[q])} (0-based) are {d[q]:.6g} apart, closer than the sum of their agents' "
+            f"semi-minor axes plus d_safe ({need[q]:.6g}): no safe final state exists")
+
+
+def default_max_time(positions: np.ndarray, goals: np.ndarray, v_max: float) -> float:
+    r"""The default time limit: :math:`4 D / v_{max} + 20` with :math:`D = \max_i |p_i - g_i|`."""
+    d = np.hypot(*(np.asarray(goals) - np.asarray(positions)).T) if len(positions) else np.zeros(1)
+    return 4.0 * float(d.max()) / v_max + 20.0
+
+
+def simulate(
+    agents: Any,
+    goals: Any,
+    *,
+    method: str = "safety-filter",
+    filter: str = "decentralised",
+    mapping: str = "fixed",
+    v_max: float = 1.0,
+    d_safe: float = 0.1,
+    dt: float = 0.1,
+    arrival_tol: float = 0.1,
+    max_time: float | None = None,
+    max_wall_s: float | None = None,
+    seed: Any = 0,
+    gamma: float | None = None,
+    omega_max: float | None = None,
+    gain: float = DEFAULT_GAIN,
+    deadlock_time: float = 20.0,
+    progress: bool = False,
+    meta: dict | None = None,
+) -> SimulationResult:
+    r"""Send every agent to its goal with an exactly safe filter (module docstring).
+
+    Parameters
+    ----------
+    agents : sequence of Ellipse / Circle, or EllipseArray
+        The agents at the start (pairwise disjoint).
+    goals : array_like, shape (N, 2)
+        One goal per agent.
+    method : {"safety-filter"}
+        The avoidance method.
+    filter : {"decentralised", "central"}
+        One QP per agent (reciprocal split), or one QP over all constrained
+        agents.
+    mapping : {"fixed", "exact"}
+        Agent ``i`` to goal ``i``, or the exact assignment done once at the
+        start.
+    v_max : float
+        Euclidean speed bound (> 0), :math:`|u_i| \le v_{max}` exactly.
+    d_safe : float
+        Distance (> 0) kept between every pair (exact distance).
+    dt : float
+        Time step (> 0).
+    arrival_tol : float
+        Arrival tolerance (> 0).
+    max_time : float, optional
+        Simulated time limit; default :func:`default_max_time`.
+    max_wall_s : float, optional
+        Wall-clock limit in seconds.
+    seed : int or Generator
+        Seeds every random choice (the filters use none; kept for a uniform API).
+    gamma : float, optional
+        Barrier rate (:math:`\gamma\Delta t \le 1`); default :math:`0.5/\Delta t`.
+    omega_max : float, optional
+        Turn-rate bound in rad per unit time; default 60 degrees per unit
+        time for ellipses, 0 when every agent is a circle (a circle's heading
+        moves none of its points).
+    gain : float
+        Gain :math:`k` of the nominal law.
+    deadlock_time : float
+        Window of the deadlock test.
+    progress : bool
+        Show a progress bar.
+    meta : dict, optional
+        Extra summary entries.
+
+    Returns
+    -------
+    SimulationResult
+        ``positions`` (T+1, N, 2), ``headings`` (T+1, N), ``t``;
+        ``summary()`` has ``arrived``, ``n_arrived``, ``arrival_time``,
+        ``deadlocked``, ``stop_reason``, ``collided``, ``min_clearance``,
+        ``timing["per_step"]``, ...
+
+    Raises
+    ------
+    ValidationError
+        Bad agents, goals of the wrong shape, goals with no safe final state,
+        a bad ``v_max``, ``d_safe``, ``dt``, ...
+
+    Examples
+    --------
+    >>> import optformation as of
+    >>> agents = [of.Circle((-3, 0), 0.5), of.Circle((3, 0), 0.5)]
+    >>> res = of.simulate(agents, [[3, 0], [-3, 0]], v_max=1.0)
+    >>> s = res.summary()
+    >>> s["arrived"], s["collided"], s["min_clearance"] >= 0.1
+    (True, False, True)
+    """
+    E = as_ellipse_array(agents, "agents")
+    n = len(E)
+    if n < 1:
+        raise ValidationError("agents", agents, "must contain at least one agent")
+    method = as_choice("method", method, ("safety-filter",))
+    filter = as_choice("filter", filter, ("decentralised", "central"))
+    mapping = as_choice("mapping", mapping, ("fixed", "exact"))
+    v_max = as_float("v_max", v_max, positive=True)
+    d_safe = as_float("d_safe", d_safe, positive=True)
+    dt = as_float("dt", dt, positive=True)
+    g = np.array(as_points("goals", goals), dtype=float)
+    if g.shape != (n, 2):
+        raise ValidationError("goals", f"<array of shape {g.shape}>", f"must have shape ({n}, 2): one goal per agent")
+    goal_params = GoalParams(mapping=mapping, arrival_tol=arrival_tol, deadlock_time=deadlock_time)
+    if gamma is None:
+        gamma = 0.5 / dt
+    circles = bool(np.all(np.asarray(E.a) == np.asarray(E.b)))
+    if omega_max is None:
+        omega_max = 0.0 if circles else math.radians(60.0)
+    params = SafetyFilterParams(
+        nominal="proportional", nominal_params=ProportionalParams(gain=gain), d_safe=d_safe, gamma=gamma,
+        u_max=v_max, v_max=v_max, omega_max=omega_max, dt=dt, filter=filter)
+    return _run(E, g, params, goal_params, max_time=max_time, max_wall_s=max_wall_s, seed=seed, progress=progress,
+                meta=meta)
+
+
+def _run(E: EllipseArray, goals: np.ndarray, params: SafetyFilterParams, goal_params: GoalParams, *,
+         max_time: float | None, max_wall_s: float | None, seed: Any, progress: bool, meta: dict | None,
+         max_steps: int | None = None) -> SimulationResult:
+    from . import registry
+    from .assignment import assign
+    from .control.proportional import ProportionalController
+
+    n = len(E)
+    centers = np.asarray(E.centers, dtype=float)
+    perm = np.arange(n)
+    if goal_params.mapping == "exact":
+        perm = np.asarray(assign(centers, goals, cost="sumsq").permutation, dtype=np.int64)
+    # agent i ends at goals[perm[i]]: check the final state with each goal's agent
+    owner = np.empty(n, dtype=np.int64)
+    owner[perm] = np.arange(n)
+    check_goals(goals, np.minimum(np.asarray(E.a), np.asarray(E.b))[owner], params.d_safe, field="goals")
+    v_max = params.v_max if params.v_max is not None else math.sqrt(2.0) * params.u_max
+    if max_time is None:
+        max_time = default_max_time(centers, goals[perm], v_max)
+    max_time = as_float("max_time", max_time, positive=True)
+    if max_steps is None:
+        max_steps = max(1, int(math.ceil(max_time / params.dt - 1e-9)))
+    filt = registry.get("filter", params.filter)(params)
+    controller = ProportionalController(params.nominal_params)
+    info = {"navigation": True, "filter": params.filter, "goal_mapping": goal_params.mapping, "v_max": v_max,
+            "d_safe": params.d_safe}
+    info.update(meta or {})
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", CollisionWarning)
+        sim = Simulation(
+            E, goals, controller=controller, mapper=None, avoidance=filt, dt=params.dt, max_steps=max_steps,
+            tol=goal_params.arrival_tol, max_time=max_time, initial_mapping=perm, seed=seed, progress=progress,
+            displacement=False, meta=info, arrival_tol=goal_params.arrival_tol,
+            deadlock_time=goal_params.deadlock_time, max_wall_s=max_wall_s, remap_every=None)
+        res = sim.run()
+    if res.collided:
+        s, i, j, d = res.collisions[0]
+        warnings.warn(CollisionWarning(
+            f"COLLISION: {len(res.collisions)} collision(s); first: agents {i + 1} and {j + 1} "
+            f"(0-based {i}, {j}) during step {s} (distance {d:.3g})"), stacklevel=3)
+    return res
+
+
+def simulate_goal_problem(problem: Any, *, progress: bool = False) -> SimulationResult:
+    """Simulate a ``formation`` problem that has a ``[goals]`` table (no files written).
+
+    The goals are ``problem.formation`` (one per agent), the rules
+    ``problem.goals`` (:class:`~optformation.params.GoalParams`), the filter
+    ``problem.method`` (:class:`~optformation.params.SafetyFilterParams`,
+    nominal ``"proportional"``), the limits ``problem.stop`` (``max_steps``,
+    ``max_time``, ``max_wall_s``).
+    """
+    m = problem.method
+    if not isinstance(m, SafetyFilterParams):
+        raise ValidationError("method.name", getattr(problem, "method_name", None),
+                              "must be 'safety-filter' for a problem with [goals]")
+    if m.nominal != "proportional":
+        raise ValidationError("method.nominal", m.nominal, "must be 'proportional' for a problem with [goals]")
+    st = problem.stop
+    meta = {"problem": problem.name, "method": problem.method_name, "mapping_name": problem.goals.mapping}
+    return _run(problem.agents.ellipses(), np.asarray(problem.formation, dtype=float), m, problem.goals,
+                max_time=st.max_time, max_wall_s=getattr(st, "max_wall_s", None), seed=problem.seed,
+                progress=progress, meta=meta, max_steps=st.max_steps if st.max_time is None else None)
