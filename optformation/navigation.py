@@ -57,45 +57,13 @@ from ._validate import as_choice, as_float, as_points
 from .errors import CollisionWarning, ValidationError
 from .geometry import EllipseArray, as_ellipse_array
 from .params import GoalParams, ProportionalParams, SafetyFilterParams
-from .proximity import candidate_pairs
+from .proximity import check_goal_separation as check_goals
 from .simulation import Simulation, SimulationResult
 
 __all__ = ["simulate", "simulate_goal_problem", "check_goals", "default_max_time"]
 
 #: nominal gain k (1/time) of the saturated proportional law
 DEFAULT_GAIN = 2.0
-
-
-def check_goals(goals: np.ndarray, b: np.ndarray, d_safe: float, *, field: str = "goals") -> None:
-    r"""Refuse goals that no safe final state can reach.
-
-    Goals :math:`g_k, g_l` (of agents with semi-minor axes :math:`b_k, b_l`)
-    must satisfy :math:`|g_k - g_l| \ge b_k + b_l + d_{safe}`: otherwise the
-    two agents, centred on their goals, are closer than ``d_safe`` whatever
-    their headings.  The pairs are found with the k-d tree culling of
-    :func:`optformation.proximity.candidate_pairs`.
-
-    Raises
-    ------
-    ValidationError
-        Naming ``field``, the two goals and their distance.
-    """
-    g = np.asarray(goals, dtype=float)
-    if g.shape[0] < 2:
-        return
-    pairs = candidate_pairs(g, np.asarray(b, dtype=float), d_safe)
-    if not len(pairs):
-        return
-    k, l = pairs[:, 0], pairs[:, 1]
-    d = np.hypot(g[k, 0] - g[l, 0], g[k, 1] - g[l, 1])
-    need = b[k] + b[l] + d_safe
-    bad = np.flatnonzero(d < need)
-    if bad.size:
-        q = int(bad[np.argmin(d[bad] - need[bad])])
-        raise ValidationError(
-            field, f"<{g.shape[0]} points>",
-            f"goals {int(k[q])} and {int(l[q])} (0-based) are {d[q]:.6g} apart, closer than the sum of their agents' "
-            f"semi-minor axes plus d_safe ({need[q]:.6g}): no safe final state exists")
 
 
 def default_max_time(positions: np.ndarray, goals: np.ndarray, v_max: float) -> float:

@@ -40,6 +40,7 @@ __all__ = [
     "PairDistances",
     "ProximityCache",
     "candidate_pairs",
+    "check_goal_separation",
     "exact_pair_distances",
     "first_contact",
     "swept_pairs",
@@ -166,6 +167,42 @@ def exact_pair_distances(centers, a, b, headings, i, j) -> "PairDistances":
                         EllipseArray(centers[jg], a[jg], b[jg], headings[jg]))
         dist[g], p1[g], p2[g], nrm[g], ov[g] = res.distance, res.point1, res.point2, res.normal, res.overlap
     return PairDistances(i, j, dist, p1, p2, nrm, ov)
+
+
+def check_goal_separation(goals, b, d_safe: float, *, field: str = "goals") -> None:
+    r"""Refuse goals that no safe final state can reach.
+
+    Goals :math:`g_k, g_l` (of agents with semi-minor axes :math:`b_k, b_l`)
+    must satisfy :math:`|g_k - g_l| \ge b_k + b_l + d_{safe}`: otherwise the
+    two agents, centred on their goals, are closer than ``d_safe`` whatever
+    their headings (and when it holds, headings with the minor axes along
+    the line of centres keep them ``d_safe`` apart).  The pairs are found by
+    :func:`candidate_pairs`.
+
+    Raises
+    ------
+    ValidationError
+        Naming ``field``, the two goals and their distance.
+    """
+    from .errors import ValidationError
+
+    g = np.asarray(goals, dtype=float).reshape(-1, 2)
+    b = np.asarray(b, dtype=float).reshape(-1)
+    if g.shape[0] < 2:
+        return
+    pairs = candidate_pairs(g, b, d_safe)
+    if not len(pairs):
+        return
+    k, l = pairs[:, 0], pairs[:, 1]
+    d = np.hypot(g[k, 0] - g[l, 0], g[k, 1] - g[l, 1])
+    need = b[k] + b[l] + d_safe
+    bad = np.flatnonzero(d < need)
+    if bad.size:
+        q = int(bad[np.argmin(d[bad] - need[bad])])
+        raise ValidationError(
+            field, f"<{g.shape[0]} points>",
+            f"goals {int(k[q])} and {int(l[q])} (0-based) are {d[q]:.6g} apart, closer than the sum of their agents' "
+            f"semi-minor axes plus d_safe ({need[q]:.6g}): no safe final state exists")
 
 
 def first_contact(ellipses, *, tol: float = CONTACT_TOL) -> tuple[int, int, float] | None:

@@ -97,6 +97,11 @@ def simulate_problem(problem: Any, *, progress: bool = False) -> SimulationResul
     kind = getattr(problem, "kind", None)
     if kind != "formation":
         raise ValidationError("problem.kind", kind, "must be 'formation' to be simulated")
+    if getattr(problem, "goals", None) is not None:
+        # goal navigation ([goals] table): optformation.navigation
+        from ..navigation import simulate_goal_problem
+
+        return simulate_goal_problem(problem, progress=progress)
     comps = build_components(problem)
     agents = problem.agents.ellipses()
     n = problem.n
