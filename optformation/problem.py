@@ -71,6 +71,7 @@ _NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")
 _PROBLEM_KEYS = ("name", "kind", "title", "source", "description", "seed")
 _AGENT_KEYS = ("x", "y", "a", "b", "r", "heading_deg")
 _FORMATION_KEYS = ("points",)
+_GOALS_KEYS = ("points", "mapping", "arrival_tol", "deadlock_time")
 _FORMATIONS_KEYS = ("name", "points", "probability")
 _MAPPING_KEYS = ("name", "initial", "eta", "kappa")
 _REFERENCE_KEYS = ("source", "note", "positions", "mappings", "rounds", "distance")
@@ -260,6 +261,10 @@ class Problem:
     mapping : MappingParams
     stop : StopParams
     reference : Reference or None
+    goals : GoalParams or None
+        Goal navigation (a ``[goals]`` table, kind ``formation``): the goals
+        are ``formation`` (one per agent) and these are their rules
+        (:class:`~optformation.params.GoalParams`); ``None`` for a formation.
     path : str or None
         The file it was read from (not part of equality).
     """
@@ -280,6 +285,7 @@ class Problem:
     formation_names: tuple | None = None
     reference: Reference | None = None
     path: str | None = None
+    goals: P.GoalParams | None = None
 
     def __post_init__(self):
         if self.formation is not None:
@@ -503,6 +509,8 @@ def problem_from_dict(data: dict, path: str = "<dict>") -> Problem:
     special = kind == "special_formation"
     allowed_tables = ["problem", "agents", "method", "mapping", "stop", "reference"]
     allowed_tables.append("formations" if special else "formation")
+    if kind == "formation":
+        allowed_tables.append("goals")
     for key, value in data.items():
         if key not in allowed_tables:
             hint = ""
@@ -519,7 +527,11 @@ def problem_from_dict(data: dict, path: str = "<dict>") -> Problem:
 
     # -- formation(s) ---------------------------------------------------------
     formation = formations = probabilities = names = None
-    if not special:
+    goals = None
+    if kind == "formation" and "goals" in data:
+        # goal navigation: one goal per agent instead of a formation
+        formation, goals = _parse_goals(ctx, data, n)
+    elif not special:
         ft = ctx.table(data, "formation", required=True)
         ctx.keys(ft, "formation", _FORMATION_KEYS)
         if "points" not in ft:
@@ -534,6 +546,8 @@ def problem_from_dict(data: dict, path: str = "<dict>") -> Problem:
 
     # -- [mapping] --------------------------------------------------------------
     mapping = _parse_mapping(ctx, ctx.table(data, "mapping", required=False), kind, n, method)
+    if goals is not None:
+        _check_goal_problem(ctx, agents, formation, goals, method)
 
     # -- [stop] -----------------------------------------------------------------
     st = ctx.table(data, "stop", required=False)
@@ -561,8 +575,46 @@ def problem_from_dict(data: dict, path: str = "<dict>") -> Problem:
         mapping=mapping,
         stop=stop,
         reference=reference,
+        goals=goals,
         path=None if path in ("<dict>", "<string>", "<generated>") else path,
     )
+
+
+def _parse_goals(ctx: _Ctx, data: dict, n: int):
+    """The ``[goals]`` table: ``points`` (one per agent) and :class:`~optformation.params.GoalParams`."""
+    gt = ctx.table(data, "goals", required=True)
+    if "formation" in data:
+        ctx.fail("formation", None, "a problem with [goals] has no [formation] table (the goals are the targets)")
+    if "mapping" in data:
+        ctx.fail("mapping", None, "a problem with [goals] sets its mapping in [goals] (mapping = 'fixed' or 'exact')")
+    ctx.keys(gt, "goals", _GOALS_KEYS)
+    if "points" not in gt:
+        ctx.fail("goals.points", None, "missing required key (one [x, y] goal per agent)")
+    points = ctx.points("goals.points", gt["points"], n=n)
+    ctx.distinct("goals.points", points)
+    params = _build(ctx, P.GoalParams, {k: v for k, v in gt.items() if k != "points"}, "goals")
+    return points, params
+
+
+def _check_goal_problem(ctx: _Ctx, agents: Agents, goals: np.ndarray, params, method) -> None:
+    """A goal problem needs the safety filter (proportional nominal) and goals that a safe final state can reach."""
+    from .proximity import check_goal_separation
+
+    if not isinstance(method, P.SafetyFilterParams):
+        ctx.fail("method.name", type(method).method_name, "must be 'safety-filter' for a problem with [goals]")
+    if method.nominal != "proportional":
+        ctx.fail("method.nominal", method.nominal, "must be 'proportional' for a problem with [goals]")
+    E = agents.ellipses()
+    owner = np.arange(agents.n)
+    if params.mapping == "exact":
+        from .assignment import assign
+
+        perm = np.asarray(assign(E.centers, goals, cost="sumsq").permutation, dtype=np.int64)
+        owner[perm] = np.arange(agents.n)
+    try:
+        check_goal_separation(goals, np.minimum(E.a, E.b)[owner], method.d_safe, field="goals.points")
+    except ValidationError as exc:
+        ctx.fail(exc.field, exc.value, exc.reason)
 
 
 def _parse_agents(ctx: _Ctx, t: dict, kind: str) -> Agents:
@@ -926,7 +978,11 @@ def problem_to_dict(problem: Problem) -> dict:
     if ag.shape == "ellipse" or np.any(ag.headings != 0):
         at["heading_deg"] = [_deg_out(v) for v in ag.headings]
     out["agents"] = at
-    if problem.formation is not None:
+    if problem.formation is not None and getattr(problem, "goals", None) is not None:
+        gt: dict[str, Any] = {"points": [[_num_out(x), _num_out(y)] for x, y in problem.formation]}
+        gt.update(P.to_file_table(problem.goals))
+        out["goals"] = gt
+    elif problem.formation is not None:
         out["formation"] = {"points": [[_num_out(x), _num_out(y)] for x, y in problem.formation]}
     if problem.formations is not None:
         fl = []
@@ -949,7 +1005,8 @@ def problem_to_dict(problem: Problem) -> dict:
         mpt["eta"] = int(mp.eta)
     if mp.kappa is not None:
         mpt["kappa"] = int(mp.kappa)
-    out["mapping"] = mpt
+    if getattr(problem, "goals", None) is None:  # a goal problem's mapping is in [goals]
+        out["mapping"] = mpt
     out["stop"] = P.to_file_table(problem.stop)
     ref = problem.reference
     if ref is not None:
