@@ -47,6 +47,7 @@ from .mapping_compare import compare_mapping
 from .thesis.mappers import AdaptiveRandomMapper, Ch5RandomMapper, NearestMapper, RandomMapper
 from .reconfiguration import SpecialFormationResult, expected_cost, special_formation
 from .simulation import Simulation, SimulationResult, formation_error, load_result
+from .navigation import simulate
 from .control.proportional import ProportionalController
 from .control.safety_filter import SafetyFilter
 from .control.event_triggered import EventTriggeredController
@@ -119,6 +120,7 @@ __all__ = [
     "SimulationResult",
     "formation_error",
     "load_result",
+    "simulate",
     "ProportionalController",
     "SafetyFilter",
     "EventTriggeredController",
