@@ -53,6 +53,41 @@ def test_order_is_seeds_slowest_then_axes_in_file_order():
     assert type(tasks[0].payload["x"]) is float  # 1 and 1.0 are one input
 
 
+BLOCKS = textwrap.dedent("""\
+    [sweep]
+    name = "blocks"
+    kind = "echo"
+    seeds = 2
+    [[axes]]
+    x = [1, 2]
+    sleep = [0.0, 0.5]
+    [[axes]]
+    fail = [true]
+    [fixed]
+    x = 7.0
+    """)
+
+
+def test_axes_blocks_are_a_union_of_products():
+    with pytest.raises(ProblemFileError, match=r"\[fixed.x\].*also an axis"):
+        loads_sweep(BLOCKS)
+    sweep = loads_sweep(BLOCKS.replace("x = 7.0", ""))
+    assert sweep.axis_names == ("x", "sleep", "fail") and sweep.n_cells == 5 and sweep.n_tasks == 10
+    tasks = expand(sweep)
+    want = []
+    for seed in (0, 1):
+        want += [(seed, {"x": x, "sleep": s, "fail": None}) for x in (1.0, 2.0) for s in (0.0, 0.5)]
+        want += [(seed, {"x": None, "sleep": None, "fail": True})]
+    assert [(t.seed, dict(t.labels)) for t in tasks] == want
+    # a block that does not vary a parameter uses its default (x = 0, sleep = 0, fail = false)
+    assert tasks[4].payload == {"x": 0.0, "sleep": 0.0, "fail": True}
+    assert tasks[0].payload == {"x": 1.0, "sleep": 0.0, "fail": False}
+    # two blocks giving the same task are an error naming both
+    dup = BLOCKS.replace("x = 7.0", "").replace("fail = [true]", "x = [2.0]\nsleep = [0.5]")
+    with pytest.raises(ProblemFileError, match=r"\[axes\].*same task inputs"):
+        loads_sweep(dup)
+
+
 @pytest.mark.parametrize("seeds,want", [("4", [0, 1, 2, 3]), ("[7, 3]", [7, 3]),
                                         ("{start = 10, count = 3}", [10, 11, 12])])
 def test_seed_forms(seeds, want):

@@ -4,9 +4,10 @@
   ``as_rng(seed)``, ``flag = z > 0``; optionally sleeps first and fails on
   request.  Its metrics are deterministic in ``(x, seed)``, so a resumed
   sweep can be compared value for value with an uninterrupted one.
-- ``sleep``: waits ``seconds`` (``mode = "sleep"``) or keeps one core busy
-  for ``seconds`` of wall time (``mode = "spin"``, what ``bench_sweep.py``
-  uses to measure speed-up on real cores).
+- ``sleep``: waits ``seconds`` (``mode = "sleep"``) or computes until its
+  thread has used ``seconds`` of CPU time (``mode = "spin"``, what
+  ``bench_sweep.py`` uses: two such tasks sharing one core take twice as
+  long, so the speed-up it measures is that of real cores).
 - ``fail``: raises ``RuntimeError(message)``.
 """
 
@@ -31,15 +32,15 @@ def echo(*, x: float, sleep: float, fail: bool, seed: int) -> dict:
 
 
 def sleep(*, seconds: float, mode: str, seed: int) -> dict:
-    """Wait (``mode="sleep"``) or busy-wait on one core (``mode="spin"``) for ``seconds``."""
+    """Wait ``seconds`` (``mode="sleep"``) or compute until this thread used ``seconds`` of CPU (``"spin"``)."""
     t0 = time.perf_counter()
+    spins = 0
     if mode == "sleep":
         time.sleep(seconds)
-        spins = 0
     else:
-        spins = 0
-        end = t0 + seconds
-        while time.perf_counter() < end:
+        # CPU time of this thread, not wall time: on a shared core the task takes longer
+        end = time.thread_time() + seconds
+        while time.thread_time() < end:
             for _ in range(1000):
                 spins += 1
     return {"elapsed_s": time.perf_counter() - t0, "spins": spins}
@@ -70,7 +71,7 @@ SLEEP = TaskKind(
     run=sleep,
     params=(
         Param("seconds", number(low=0.0), 0.0, "how long"),
-        Param("mode", choice(("sleep", "spin")), "sleep", "'sleep' waits, 'spin' keeps a core busy"),
+        Param("mode", choice(("sleep", "spin")), "sleep", "'sleep' waits, 'spin' computes for that much CPU time"),
     ),
     metrics=("elapsed_s", "spins"),
     summary=("elapsed_s",),

@@ -19,9 +19,9 @@ ERROR_LIMIT = 2000
 
 def package_version() -> str:
     """``optformation.__version__`` as the worker sees it (checked against the client's)."""
-    import optformation
+    from .._version import __version__
 
-    return str(optformation.__version__)
+    return str(__version__)
 
 
 def one_line(exc: BaseException) -> str:

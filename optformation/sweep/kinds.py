@@ -17,6 +17,9 @@ kind                    what a task does
 ``echo``                returns its inputs and a seeded normal draw (engine tests)
 ``sleep``               sleeps or spins for ``seconds`` (engine tests, ``bench_sweep.py``)
 ``fail``                raises with a given message (engine tests)
+``problem``             a problem file or generated family, by :func:`optformation.runs.solve`
+``mapping``             a thesis mapper against exact assignment (Tables 2.1-2.2 analogue)
+``special_formation``   Section 5.5 under a random perturbation: thesis heuristic vs NLP
 ======================  ====================================================================
 
 Writing a kind
@@ -62,6 +65,9 @@ KINDS: dict[str, str] = {
     "echo": "optformation.sweep._trivial:ECHO",
     "sleep": "optformation.sweep._trivial:SLEEP",
     "fail": "optformation.sweep._trivial:FAIL",
+    "problem": "optformation.sweep.kind_problem:PROBLEM",
+    "mapping": "optformation.sweep.kind_mapping:MAPPING",
+    "special_formation": "optformation.sweep.kind_special:SPECIAL",
 }
 
 #: Columns every row has, before the axis labels and the metrics.

@@ -12,7 +12,7 @@ A sweep file says what to run, as a product of axes, and what to record::
 
     [axes]                        # each key a parameter of the kind, each value a non-empty array
     n = [10, 20, 50]
-    mapper = ["random", "nearest"]
+    mapper = ["random", "adaptive"]
 
     [fixed]                       # parameters shared by every task
     patience = 20
@@ -24,9 +24,21 @@ A sweep file says what to run, as a product of axes, and what to record::
     group_by = ["n", "mapper"]    # axes the summary groups over seeds by (default: all axes)
     plots = true                  # write DIR/plots/*.png (default true)
 
-The tasks are the product of the seeds and the axes.  Their order is stable:
-seeds vary slowest and the axes in the order of the file, the last fastest,
-so ``--limit K`` runs the first seeds of every cell first.
+The tasks are the product of the seeds and the axes.  Where one product does
+not fit (a mapper that takes no ``eta``), ``[[axes]]`` blocks give a *union*
+of products, each block its own axes; an axis a block does not vary is blank
+(null) in that block's rows, and its parameter takes the ``[fixed]`` value or
+the kind's default::
+
+    [[axes]]
+    mapper = ["random", "adaptive"]
+    eta = [3, 5, 10]
+    [[axes]]
+    mapper = ["nearest", "exact"]
+
+The order of the tasks is stable: seeds vary slowest, then the blocks in file
+order, then the axes of a block in file order, the last fastest; so
+``--limit K`` runs the first seeds of every cell first.
 
 Everything is checked when the file is read, before any cluster starts: a bad
 file raises :class:`optformation.errors.ProblemFileError` whose one-line
@@ -115,7 +127,7 @@ class Sweep:
     description: str
     seeds: tuple[int, ...]
     retries: int
-    axes: tuple[Axis, ...]
+    blocks: tuple[tuple[Axis, ...], ...]
     fixed: Mapping[str, Any]
     metrics: tuple[str, ...]
     summary: tuple[str, ...]
@@ -132,17 +144,30 @@ class Sweep:
         return get_kind(self.kind)
 
     @property
+    def axes(self) -> tuple[Axis, ...]:
+        """The axes of the first (often the only) block."""
+        return self.blocks[0]
+
+    @property
     def axis_names(self) -> tuple[str, ...]:
-        """Names of the axes, in file order."""
-        return tuple(a.name for a in self.axes)
+        """Names of the axes of all blocks, in order of first appearance (the row's label columns)."""
+        return tuple(dict.fromkeys(a.name for block in self.blocks for a in block))
+
+    @property
+    def n_cells(self) -> int:
+        """Tasks per seed: the sum over the blocks of the product of their axis lengths."""
+        total = 0
+        for block in self.blocks:
+            n = 1
+            for a in block:
+                n *= len(a.values)
+            total += n
+        return total
 
     @property
     def n_tasks(self) -> int:
-        """Number of tasks: seeds times the product of the axis lengths."""
-        n = len(self.seeds)
-        for a in self.axes:
-            n *= len(a.values)
-        return n
+        """Number of tasks: seeds times :attr:`n_cells`."""
+        return len(self.seeds) * self.n_cells
 
     def context(self) -> SweepContext:
         return SweepContext(self.path, self.base_dir)
@@ -294,32 +319,13 @@ def _name_list(ctx, record, key, allowed, *, what, default):
     return tuple(v)
 
 
-def _parse(ctx: SweepContext, data: dict, text: str) -> Sweep:
-    for k, v in data.items():
-        if k not in _TABLES:
-            ctx.fail(k, v, "unknown table; allowed tables: " + ", ".join(f"[{t}]" for t in _TABLES))
-    head = _table(ctx, data, "sweep", required=True)
-    _keys(ctx, head, "sweep", _SWEEP_KEYS)
-    name = _string(ctx, head, "sweep", "name", required=True)
-    if not _NAME_RE.match(name):
-        ctx.fail("sweep.name", name, "must start with a letter or digit and contain only letters, digits, _ . + -")
-    kind_name = _string(ctx, head, "sweep", "kind", required=True)
-    try:
-        kind = get_kind(kind_name)
-    except ValidationError as exc:
-        ctx.fail("sweep.kind", kind_name, exc.reason)
-    title = _string(ctx, head, "sweep", "title", default=name)
-    description = _string(ctx, head, "sweep", "description")
-    seeds = _seeds(ctx, head["seeds"]) if "seeds" in head else (0,)
-    retries = _int(ctx, "sweep.retries", head["retries"], low=0) if "retries" in head else DEFAULT_RETRIES
-
+def _parse_axes(ctx: SweepContext, kind: TaskKind, where: str, table: dict) -> list[Axis]:
+    """The axes of one ``[axes]`` table or ``[[axes]]`` block."""
     params = kind.param_names
     allowed_params = ", ".join(params) or "(none)"
-
-    axes_t = _table(ctx, data, "axes", required=False)
     axes = []
-    for pname, values in axes_t.items():
-        key = f"axes.{pname}"
+    for pname, values in table.items():
+        key = f"{where}.{pname}"
         if pname == "seed" or pname == "seeds":
             ctx.fail(key, values, "seeds are given by [sweep] seeds, not as an axis")
         if pname not in params:
@@ -343,6 +349,40 @@ def _parse(ctx: SweepContext, data: dict, text: str) -> Sweep:
                 ctx.fail(f"{key}[{k}]", values[k], f"has the same label {lab!r} as {key}[{seen_l[lab]}]")
             seen_l[lab] = k
         axes.append(Axis(pname, tuple(checked), labels))
+    return axes
+
+
+def _parse(ctx: SweepContext, data: dict, text: str) -> Sweep:
+    for k, v in data.items():
+        if k not in _TABLES:
+            ctx.fail(k, v, "unknown table; allowed tables: " + ", ".join(f"[{t}]" for t in _TABLES))
+    head = _table(ctx, data, "sweep", required=True)
+    _keys(ctx, head, "sweep", _SWEEP_KEYS)
+    name = _string(ctx, head, "sweep", "name", required=True)
+    if not _NAME_RE.match(name):
+        ctx.fail("sweep.name", name, "must start with a letter or digit and contain only letters, digits, _ . + -")
+    kind_name = _string(ctx, head, "sweep", "kind", required=True)
+    try:
+        kind = get_kind(kind_name)
+    except ValidationError as exc:
+        ctx.fail("sweep.kind", kind_name, exc.reason)
+    title = _string(ctx, head, "sweep", "title", default=name)
+    description = _string(ctx, head, "sweep", "description")
+    seeds = _seeds(ctx, head["seeds"]) if "seeds" in head else (0,)
+    retries = _int(ctx, "sweep.retries", head["retries"], low=0) if "retries" in head else DEFAULT_RETRIES
+
+    params = kind.param_names
+    allowed_params = ", ".join(params) or "(none)"
+
+    raw_axes = data.get("axes", {})
+    if isinstance(raw_axes, dict):
+        raw_blocks = [("axes", raw_axes)]
+    elif isinstance(raw_axes, list) and raw_axes and all(isinstance(b, dict) for b in raw_axes):
+        raw_blocks = [(f"axes[{i}]", b) for i, b in enumerate(raw_axes)]
+    else:
+        ctx.fail("axes", raw_axes, "must be a table [axes] or one or more [[axes]] blocks")
+    blocks = [_parse_axes(ctx, kind, where, table) for where, table in raw_blocks]
+    in_axes = {a.name for block in blocks for a in block}
 
     fixed_t = _table(ctx, data, "fixed", required=False)
     fixed: dict[str, Any] = {}
@@ -350,12 +390,15 @@ def _parse(ctx: SweepContext, data: dict, text: str) -> Sweep:
         key = f"fixed.{pname}"
         if pname not in params:
             ctx.fail(key, v, f"kind {kind.name!r} takes no parameter {pname!r}; it takes: {allowed_params}")
-        if pname in axes_t:
+        if pname in in_axes:
             ctx.fail(key, v, f"is also an axis ([axes] {pname})")
         fixed[pname] = kind.param(pname).check(ctx, key, v)
     for p in kind.params:
-        if p.default is REQUIRED and p.name not in fixed and p.name not in axes_t:
-            ctx.fail(f"axes.{p.name}", None, f"kind {kind.name!r} needs parameter {p.name!r} (in [axes] or [fixed])")
+        if p.default is REQUIRED and p.name not in fixed:
+            for (where, _), block in zip(raw_blocks, blocks):
+                if p.name not in {a.name for a in block}:
+                    ctx.fail(f"{where}.{p.name}", None,
+                             f"kind {kind.name!r} needs parameter {p.name!r} (in [fixed] or in every axes block)")
 
     record = _table(ctx, data, "record", required=False)
     _keys(ctx, record, "record", _RECORD_KEYS)
@@ -364,7 +407,7 @@ def _parse(ctx: SweepContext, data: dict, text: str) -> Sweep:
                          default=[m for m in kind.summary if m in metrics])
     counts = _name_list(ctx, record, "counts", metrics, what="recorded metric",
                         default=[m for m in kind.counts if m in metrics])
-    axis_names = [a.name for a in axes]
+    axis_names = list(dict.fromkeys(a.name for block in blocks for a in block))
     group_by = _name_list(ctx, record, "group_by", axis_names, what="axis", default=axis_names)
     plots = True
     if "plots" in record:
@@ -380,7 +423,7 @@ def _parse(ctx: SweepContext, data: dict, text: str) -> Sweep:
         description=description,
         seeds=seeds,
         retries=retries,
-        axes=tuple(axes),
+        blocks=tuple(tuple(b) for b in blocks),
         fixed=fixed,
         metrics=metrics,
         summary=summary,

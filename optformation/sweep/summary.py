@@ -120,7 +120,7 @@ def _label(v: Any) -> str:
 
 def markdown(sweep: Sweep, groups: Sequence[GroupStats], *, expected: int, rows: int, missing: int) -> str:
     """The Markdown summary (counts table, then one table per summarised metric)."""
-    import optformation
+    from .._version import __version__
 
     failed = sum(g.failed for g in groups)
     lines = [f"# Sweep `{sweep.name}`: {sweep.title}", ""]
@@ -129,7 +129,7 @@ def markdown(sweep: Sweep, groups: Sequence[GroupStats], *, expected: int, rows:
     lines += [
         f"Task kind `{sweep.kind}`; {expected} tasks ({len(sweep.seeds)} seeds x {expected // max(len(sweep.seeds), 1)}"
         f" cells, fewer with --limit); {rows} rows, {failed} failed, {missing} missing; optformation"
-        f" {optformation.__version__}.",
+        f" {__version__}.",
         "Statistics over the seeds of each group, from its successful runs: mean, sample standard deviation,"
         " Student-t 95 % confidence interval of the mean.",
         "",

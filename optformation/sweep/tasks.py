@@ -33,9 +33,9 @@ HASH_DIGITS = 16
 
 
 def _version() -> str:
-    import optformation
+    from .._version import __version__
 
-    return str(optformation.__version__)
+    return str(__version__)
 
 
 def task_hash(kind: str, payload: Mapping[str, Any], seed: int, version: str | None = None) -> str:
@@ -71,7 +71,7 @@ class Task:
 
 
 def expand(sweep: Sweep) -> list[Task]:
-    """All tasks of ``sweep`` in their stable order (seeds slowest, last axis fastest).
+    """All tasks of ``sweep`` in their stable order (seeds slowest, then blocks, last axis fastest).
 
     Each distinct parameter set is passed once to the kind's ``prepare``
     (which validates it, raising :class:`~optformation.errors.ProblemFileError`).
@@ -89,24 +89,26 @@ def expand(sweep: Sweep) -> list[Task]:
         elif p.default is not REQUIRED:
             base[p.name] = p.default
     where_base = {name: f"fixed.{name}" for name in sweep.fixed}
-    combos = list(itertools.product(*[range(len(a.values)) for a in sweep.axes]))
+    names = sweep.axis_names
     prepared: list[tuple[dict, dict]] = []
     seen: dict[str, int] = {}
-    for combo in combos:
-        params = dict(base)
-        where = dict(where_base)
-        labels = {}
-        for a, k in zip(sweep.axes, combo):
-            params[a.name] = a.values[k]
-            where[a.name] = f"axes.{a.name}[{k}]"
-            labels[a.name] = a.labels[k]
-        payload = kind.prepare(ctx, params, where) if kind.prepare is not None else params
-        c = canonical(payload)
-        if c in seen:
-            other = prepared[seen[c]][0]
-            ctx.fail("axes", dict(labels), f"gives the same task inputs as {dict(other)}")
-        seen[c] = len(prepared)
-        prepared.append((labels, payload))
+    for b, block in enumerate(sweep.blocks):
+        for combo in itertools.product(*[range(len(a.values)) for a in block]):
+            params = dict(base)
+            where = dict(where_base)
+            labels = dict.fromkeys(names)  # an axis this block does not vary is blank
+            for a, k in zip(block, combo):
+                params[a.name] = a.values[k]
+                where[a.name] = f"axes.{a.name}[{k}]" if len(sweep.blocks) == 1 else f"axes[{b}].{a.name}[{k}]"
+                labels[a.name] = a.labels[k]
+            payload = kind.prepare(ctx, params, where) if kind.prepare is not None else params
+            c = canonical(payload)
+            if c in seen:
+                other = prepared[seen[c]][0]
+                ctx.fail("axes", {k: v for k, v in labels.items() if v is not None},
+                         f"gives the same task inputs as {({k: v for k, v in other.items() if v is not None})}")
+            seen[c] = len(prepared)
+            prepared.append((labels, payload))
     tasks = []
     for seed in sweep.seeds:
         for labels, payload in prepared:
