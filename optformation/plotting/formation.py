@@ -222,7 +222,7 @@ def plot_trajectories(result, *, every: int | None = None, ax=None, title: str =
         both = EllipseArray(np.concatenate([E1.centers, E0.centers]), np.concatenate([E1.a, E0.a]),
                             np.concatenate([E1.b, E0.b]), np.concatenate([E1.headings, E0.headings]))
         anns = place_labels(ax, [str(i + 1) for i in range(n)] * 2, ellipses=both, colors=colors * 2,
-                            avoid=np.concatenate(avoid + [E1.centers]))
+                            avoid=np.concatenate(avoid + [E1.centers]), inside=[True] * n + [False] * n)
         for a in anns[n:]:  # numbers at the initial poses in normal weight
             a.set_fontweight("normal")
     return fig

@@ -14,9 +14,10 @@ r"""The figure of the mapping comparison (:func:`optformation.mapping_compare.co
 (b) the wall time of one mapper run against :math:`n`, the **median** over
     the instances with the range as error bars (few instances make the
     mean noisy), the exact assignment included;
-(c) Algorithm 4's rounds until ``patience`` rounds without improvement
-    against :math:`\eta`, one line per :math:`n` (ours: mapping rounds on a
-    fixed instance);
+(c) the mapping rounds until ``patience`` rounds without improvement (ours:
+    mapping rounds on a fixed instance): Algorithm 4's against :math:`\eta`,
+    one line per :math:`n`, or, when one :math:`\eta` was run, every
+    heuristic's against :math:`n`;
 (d) **the thesis's** Table 2.1 on its own panel: control rounds of a whole
     formation simulation with five agents until the formation is
     established, and its time, on the thesis's machine; not comparable with
@@ -151,21 +152,34 @@ def plot_mapping_gap(result: Any, path: str | os.PathLike | None = None, *, eta_
     panel_title(ax_time, "b", f"time: median of {result.settings['seeds']} instances (bars: range)")
 
     ns_all = result.settings["ns"]
-    from matplotlib import colormaps
+    eta_values = sorted({r["eta"] for r in result.rows if r["mapper"] == "random"})
+    if len(eta_values) > 1:  # Alg. 4's rounds against eta, one line per n
+        from matplotlib import colormaps
 
-    seq = colormaps["cividis"]  # sequential and colour-blind safe: n is an ordered quantity, not a category
-    for i, n in enumerate(ns_all):
-        pts = sorted((r["eta"], r["rounds_mean"]) for r in result.rows if r["mapper"] == "random" and r["n"] == n)
-        if pts:
-            col = seq(0.9 * i / max(len(ns_all) - 1, 1))
-            ax_rounds.plot([p[0] for p in pts], [p[1] for p in pts], linewidth=1.0, markersize=3.5, label=f"$n$ = {n}",
-                           color=col, marker="o")
+        seq = colormaps["cividis"]  # sequential and colour-blind safe: n is ordered, not a category
+        for i, n in enumerate(ns_all):
+            pts = sorted((r["eta"], r["rounds_mean"]) for r in result.rows if r["mapper"] == "random" and r["n"] == n)
+            if pts:
+                ax_rounds.plot([p[0] for p in pts], [p[1] for p in pts], linewidth=1.0, markersize=3.5,
+                               label=f"$n$ = {n}", color=seq(0.9 * i / max(len(ns_all) - 1, 1)), marker="o")
+        ax_rounds.set_xlabel(r"$\eta$ (random mappings per round)")
+        if ax_rounds.lines:
+            ax_rounds.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, title="ours")
+        panel_title(ax_rounds, "c", "ours: Alg. 4, rounds on one instance")
+    else:  # one eta: every heuristic's rounds against n, in the heuristics' styles
+        for mapper in mappers:
+            if mapper == "exact":
+                continue
+            eta = None if mapper in _ETA_FREE else eta_ref
+            pts = sorted((r["n"], r["rounds_mean"]) for r in result.rows if r["mapper"] == mapper and r["eta"] == eta)
+            if pts:
+                ax_rounds.plot([p[0] for p in pts], [p[1] for p in pts], linewidth=1.0, markersize=4, **_style(mapper))
+        log_scale(ax_rounds, "x")
+        ax_rounds.set_xlabel("agents $n$")
+        panel_title(ax_rounds, "c", "ours: rounds on one instance")
     if ax_rounds.lines:
         log_scale(ax_rounds, "y")
-        ax_rounds.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, title="ours")
-    ax_rounds.set_xlabel(r"$\eta$ (random mappings per round)")
     ax_rounds.set_ylabel(f"mapping rounds (to {result.settings['patience']} without gain)")
-    panel_title(ax_rounds, "c", "ours: Alg. 4, rounds on one instance")
 
     th = sorted(THESIS_TABLE_2_1.items())
     ex = [e for e, _ in th]

@@ -144,8 +144,9 @@ def place_labels(ax, texts: Sequence[str], *, ellipses=None, points=None, colors
         Data points carrying markers that no number may cover.
     avoid_artists : sequence of artists, optional
         Texts (or other artists) already drawn that no number may cover.
-    inside : bool
-        Allow numbers inside large ellipses.
+    inside : bool or sequence of bool
+        Allow numbers inside large ellipses (per label with a sequence, e.g.
+        only inside the filled final poses).
     pad : float
         Gap between the mark and the number, in points.
     draw : bool
@@ -189,6 +190,7 @@ def place_labels(ax, texts: Sequence[str], *, ellipses=None, points=None, colors
     kw.update(text_kw)
     # support points of every ellipse in the eight directions (data), (8, N, 2)
     sup = np.stack([_support(E, d) for d in DIRECTIONS]) if E is not None else None
+    inside_k = np.broadcast_to(np.asarray(inside, dtype=bool), (len(texts),))
     placed = np.array([[b.x0, b.y0, b.x1, b.y1] for b in (a.get_window_extent(renderer) for a in list(avoid_artists))]
                       ).reshape(-1, 4)
     out = []
@@ -200,7 +202,7 @@ def place_labels(ax, texts: Sequence[str], *, ellipses=None, points=None, colors
         wh = np.array([bb.width, bb.height]) + 1.0
         c_px = to_px(anchors[k])
         choice = None
-        if E is not None and inside:
+        if E is not None and inside_k[k]:
             # inside when the number fits well within the ellipse on screen and covers no marker
             scale = float(np.min(np.abs(to_px(anchors[k] + np.eye(2)) - c_px).sum(axis=1)))
             minor_px = 2.0 * float(min(E.a[k], E.b[k])) * scale

@@ -226,8 +226,6 @@ def plot_comparison(formations, current, results: dict, *, a=None, b=None, headi
         text = ax.get_title()
         ax.set_title("")
         ax.set_title(text, loc="left", fontsize=7.5)
-        if i:
-            ax.set_ylabel("")
     # one legend for all panels, from the first panel's marks
     handles, labels = axes[0][0].get_legend_handles_labels()
     from matplotlib.lines import Line2D
