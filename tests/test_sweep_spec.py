@@ -114,7 +114,9 @@ def test_hash_is_stable_and_depends_on_every_input(monkeypatch):
     assert task_hash(t.kind, {**t.payload, "sleep": 0.5}, t.seed) != t.hash
     assert task_hash(t.kind, t.payload, t.seed + 100) != t.hash
     assert task_hash(t.kind, t.payload, t.seed) == t.hash
-    monkeypatch.setattr(optformation, "__version__", "99.0")
+    from optformation import _version
+
+    monkeypatch.setattr(_version, "__version__", "99.0")
     c = expand(loads_sweep(GOOD))
     assert not set(x.hash for x in c) & set(hashes)
 

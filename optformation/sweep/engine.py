@@ -31,7 +31,6 @@ import contextlib
 import logging
 import os
 import time
-import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Sequence
@@ -249,7 +248,7 @@ def _submit_and_collect(sweep: Sweep, todo: Sequence[Task], rows_dir: Path, *, s
     from ..progress import progress
 
     version = _worker.package_version()
-    nonce = uuid.uuid4().hex[:8]  # keys unique per run: a cancelled key is never resubmitted
+    nonce = f"{os.getpid():x}{time.monotonic_ns():x}"  # keys unique per run: a cancelled key is never resubmitted
     with _client(scheduler, workers, sweep.retries) as (client, where):
         say(f"running on {where}")
         keys = [f"sweep-{sweep.name}-{t.hash}-{nonce}" for t in todo]

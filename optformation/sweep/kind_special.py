@@ -78,6 +78,7 @@ def _prepare(ctx, params: dict, where) -> dict:
 
 def perturbed_problem(text: str, sigma: float, seed: int):
     """The problem of ``text`` with its formations perturbed (see the module docstring); ``(problem, redraws)``."""
+    from .._validate import as_rng
     from ..errors import ProblemFileError, ValidationError
     from ..problem import loads_problem, problem_from_dict, problem_to_dict
 
@@ -87,7 +88,8 @@ def perturbed_problem(text: str, sigma: float, seed: int):
     forms = [np.asarray(f, dtype=float) for f in pb.formations]
     pos = pb.agents.positions
     located = next((k for k, f in enumerate(forms) if f.shape == pos.shape and np.allclose(f, pos, atol=1e-9)), None)
-    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 5, 5]))  # not the solvers' stream
+    # a stream of its own (not the solvers' as_rng(seed)), keyed by the seed
+    rng = as_rng(np.random.default_rng(np.random.SeedSequence([int(seed), 5, 5])))
     base = problem_to_dict(pb)
     for redraw in range(MAX_REDRAWS):
         new = [f + sigma * rng.standard_normal(f.shape) for f in forms]

@@ -50,7 +50,6 @@ overrides), so a sweep that loads is a sweep whose every task has valid input.
 
 from __future__ import annotations
 
-import json
 import numbers
 import os
 import re
@@ -61,6 +60,7 @@ from typing import Any, Mapping, Sequence
 
 from ..errors import ProblemFileError, ValidationError
 from .kinds import REQUIRED, TaskKind, get_kind
+from .tasks import canonical, expand
 
 __all__ = ["Axis", "Sweep", "SweepContext", "load_sweep", "loads_sweep", "DEFAULT_RETRIES"]
 
@@ -89,11 +89,6 @@ class SweepContext:
         """``path`` relative to the sweep file's directory (absolute paths unchanged)."""
         p = Path(os.path.expanduser(path))
         return str(p if p.is_absolute() else Path(self.base_dir) / p)
-
-
-def canonical(value: Any) -> str:
-    """Canonical compact JSON of a TOML value (sorted keys): the basis of labels and hashes."""
-    return json.dumps(value, sort_keys=True, separators=(",", ":"), ensure_ascii=False, default=str)
 
 
 @dataclass(frozen=True)
@@ -214,10 +209,7 @@ def loads_sweep(text: str, path: str = "<string>", *, base_dir: str | None = Non
         raise err from None
     ctx = SweepContext(path, base_dir if base_dir is not None else os.getcwd())
     sweep = _parse(ctx, data, text)
-    # Validate every task's input now (before any cluster starts).
-    from .tasks import expand
-
-    expand(sweep)
+    expand(sweep)  # every task's input is validated now, before any cluster starts
     return sweep
 
 

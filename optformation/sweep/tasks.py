@@ -20,16 +20,21 @@ from __future__ import annotations
 
 import hashlib
 import itertools
+import json
 from dataclasses import dataclass
 from typing import Any, Mapping
 
 from .kinds import REQUIRED
-from .spec import Sweep, canonical
 
-__all__ = ["Task", "expand", "task_hash", "HASH_DIGITS"]
+__all__ = ["Task", "expand", "task_hash", "canonical", "HASH_DIGITS"]
 
 #: Hexadecimal digits of a task hash (64 bits).
 HASH_DIGITS = 16
+
+
+def canonical(value: Any) -> str:
+    """Canonical compact JSON of a TOML value (sorted keys): the basis of labels and hashes."""
+    return json.dumps(value, sort_keys=True, separators=(",", ":"), ensure_ascii=False, default=str)
 
 
 def _version() -> str:
@@ -70,8 +75,10 @@ class Task:
     payload: Mapping[str, Any]
 
 
-def expand(sweep: Sweep) -> list[Task]:
-    """All tasks of ``sweep`` in their stable order (seeds slowest, then blocks, last axis fastest).
+def expand(sweep) -> list[Task]:
+    """All tasks of a :class:`~optformation.sweep.spec.Sweep`, in their stable order.
+
+    Seeds vary slowest, then the axes blocks, then the axes of a block (the last fastest).
 
     Each distinct parameter set is passed once to the kind's ``prepare``
     (which validates it, raising :class:`~optformation.errors.ProblemFileError`).
