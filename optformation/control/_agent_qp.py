@@ -215,7 +215,9 @@ def _solve_one(G, c, k0, k1, zh0, zh1, zh2, s3, umax, vmax, Gk, ck, act, lam, z)
                 d[2] = 0.0
             dd = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
             t2 = math.inf
-            if dd > 1e-18:
+            # a normal within 1e-6 of the span of the active ones counts as dependent (no ill-conditioned pairs,
+            # e.g. two successive tangent cuts of the disc: the older one is then dropped)
+            if dd > 1e-12:
                 viol = ck[p] - (gp0 * z[0] + gp1 * z[1] + gp2 * z[2])
                 t2 = viol / dd if viol > 0.0 else 0.0
             t1 = math.inf
@@ -243,7 +245,7 @@ def _solve_one(G, c, k0, k1, zh0, zh1, zh2, s3, umax, vmax, Gk, ck, act, lam, z)
                 added = True
                 break
             # partial step: drop the blocking constraint
-            if dd > 1e-18:
+            if dd > 1e-12:
                 for t in range(3):
                     z[t] += t1 * d[t]
             for q in range(nA):
@@ -270,17 +272,14 @@ def _solve_one(G, c, k0, k1, zh0, zh1, zh2, s3, umax, vmax, Gk, ck, act, lam, z)
         return 1
     # exact bounds: the speed disc by a radial scaling, the boxes by clipping
     if disc:
+        # a margin of a few ulps, so that |u| <= v_max whichever correctly rounded hypot checks it
+        vin = vmax * (1.0 - 8e-16)
         sp = math.hypot(z[0], z[1])
-        if sp > vmax:
-            f = vmax / sp
+        if sp > vin:
+            f = vin / sp
             z[0] *= f
             z[1] *= f
             z[2] *= f
-            for _ in range(4):
-                if math.hypot(z[0], z[1]) <= vmax:
-                    break
-                z[0] *= 1.0 - 4e-16
-                z[1] *= 1.0 - 4e-16
     if umax < math.inf:
         z[0] = min(max(z[0], -umax), umax)
         z[1] = min(max(z[1], -umax), umax)
@@ -386,22 +385,21 @@ def bound_controls(xhat: np.ndarray, u_max: float, v_max: float, omega_max) -> n
         x[:, :2] = np.clip(x[:, :2], -u_max, u_max)
         return x
     if v_max <= u_max:
+        # a margin of a few ulps, so that |u| <= v_max whichever correctly rounded hypot checks it
+        vin = v_max * (1.0 - 8e-16)
         sp = np.hypot(x[:, 0], x[:, 1])
-        over = sp > v_max
+        over = sp > vin
         if np.any(over):
-            f = v_max / sp[over]
-            x[over, :2] *= f[:, None]
-            # round-off: never above v_max
-            for _ in range(4):
-                sp2 = np.hypot(x[over, 0], x[over, 1])
-                again = sp2 > v_max
-                if not np.any(again):
-                    break
-                idx = np.flatnonzero(over)[again]
-                x[idx, :2] *= 1.0 - 4e-16
+            x[over, :2] *= (vin / sp[over])[:, None]
         return x
     n = x.shape[0]
-    z, _ = solve_agent_qps(np.arange(n), np.zeros(n + 1, dtype=np.int64), np.zeros((0, 3)), np.zeros(0),
+    z, status = solve_agent_qps(np.arange(n), np.zeros(n + 1, dtype=np.int64), np.zeros((0, 3)), np.zeros(0),
                            np.column_stack([x[:, :2], np.zeros(n)]), np.zeros(n), u_max, v_max)
     x[:, :2] = z[:, :2]
+    bad = status != 0
+    if np.any(bad):  # pragma: no cover - round-off only: clip, then scale into the disc (feasible, not optimal)
+        y = np.clip(np.asarray(xhat, dtype=float)[bad, :2], -u_max, u_max)
+        sp = np.hypot(y[:, 0], y[:, 1])
+        f = np.minimum(1.0, v_max * (1.0 - 8e-16) / np.maximum(sp, 1e-300))
+        x[bad, :2] = y * f[:, None]
     return x
