@@ -415,8 +415,8 @@ def plot_info(result, key: str, *, ax=None, title: str | None = None, legend="au
 
 
 #: rcParams of the animations (720 pixels wide: larger fonts than a printed column)
-ANIMATION_RC = dict(RC, **{"font.size": 11.0, "axes.titlesize": 12.0, "axes.labelsize": 11.0,
-                           "xtick.labelsize": 10.0, "ytick.labelsize": 10.0, "legend.fontsize": 10.0})
+ANIMATION_RC = dict(RC, **{"font.size": 13.0, "axes.titlesize": 14.0, "axes.labelsize": 13.0, "figure.titlesize": 14.0,
+                           "xtick.labelsize": 12.0, "ytick.labelsize": 12.0, "legend.fontsize": 12.0})
 
 
 def _ffmpeg_available() -> bool:
@@ -467,11 +467,16 @@ def save_animation(result, path: str | Path, *, fps: int = 12, max_frames: int =
     frames = np.unique(np.linspace(0, T - 1, min(T, max(2, int(max_frames)))).round().astype(int))
     n = result.n
     colors = _colors(n)
-    # fixed limits: everything the agents visit
-    segs_all = np.concatenate([_ellipse_segments(result, k) for k in (0, -1)], axis=0).reshape(-1, 2)
-    pts = np.concatenate([segs_all, result.positions.reshape(-1, 2), result.targets(-1)], axis=0)
-    lo, hi = pts.min(axis=0), pts.max(axis=0)
-    pad = 0.05 * float(max(hi - lo)) + 1e-9
+    # fixed limits: everything the agents cover in the frames shown (axis-aligned half-extents of each ellipse)
+    P, H = result.positions[frames], result.headings[frames]
+    a, b = result.a[None, :], result.b[None, :]
+    hx = np.sqrt((a * np.cos(H)) ** 2 + (b * np.sin(H)) ** 2)
+    hy = np.sqrt((a * np.sin(H)) ** 2 + (b * np.cos(H)) ** 2)
+    half = np.stack([hx, hy], axis=-1)
+    tgt = result.targets(-1)
+    lo = np.minimum((P - half).reshape(-1, 2).min(axis=0), tgt.min(axis=0))
+    hi = np.maximum((P + half).reshape(-1, 2).max(axis=0), tgt.max(axis=0))
+    pad = 0.03 * float(max(hi - lo)) + 1e-9
     lo, hi = lo - pad, hi + pad
     dpi = 100
     w_in = int(width_px) / dpi
@@ -486,7 +491,7 @@ def save_animation(result, path: str | Path, *, fps: int = 12, max_frames: int =
         ax.set_xlim(lo[0], hi[0])
         ax.set_ylim(lo[1], hi[1])
         xy_labels(ax)
-        slots = draw_slots(ax, result.targets(-1), label="formation slot (final mapping)", zorder=2)
+        slots = draw_slots(ax, tgt, label="formation slot (final mapping)", zorder=2, markersize=8, markeredgewidth=1.2)
         patches = draw_agents(ax, result.ellipses(0), colors, fill=True, linewidth=1.4)
         ax.set_xlim(lo[0], hi[0])
         ax.set_ylim(lo[1], hi[1])
@@ -496,7 +501,7 @@ def save_animation(result, path: str | Path, *, fps: int = 12, max_frames: int =
         labels = []
         if n <= LABEL_LIMIT:
             for i in range(n):
-                lab = ax.text(0, 0, str(i + 1), fontsize=10, fontweight="bold", ha="center", va="center",
+                lab = ax.text(0, 0, str(i + 1), fontsize=13, fontweight="bold", ha="center", va="center",
                               color="0.1", zorder=7)
                 lab.set_path_effects([pe.withStroke(linewidth=2.5, foreground="white")])
                 labels.append(lab)
