@@ -90,6 +90,7 @@ def simulate(
     omega_max: float | None = None,
     gain: float = DEFAULT_GAIN,
     deadlock_time: float = 20.0,
+    deadlock_bias: float | None = None,
     progress: bool = False,
     meta: dict | None = None,
 ) -> SimulationResult:
@@ -133,6 +134,9 @@ def simulate(
         Gain :math:`k` of the nominal law.
     deadlock_time : float
         Window of the deadlock test.
+    deadlock_bias : float, optional
+        Strength of the filters' deadlock detour (0: off); default that of
+        :class:`~optformation.params.SafetyFilterParams`.
     progress : bool
         Show a progress bar.
     meta : dict, optional
@@ -182,7 +186,8 @@ def simulate(
         omega_max = 0.0 if circles else math.radians(60.0)
     params = SafetyFilterParams(
         nominal="proportional", nominal_params=ProportionalParams(gain=gain), d_safe=d_safe, gamma=gamma,
-        u_max=v_max, v_max=v_max, omega_max=omega_max, dt=dt, filter=filter)
+        u_max=v_max, v_max=v_max, omega_max=omega_max, dt=dt, filter=filter,
+        **({} if deadlock_bias is None else {"deadlock_bias": deadlock_bias}))
     return _run(E, g, params, goal_params, max_time=max_time, max_wall_s=max_wall_s, seed=seed, progress=progress,
                 meta=meta)
 
