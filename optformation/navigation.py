@@ -60,7 +60,8 @@ from .params import GoalParams, ProportionalParams, SafetyFilterParams
 from .proximity import check_goal_separation as check_goals
 from .simulation import Simulation, SimulationResult
 
-__all__ = ["simulate", "simulate_goal_problem", "check_goals", "default_max_time"]
+__all__ = ["simulate", "simulate_goal_problem", "check_goals", "default_max_time", "SkipInstance",
+           "navigation_instances", "navigation_metrics", "bench_navigation"]
 
 #: nominal gain k (1/time) of the saturated proportional law
 DEFAULT_GAIN = 2.0
@@ -255,3 +256,188 @@ def simulate_goal_problem(problem: Any, *, progress: bool = False) -> Simulation
     return _run(problem.agents.ellipses(), np.asarray(problem.formation, dtype=float), m, problem.goals,
                 max_time=st.max_time, max_wall_s=getattr(st, "max_wall_s", None), seed=problem.seed,
                 progress=progress, meta=meta, max_steps=st.max_steps if st.max_time is None else None)
+
+
+# ---------------------------------------------------------------------------
+# bench support: instances and metrics recomputed from trajectories
+# ---------------------------------------------------------------------------
+
+class SkipInstance(Exception):
+    """Raised by a navigation contender that does not run an instance (too large, a missing package)."""
+
+
+def _ring(n: int, spacing: float, r: float) -> tuple[np.ndarray, np.ndarray]:
+    R = max(n * spacing / (2.0 * math.pi), 2.0 * r + spacing)
+    th = np.linspace(0.0, 2.0 * math.pi, n, endpoint=False)
+    p = np.column_stack([R * np.cos(th), R * np.sin(th)])
+    return p, -p
+
+
+def _scatter(rng: np.random.Generator, n: int, side: float, clearance: float) -> np.ndarray:
+    """``n`` points in a square of side ``side`` at least ``clearance`` apart (dart throwing on a jittered grid)."""
+    from scipy.spatial import cKDTree
+
+    pts = np.zeros((0, 2))
+    while pts.shape[0] < n:
+        cand = rng.uniform(-side / 2, side / 2, (4 * n, 2))
+        keep = []
+        tree = cKDTree(pts) if len(pts) else None
+        for c in cand:
+            if tree is not None and tree.query_ball_point(c, clearance):
+                continue
+            if keep and np.min(np.hypot(*(np.array(keep) - c).T)) < clearance:
+                continue
+            keep.append(c)
+            if pts.shape[0] + len(keep) >= n:
+                break
+        pts = np.vstack([pts, np.array(keep).reshape(-1, 2)])
+    return pts[:n]
+
+
+def navigation_instances(quick: bool = False, seed: int = 0, *, sizes: tuple[int, ...] | None = None,
+                         shapes: tuple[str, ...] = ("circle", "ellipse")) -> list[dict]:
+    r"""The instances of the ``navigation`` bench task.
+
+    - *circle swap*: ``N`` agents evenly on a circle (arc spacing 1.5 between
+      centres), each sent to the antipodal point;
+    - *crossing*: two 4 x 4 groups (spacing 1.6) crossing head-on;
+    - *random*: ``N`` starts and ``N`` goals uniformly in a square at a fixed
+      density (one agent per 16 square units), at least 1.5 apart.
+
+    Agents are circles of radius 0.5, or ellipses with semi-axes
+    :math:`(0.5, 0.5/\alpha)`, :math:`\alpha \in [1, 4]` at random, and random
+    headings.  ``v_max = 1``, ``d_safe = 0.1``, ``dt = 0.1``,
+    ``arrival_tol = 0.1``.  ``quick``: N up to 32.
+    """
+    rng = np.random.default_rng(seed)
+    if sizes is None:
+        sizes = (8, 16, 32) if quick else (8, 16, 32, 64, 128, 256, 1024)
+    rand_sizes = (50,) if quick else (50, 1024)
+    out = []
+
+    def agents_of(p: np.ndarray, shape: str) -> EllipseArray:
+        n = p.shape[0]
+        if shape == "circle":
+            return EllipseArray(p, 0.5, 0.5, 0.0)
+        alpha = rng.uniform(1.0, 4.0, n)
+        return EllipseArray(p, 0.5, 0.5 / alpha, rng.uniform(-math.pi, math.pi, n))
+
+    for shape in shapes:
+        for n in sizes:
+            p, g = _ring(n, 1.5, 0.5)
+            out.append({"name": f"circle swap {n} ({shape}s)", "family": "circle swap", "shape": shape, "n": n,
+                        "agents": agents_of(p, shape), "goals": g})
+        xs, ys = np.meshgrid(np.arange(4) * 1.6, np.arange(4) * 1.6 - 2.4)
+        block = np.column_stack([xs.ravel(), ys.ravel()])
+        left = block - [10.0, 0.0]
+        right = -left
+        out.append({"name": f"crossing 4x4 groups ({shape}s)", "family": "crossing", "shape": shape, "n": 32,
+                    "agents": agents_of(np.vstack([left, right]), shape), "goals": np.vstack([right, left])})
+        for n in rand_sizes:
+            side = math.sqrt(16.0 * n)
+            p = _scatter(rng, n, side, 1.5)
+            g = _scatter(rng, n, side, 1.5)
+            out.append({"name": f"random {n} ({shape}s)", "family": "random", "shape": shape, "n": n,
+                        "agents": agents_of(p, shape), "goals": g})
+    for inst in out:
+        inst.update(v_max=1.0, d_safe=0.1, dt=0.1, arrival_tol=0.1,
+                    max_time=default_max_time(inst["agents"].centers, inst["goals"], 1.0))
+    return out
+
+
+def navigation_metrics(agents: EllipseArray, goals: np.ndarray, positions: np.ndarray, headings: np.ndarray,
+                       dt: float, arrival_tol: float) -> dict:
+    r"""Quality of a navigation run, recomputed from its trajectory alone.
+
+    ``arrived`` (every agent within ``arrival_tol`` of its goal at the end),
+    ``makespan`` (the first recorded time all were, else NaN), ``path ratio``
+    (total path length over the total straight-line distance), ``clearance``
+    (the exact minimum pairwise distance over the recorded states,
+    :meth:`optformation.proximity.ProximityCache.nearest`), ``swept
+    clearance`` (the smallest exact distance sampled between states by
+    :func:`optformation.proximity.sweep_min_distance`, with the motion
+    linear between states), ``colliding steps`` (steps with an overlap at
+    their end or a proven contact during them) and ``uncertified steps``.
+    """
+    from .proximity import CONTACT_TOL, ProximityCache, swept_pairs, sweep_min_distance
+
+    a, b = np.asarray(agents.a), np.asarray(agents.b)
+    T = positions.shape[0]
+    g = np.asarray(goals, dtype=float)
+    gap = np.hypot(*(positions - g[None]).transpose(2, 0, 1))
+    within = np.flatnonzero((gap <= arrival_tol).all(axis=1))
+    straight = float(np.hypot(*(g - positions[0]).T).sum())
+    path = float(np.hypot(*np.diff(positions, axis=0).transpose(2, 0, 1)).sum()) if T > 1 else 0.0
+    clear = math.inf
+    swept = math.inf
+    colliding = uncert = 0
+    radii = np.maximum(a, b)
+    prev = None
+    for k in range(T):
+        prox = ProximityCache(EllipseArray(positions[k], a, b, headings[k]))
+        d, _ = prox.nearest()
+        clear = min(clear, float(d.min()) if d.size else math.inf)
+        if prev is not None:
+            u = (positions[k] - positions[k - 1]) / dt
+            w = (headings[k] - headings[k - 1]) / dt
+            cands = swept_pairs(positions[k - 1], u, radii, dt, margin=CONTACT_TOL)
+            bad = bool(d.size and d.min() <= 0.0)
+            if len(cands):
+                res = sweep_min_distance(positions[k - 1], headings[k - 1], a, b, u, w, dt, cands,
+                                         prev.pair_distance(cands), prox.pair_distance(cands))
+                swept = min(swept, float(res["distance"].min()))
+                bad |= bool(res["collided"].any())
+                uncert += int(res["uncertified"].any() and not res["collided"].any())
+            colliding += int(bad)
+        prev = prox
+    return {"arrived": bool(gap[-1].max() <= arrival_tol), "n arrived": int(np.count_nonzero(gap[-1] <= arrival_tol)),
+            "makespan": float(within[0] * dt) if within.size else math.nan,
+            "path ratio": path / straight if straight > 0 else math.nan,
+            "clearance": clear, "swept clearance": min(swept, clear), "colliding steps": colliding,
+            "uncertified steps": uncert, "steps": T - 1}
+
+
+def bench_navigation(contenders, quick: bool = False, progress: bool = True, *, instances: list | None = None,
+                     max_wall_s: float | None = None) -> list[dict]:
+    r"""Rows of the ``navigation`` bench task: every contender on every instance, measured here.
+
+    A contender's ``solve(instance)`` returns ``(positions (T+1, N, 2),
+    headings (T+1, N))``; everything in the row is recomputed from them by
+    :func:`navigation_metrics`, and the CPU time of the call
+    (:func:`time.process_time`) is divided by the number of steps.  A
+    contender that raises :class:`SkipInstance` (or ``ImportError``) gets a
+    row with the reason as its status.
+    """
+    import time as _time
+
+    rows = []
+    insts = navigation_instances(quick) if instances is None else instances
+    for inst in insts:
+        if max_wall_s is not None:
+            inst = dict(inst, max_wall_s=max_wall_s)
+        for c in contenders:
+            row = {"instance": inst["name"], "contender": c.name, "role": c.role, "N": inst["n"]}
+            t0 = _time.process_time()
+            try:
+                positions, headings = c.solve(inst)
+            except (SkipInstance, ImportError) as exc:
+                row.update(status=f"skipped: {exc}")
+                rows.append(row)
+                continue
+            except Exception as exc:  # a contender's failure is a row, not the end of the bench
+                row.update(status=f"error: {type(exc).__name__}: {exc}"[:120])
+                rows.append(row)
+                continue
+            cpu = _time.process_time() - t0
+            positions = np.asarray(positions, dtype=float)
+            headings = np.asarray(headings, dtype=float)
+            m = navigation_metrics(inst["agents"], inst["goals"], positions, headings, inst["dt"],
+                                   inst["arrival_tol"])
+            row.update(m)
+            row["ms per step"] = 1e3 * cpu / max(m["steps"], 1)
+            row["status"] = "ok"
+            rows.append(row)
+    keys = ["instance", "contender", "role", "N", "arrived", "n arrived", "makespan", "path ratio", "clearance",
+            "swept clearance", "colliding steps", "uncertified steps", "steps", "ms per step", "status"]
+    return [{k: r.get(k, math.nan if k not in ("status", "contender", "instance", "role") else "") for k in keys}
+            for r in rows]

@@ -1,15 +1,20 @@
 """``optformation bench``: every contender in ``solvers/`` on the problems of its task.
 
-A contender is one small Python file in the solvers folder (default: the
-``solvers/`` folder of the source checkout, or ``--solvers DIR``) that
-defines::
+A contender is one small Python file in a solvers folder that defines::
 
     TASK = "distance"            # one of TASKS below
     NAME = "fast kernel"         # its label in the tables
     ROLE = "optimisation"        # "optimisation" or "thesis baseline"
     def solve(instance): ...     # the task's signature, see below
 
-Adding a contender means adding one file.  The bench measures quality
+The built-in contenders ship with the package (package data
+``optformation/data/solvers``; in a checkout, the top-level ``solvers/``)
+and always run; ``--solvers DIR`` adds the contenders in ``DIR`` (a file
+identical to a shipped one is not run twice; another file with a shipped
+contender's ``NAME`` is labelled ``NAME [file.py]``).  The problems are the
+shipped problem files (``--problems DIR`` replaces them: ``DIR/thesis`` and
+``DIR/generated``, or ``DIR`` itself).  Adding a contender means adding one
+file.  The bench measures quality
 itself, independently of what a contender claims (exact distances, exact
 costs), and times each call:
 
@@ -33,9 +38,21 @@ costs), and times each call:
     formation problems; quality: converged, steps to formation, path length,
     minimum clearance recomputed from the trajectory with the exact distance,
     collisions; time.
+``navigation``
+    ``solve(instance) -> (positions (T+1, N, 2), headings (T+1, N))`` on goal
+    navigation instances (circle swaps, crossing groups, random; N from 8 to
+    1024; circles and ellipses; :func:`optformation.navigation.navigation_instances`);
+    quality recomputed from the trajectories
+    (:func:`optformation.navigation.navigation_metrics`): arrived, makespan,
+    path length ratio, minimum clearance at the steps and swept between
+    them, colliding steps; CPU ms per step.  A contender may skip an
+    instance (``SkipInstance``: ORCA without the ``peers`` extra).
 
 Writes ``bench-<task>.md``, ``bench-<task>.csv`` and ``bench-<task>.png`` to
-the output directory and prints the Markdown tables.
+the output directory (checked before anything runs; an earlier run's files
+need ``--force``; ``outputs.json`` lists what was written) and prints the
+Markdown tables.  A task with nothing to measure (no problem file of its
+kind within the size limit) is one error line, never an empty table.
 """
 
 from __future__ import annotations
@@ -56,18 +73,21 @@ from ..errors import ValidationError
 
 __all__ = ["TASKS", "discover_solvers", "run_bench", "add_arguments", "run"]
 
-TASKS = ("distance", "mapping", "special_formation", "avoidance")
+TASKS = ("distance", "mapping", "special_formation", "avoidance", "navigation")
 
 
 def default_solvers_dir() -> Path:
-    """``solvers/`` next to the package (source checkout), else ``./solvers``."""
-    here = Path(__file__).resolve().parent.parent / "solvers"
-    return here if here.is_dir() else Path("solvers")
+    """The shipped contenders: package data ``optformation/data/solvers`` (the checkout's ``solvers/``)."""
+    from importlib.resources import files
+
+    return Path(str(files("optformation").joinpath("data", "solvers")))
 
 
 def default_problems_dir() -> Path:
-    here = Path(__file__).resolve().parent.parent / "problems"
-    return here if here.is_dir() else Path("problems")
+    """The shipped problem files (:func:`optformation.problem.examples_dir`)."""
+    from ..problem import examples_dir
+
+    return examples_dir()
 
 
 @dataclass(frozen=True)
@@ -79,15 +99,42 @@ class Contender:
     path: Path
 
 
-def discover_solvers(folder: str | Path | None = None, task: str | None = None) -> list[Contender]:
-    """Import every ``*.py`` of ``folder`` that declares ``TASK``, ``NAME``, ``solve``."""
-    folder = Path(folder) if folder is not None else default_solvers_dir()
+def discover_solvers(folder: str | Path | None = None, task: str | None = None, *,
+                     shipped: bool = True) -> list[Contender]:
+    """The contenders of ``task`` (all tasks if None): the shipped ones, then those of ``folder``.
+
+    Every ``*.py`` of a folder (not starting with ``_``) must declare
+    ``TASK``, ``NAME`` and ``solve``.  A file of ``folder`` identical to a
+    shipped one is skipped; another file with a shipped ``NAME`` gets the
+    label ``NAME [file.py]``.  ``shipped=False`` takes ``folder``'s only.
+    """
+    out: list[Contender] = []
+    seen: dict[str, bytes] = {}
+    if shipped:
+        out.extend(_load_folder(default_solvers_dir(), task, "shipped contenders", seen, {}))
+    if folder is not None:
+        folder = Path(folder)
+        if not folder.is_dir():
+            raise ValidationError("--solvers", str(folder), "is not a directory")
+        out.extend(_load_folder(folder, task, "--solvers", seen, {c.name: c for c in out}))
+    elif not shipped:
+        raise ValidationError("--solvers", None, "give a folder of contenders (shipped=False)")
+    return out
+
+
+def _load_folder(folder: Path, task: str | None, what: str, seen: dict[str, bytes],
+                 names: dict[str, "Contender"]) -> list[Contender]:
+    """Import the contender files of one folder (see :func:`discover_solvers`)."""
     if not folder.is_dir():
-        raise ValidationError("solvers", str(folder), "is not a directory")
+        raise ValidationError(what, str(folder), "is not a directory (an incomplete installation: reinstall optformation)")
     out = []
     for path in sorted(folder.glob("*.py")):
         if path.name.startswith("_"):
             continue
+        data = path.read_bytes()
+        if data in seen.values():
+            continue  # the same file as a shipped contender (e.g. --solvers <checkout>/solvers)
+        seen[str(path)] = data
         spec = importlib.util.spec_from_file_location(f"optformation_solver_{path.stem}", path)
         mod: ModuleType = importlib.util.module_from_spec(spec)
         spec.loader.exec_module(mod)  # type: ignore[union-attr]
@@ -97,7 +144,10 @@ def discover_solvers(folder: str | Path | None = None, task: str | None = None) 
         if mod.TASK not in TASKS:
             raise ValidationError(f"solvers/{path.name}: TASK", mod.TASK, "must be one of " + ", ".join(TASKS))
         if task is None or mod.TASK == task:
-            out.append(Contender(mod.NAME, mod.TASK, getattr(mod, "ROLE", "optimisation"), mod.solve, path))
+            name = str(mod.NAME)
+            if name in names:
+                name = f"{name} [{path.name}]"
+            out.append(Contender(name, mod.TASK, getattr(mod, "ROLE", "optimisation"), mod.solve, path))
     return out
 
 
@@ -162,6 +212,8 @@ def _problem_files(problems_dir: Path, kind: str, quick: bool, max_n: int) -> li
     from ..problem import load_problem
 
     files = sorted((problems_dir / "thesis").glob("*.toml")) + sorted((problems_dir / "generated").glob("*.toml"))
+    if not files:
+        files = sorted(problems_dir.glob("*.toml"))
     limit = min(max_n, 20) if quick else max_n
     return [f for f in files if (p := load_problem(f)).kind == kind and p.n <= limit]
 
@@ -319,6 +371,7 @@ def _plot(task: str, rows: list[dict], path: Path) -> None:
         "mapping": "gap to best",
         "special_formation": "expected cost (sum)",
         "avoidance": "time (s)",
+        "navigation": "ms per step",
     }[task]
     instances = list(dict.fromkeys(r["instance"] for r in rows))
     names = list(dict.fromkeys(r["contender"] for r in rows))
@@ -337,32 +390,65 @@ def _plot(task: str, rows: list[dict], path: Path) -> None:
     save(fig, path)
 
 
+#: problem kind and size limit (agents; 20 with --quick) of the tasks that run on problem files
+_TASK_PROBLEMS = {"special_formation": ("special_formation", 200), "avoidance": ("formation", 100)}
+
+
 def run_bench(task: str, *, solvers_dir=None, problems_dir=None, out_dir="optformation-out/bench",
-              quick: bool = False, progress: bool = True, verbose: bool = True) -> list[dict]:
-    """Run the contenders of ``task``; write Markdown, CSV and a plot; return the rows."""
+              quick: bool = False, progress: bool = True, verbose: bool = True, shipped: bool = True) -> list[dict]:
+    """Run the contenders of ``task``; write Markdown, CSV and a plot (atomically); return the rows.
+
+    The contenders are the shipped ones plus those of ``solvers_dir``
+    (:func:`discover_solvers`); the problems those of ``problems_dir``
+    (default: the shipped problem files).
+
+    Raises
+    ------
+    ValidationError
+        For an unknown task, a task without contenders, or a task that has no
+        problem to run on (never an empty table).
+    """
     if task not in TASKS:
         raise ValidationError("task", task, "must be one of " + ", ".join(TASKS))
-    contenders = discover_solvers(solvers_dir, task)
+    contenders = discover_solvers(solvers_dir, task, shipped=shipped)
     if not contenders:
-        raise ValidationError("task", task, f"has no contenders in {solvers_dir or default_solvers_dir()}")
+        where = ", ".join(str(d) for d in ([default_solvers_dir()] if shipped else []) + ([solvers_dir] if solvers_dir else []))
+        raise ValidationError("task", task, f"has no contenders (looked in {where})")
     problems_dir = Path(problems_dir) if problems_dir is not None else default_problems_dir()
+    if task in _TASK_PROBLEMS:
+        if not problems_dir.is_dir():
+            raise ValidationError("--problems", str(problems_dir), "is not a directory")
+        kind, max_n = _TASK_PROBLEMS[task]
+        if not _problem_files(problems_dir, kind, quick, max_n):
+            limit = min(max_n, 20) if quick else max_n
+            raise ValidationError("--problems", str(problems_dir),
+                                  f"holds no problem file of kind {kind!r} with at most {limit} agents "
+                                  f"(looked in thesis/, generated/ and the folder itself) for task {task!r}")
     if task == "distance":
         rows = bench_distance(contenders, quick, progress)
     elif task == "mapping":
         rows = bench_mapping(contenders, quick, progress)
     elif task == "special_formation":
         rows = bench_special_formation(contenders, quick, progress, problems_dir)
+    elif task == "navigation":
+        from ..navigation import bench_navigation
+
+        rows = bench_navigation(contenders, quick, progress)
     else:
         rows = bench_avoidance(contenders, quick, progress, problems_dir)
+    if not rows:
+        raise ValidationError("task", task, "measured nothing (no instance and contender pair ran)")
+    from .._io import atomic_open, figures_or_warn, write_text
+
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     md = to_markdown(rows)
-    (out / f"bench-{task}.md").write_text(f"# optformation bench: {task}\n\n" + md)
-    with open(out / f"bench-{task}.csv", "w", newline="") as fh:
+    write_text(out / f"bench-{task}.md", f"# optformation bench: {task}\n\n" + md)
+    with atomic_open(out / f"bench-{task}.csv", "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=list(rows[0].keys()))
         w.writeheader()
         w.writerows(rows)
-    _plot(task, rows, out / f"bench-{task}.png")
+    figures_or_warn(lambda: [_plot(task, rows, out / f"bench-{task}.png")], what=f"bench-{task}.png")
     if verbose:
         print(f"\n## {task}\n\n{md}")
         print(f"written: {out / f'bench-{task}.md'}, .csv, .png")
@@ -372,15 +458,31 @@ def run_bench(task: str, *, solvers_dir=None, problems_dir=None, out_dir="optfor
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--task", action="append", choices=TASKS,
                         help="task to run (repeatable; default: all tasks)")
-    parser.add_argument("--solvers", default=None, help="folder of contender files (default: solvers/ of the checkout)")
-    parser.add_argument("--problems", default=None, help="folder of problem files (default: problems/ of the checkout)")
-    parser.add_argument("--out", default="optformation-out/bench", help="output directory")
+    parser.add_argument("--solvers", default=None, metavar="DIR",
+                        help="a folder of your contender files, run besides the shipped ones")
+    parser.add_argument("--problems", default=None, metavar="DIR",
+                        help="folder of problem files (default: the shipped ones, see: optformation examples)")
+    parser.add_argument("--out", default="optformation-out/bench", metavar="DIR",
+                        help="output directory (default: %(default)s)")
+    parser.add_argument("--force", action="store_true",
+                        help="replace the outputs of an earlier bench in DIR (only the files its outputs.json lists)")
     parser.add_argument("--quick", action="store_true", help="small instances only (a minute or so)")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
 def run(args: argparse.Namespace) -> int:
-    for task in args.task or TASKS:
-        run_bench(task, solvers_dir=args.solvers, problems_dir=args.problems, out_dir=args.out,
-                  quick=args.quick, progress=not args.quiet)
+    """Run the tasks into one output directory (checked first, listed in ``outputs.json``)."""
+    from .._io import OutputDir
+
+    tasks = list(dict.fromkeys(args.task or TASKS))
+    # check the inputs before the first (possibly long) task runs
+    if args.solvers is not None and not Path(args.solvers).is_dir():
+        raise ValidationError("--solvers", args.solvers, "is not a directory")
+    if args.problems is not None and not Path(args.problems).is_dir():
+        raise ValidationError("--problems", args.problems, "is not a directory")
+    odir = OutputDir(args.out, command="bench").prepare(force=bool(args.force))
+    with odir:
+        for task in tasks:
+            run_bench(task, solvers_dir=args.solvers, problems_dir=args.problems, out_dir=args.out,
+                      quick=args.quick, progress=not args.quiet)
     return 0
