@@ -71,9 +71,9 @@ def run_mapping(*, n: int, mapper: str, eta, cost: str, patience, max_rounds, ka
     from ..assignment import ExactMapper, distance_cost, make_mapper
     from ..mapping_compare import HEURISTICS, _record, _rng, random_instance
 
-    P, F = random_instance(n, seed)
+    P, F = random_instance(n, seed=seed)
     t0 = time.perf_counter()
-    exact = ExactMapper(cost).solve(P, F, cost=distance_cost(P, F, cost), patience=1, max_rounds=1)
+    exact = ExactMapper(cost=cost).solve(P, F, cost=distance_cost(P, F, cost=cost), patience=1, max_rounds=1)
     t_exact = time.perf_counter() - t0
     if mapper == "exact":
         rec = _record("exact", n, None, seed, exact, exact.cost, t_exact)
@@ -87,7 +87,7 @@ def run_mapping(*, n: int, mapper: str, eta, cost: str, patience, max_rounds, ka
         mi = HEURISTICS.index(mapper)
         m = make_mapper(mapper, eta=eta, seed=_rng(seed, n, mi, 0 if eta is None else eta + 1), **opts)
         t0 = time.perf_counter()
-        res = m.solve(P, F, cost=distance_cost(P, F, cost), patience=patience, max_rounds=max_rounds)
+        res = m.solve(P, F, cost=distance_cost(P, F, cost=cost), patience=patience, max_rounds=max_rounds)
         rec = _record(mapper, n, eta, seed, res, exact.cost, time.perf_counter() - t0)
     return {
         "mapper_cost": rec["cost"],

@@ -9,8 +9,8 @@ the printed instance:
   file's ``[method]`` parameters, seeded by the task's seed), its expected
   cost read under ``objective``;
 - the NLP (:func:`optformation.reconfiguration.special_formation`,
-  ``method="nlp"``, exact non-overlap with clearance ``clearance``) for
-  ``objective``.
+  ``method="nlp"``, exact non-overlap with the gap ``d_safe``) for
+  ``objective`` (``sum``, ``sumsq`` or ``bottleneck``).
 
 The perturbation moves every point of every formation by an independent
 :math:`\mathcal N(0, \sigma^2)` offset per coordinate,
@@ -24,8 +24,8 @@ coincide is redrawn (``redraws`` counts them; at most 100).  With
 ``sigma = 0`` and the file's seed, a task is exactly one row of
 ``reproduce_section_5_5``.
 
-Metrics: ``thesis_cost``, ``thesis_clearance``, ``thesis_converged``,
-``thesis_overlap``, ``thesis_time_s``, ``nlp_cost``, ``nlp_clearance``,
+Metrics: ``thesis_cost``, ``thesis_min_clearance``, ``thesis_converged``,
+``thesis_collided``, ``thesis_time_s``, ``nlp_cost``, ``nlp_min_clearance``,
 ``nlp_status``, ``nlp_failed`` (no verified answer: :class:`SolverError`),
 ``nlp_time_s``, ``improvement`` :math:`= (c_{thesis} - c_{nlp}) / c_{thesis}`,
 ``nlp_not_worse``, ``collided`` (the NLP's answer overlaps: never, it is
@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..params import SPECIAL_OBJECTIVES, SpecialNLPParams
 from .kinds import Param, TaskKind, choice, number, string
 
 __all__ = ["SPECIAL", "run_special", "perturbed_problem", "MAX_REDRAWS"]
@@ -72,8 +73,7 @@ def _prepare(ctx, params: dict, where) -> dict:
         ctx.fail(key, spec, str(exc))
     if pb.kind != "special_formation":
         ctx.fail(key, spec, f"is a {pb.kind!r} problem, not 'special_formation'")
-    return {"problem": text, "objective": params["objective"], "sigma": params["sigma"],
-            "clearance": params["clearance"]}
+    return {"problem": text, "objective": params["objective"], "sigma": params["sigma"], "d_safe": params["d_safe"]}
 
 
 def perturbed_problem(text: str, sigma: float, seed: int):
@@ -104,7 +104,7 @@ def perturbed_problem(text: str, sigma: float, seed: int):
     raise ValidationError("sigma", sigma, f"no valid perturbation in {MAX_REDRAWS} draws (agents overlap)")
 
 
-def run_special(*, problem: str, objective: str, sigma: float, clearance: float, seed: int) -> dict:
+def run_special(*, problem: str, objective: str, sigma: float, d_safe: float, seed: int) -> dict:
     """Perturb, then solve by the thesis heuristic and by the NLP (see the module docstring)."""
     from ..errors import SolverError
     from ..params import SpecialThesisParams
@@ -115,30 +115,30 @@ def run_special(*, problem: str, objective: str, sigma: float, clearance: float,
     thesis = special_formation(pb.agents, pb.formations, pb.probabilities, params=tparams, seed=int(seed))
     out = {
         "thesis_cost": float(thesis.costs[objective]),
-        "thesis_clearance": float(thesis.min_clearance),
+        "thesis_min_clearance": float(thesis.min_clearance),
         "thesis_converged": bool(thesis.converged),
-        "thesis_overlap": bool(thesis.overlapping),
+        "thesis_collided": bool(thesis.collided),
         "thesis_time_s": float(thesis.solve_time),
         "redraws": int(redraws),
         "shape": thesis.shape,
     }
     try:
         nlp = special_formation(pb.agents, pb.formations, pb.probabilities, objective=objective, method="nlp",
-                                clearance=clearance, seed=int(seed))
+                                d_safe=d_safe, seed=int(seed))
     except SolverError as exc:
-        out.update(nlp_cost=None, nlp_clearance=None, nlp_status=f"error: {exc.status}", nlp_failed=True,
+        out.update(nlp_cost=None, nlp_min_clearance=None, nlp_status=f"error: {exc.status}", nlp_failed=True,
                    nlp_time_s=None, improvement=None, nlp_not_worse=False, collided=False)
         return out
     c_t, c_n = out["thesis_cost"], float(nlp.expected_cost)
     out.update(
         nlp_cost=c_n,
-        nlp_clearance=float(nlp.min_clearance),
+        nlp_min_clearance=float(nlp.min_clearance),
         nlp_status=nlp.status,
         nlp_failed=False,
         nlp_time_s=float(nlp.solve_time),
         improvement=(c_t - c_n) / c_t if c_t > 0 else 0.0,
         nlp_not_worse=bool(c_n <= c_t * (1 + _NOT_WORSE_RTOL)),
-        collided=bool(nlp.overlapping),
+        collided=bool(nlp.collided),
     )
     return out
 
@@ -148,18 +148,19 @@ SPECIAL = TaskKind(
     run=run_special,
     params=(
         Param("problem", string(), doc="a special_formation problem file (Section 5.5 examples)"),
-        Param("objective", choice(("sum", "sumsq", "makespan")), "sum", "objective of the NLP and of the costs"),
+        Param("objective", choice(SPECIAL_OBJECTIVES), "sum", "objective of the NLP and of the costs"),
         Param("sigma", number(low=0.0), 0.0, "standard deviation of the perturbation of the formation points"),
-        Param("clearance", number(positive=True), 0.2, "the NLP's clearance (thesis epsilon = 0.2)"),
+        Param("d_safe", number(positive=True), SpecialNLPParams().d_safe,
+              "the gap the NLP keeps between agents (default that of SpecialNLPParams: the thesis's epsilon)"),
     ),
     prepare=_prepare,
-    metrics=("thesis_cost", "thesis_clearance", "thesis_converged", "thesis_overlap", "thesis_time_s",
-             "nlp_cost", "nlp_clearance", "nlp_status", "nlp_failed", "nlp_time_s", "improvement",
+    metrics=("thesis_cost", "thesis_min_clearance", "thesis_converged", "thesis_collided", "thesis_time_s",
+             "nlp_cost", "nlp_min_clearance", "nlp_status", "nlp_failed", "nlp_time_s", "improvement",
              "nlp_not_worse", "collided", "redraws", "shape"),
-    deterministic=("thesis_cost", "thesis_clearance", "thesis_converged", "thesis_overlap", "nlp_cost",
-                   "nlp_clearance", "nlp_status", "nlp_failed", "improvement", "nlp_not_worse", "collided",
+    deterministic=("thesis_cost", "thesis_min_clearance", "thesis_converged", "thesis_collided", "nlp_cost",
+                   "nlp_min_clearance", "nlp_status", "nlp_failed", "improvement", "nlp_not_worse", "collided",
                    "redraws", "shape"),
-    counts=("nlp_not_worse", "thesis_overlap", "thesis_converged", "nlp_failed", "collided"),
-    summary=("improvement", "thesis_cost", "nlp_cost", "thesis_clearance", "nlp_clearance", "nlp_time_s"),
+    counts=("nlp_not_worse", "thesis_collided", "thesis_converged", "nlp_failed", "collided"),
+    summary=("improvement", "thesis_cost", "nlp_cost", "thesis_min_clearance", "nlp_min_clearance", "nlp_time_s"),
     doc="Section 5.5: thesis heuristic vs NLP on a perturbed example (Chapter 5)",
 )

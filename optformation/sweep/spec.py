@@ -23,6 +23,8 @@ A sweep file says what to run, as a product of axes, and what to record::
     counts = ["collided"]         # boolean metrics counted per group (default: the kind's)
     group_by = ["n", "mapper"]    # axes the summary groups over seeds by (default: all axes)
     plots = true                  # write DIR/plots/*.png (default true)
+    plot_x = "n"                  # x axis of the plots (default: the first grouping axis that varies)
+    plot_panels = "mapper"        # one panel per value of this grouping axis (default: one panel)
 
 The tasks are the product of the seeds and the axes.  Where one product does
 not fit (a mapper that takes no ``eta``), ``[[axes]]`` blocks give a *union*
@@ -71,7 +73,7 @@ DEFAULT_RETRIES = 3
 _NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")
 _TABLES = ("sweep", "axes", "fixed", "record")
 _SWEEP_KEYS = ("name", "kind", "title", "description", "seeds", "retries")
-_RECORD_KEYS = ("metrics", "summary", "counts", "group_by", "plots")
+_RECORD_KEYS = ("metrics", "summary", "counts", "group_by", "plots", "plot_x", "plot_panels")
 
 
 class SweepContext:
@@ -129,6 +131,8 @@ class Sweep:
     counts: tuple[str, ...]
     group_by: tuple[str, ...]
     plots: bool
+    plot_x: str | None = None
+    plot_panels: str | None = None
     text: str = field(repr=False, default="")
     base_dir: str = field(repr=False, default=".")
     _tasks: dict = field(repr=False, compare=False, default_factory=dict)
@@ -406,6 +410,14 @@ def _parse(ctx: SweepContext, data: dict, text: str) -> Sweep:
         plots = record["plots"]
         if not isinstance(plots, bool):
             ctx.fail("record.plots", plots, "must be true or false")
+    plot_axes = {}
+    for key in ("plot_x", "plot_panels"):
+        v = record.get(key)
+        if v is not None and (not isinstance(v, str) or v not in group_by):
+            ctx.fail(f"record.{key}", v, "must be one of the grouping axes: " + (", ".join(group_by) or "(none)"))
+        plot_axes[key] = v
+    if plot_axes["plot_x"] is not None and plot_axes["plot_x"] == plot_axes["plot_panels"]:
+        ctx.fail("record.plot_panels", plot_axes["plot_panels"], "must differ from record.plot_x")
 
     return Sweep(
         path=ctx.path,
@@ -422,6 +434,8 @@ def _parse(ctx: SweepContext, data: dict, text: str) -> Sweep:
         counts=counts,
         group_by=group_by,
         plots=plots,
+        plot_x=plot_axes["plot_x"],
+        plot_panels=plot_axes["plot_panels"],
         text=text,
         base_dir=ctx.base_dir,
     )

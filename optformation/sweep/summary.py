@@ -23,6 +23,7 @@ per combination of the other grouping axes) plus ``plots/counts.png``.
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 from dataclasses import dataclass
@@ -36,13 +37,18 @@ from .spec import Sweep
 __all__ = ["MetricStats", "GroupStats", "summarise", "markdown", "write_summary", "plot_summary", "mean_ci"]
 
 
+@functools.lru_cache(maxsize=None)
+def _t_quantile(p: float, dof: int) -> float:
+    from scipy import stats
+
+    return float(stats.t.ppf(p, dof))
+
+
 def mean_ci(values: Sequence[float], level: float = 0.95) -> tuple[float, float, float, float]:
     """``(mean, std, low, high)`` of the finite ``values`` (Student-t interval of the mean).
 
     Empty input gives NaNs; one value gives its mean and NaN spread/interval.
     """
-    from scipy import stats
-
     x = np.asarray([v for v in values if v is not None], dtype=float)
     x = x[np.isfinite(x)]
     n = x.size
@@ -52,7 +58,7 @@ def mean_ci(values: Sequence[float], level: float = 0.95) -> tuple[float, float,
     if n == 1:
         return m, math.nan, math.nan, math.nan
     s = float(x.std(ddof=1))
-    half = float(stats.t.ppf(0.5 + level / 2, n - 1)) * s / math.sqrt(n)
+    half = _t_quantile(0.5 + level / 2, n - 1) * s / math.sqrt(n)
     return m, s, m - half, m + half
 
 
@@ -127,9 +133,9 @@ def markdown(sweep: Sweep, groups: Sequence[GroupStats], *, expected: int, rows:
     if sweep.description:
         lines += [sweep.description.strip(), ""]
     lines += [
-        f"Task kind `{sweep.kind}`; {expected} tasks ({len(sweep.seeds)} seeds x {expected // max(len(sweep.seeds), 1)}"
-        f" cells, fewer with --limit); {rows} rows, {failed} failed, {missing} missing; optformation"
-        f" {__version__}.",
+        f"Task kind `{sweep.kind}`; {sweep.n_tasks} tasks ({len(sweep.seeds)} seeds x {sweep.n_cells} cells)"
+        + ("" if expected == sweep.n_tasks else f", the first {expected} run (--limit)")
+        + f"; {rows} rows, {failed} failed, {missing} missing; optformation {__version__}.",
         "Statistics over the seeds of each group, from its successful runs: mean, sample standard deviation,"
         " Student-t 95 % confidence interval of the mean.",
         "",
@@ -171,21 +177,31 @@ def _summary_table(sweep: Sweep, groups: Sequence[GroupStats]):
 
 
 def plot_summary(sweep: Sweep, groups: Sequence[GroupStats], plots_dir: str | os.PathLike) -> list[Path]:
-    """``plots_dir/<metric>.png`` per summarised metric, and ``counts.png``; returns the paths."""
+    """``plots_dir/<metric>.png`` per summarised metric, and ``counts.png``; returns the paths.
+
+    The x axis is ``record.plot_x`` (default: the first grouping axis with
+    more than one value), one panel per value of ``record.plot_panels``
+    (default: none), one series per combination of the other grouping axes;
+    each point is a group's mean with its 95 % interval.
+    """
     from matplotlib.figure import Figure
 
     plots_dir = Path(plots_dir)
     plots_dir.mkdir(parents=True, exist_ok=True)
     keys = list(sweep.group_by)
-    # x axis: the first grouping axis with more than one value among the groups
-    xi = next((k for k in range(len(keys)) if len({g.labels[k] for g in groups}) > 1), None)
-    series: dict[tuple, list[GroupStats]] = {}
+    if sweep.plot_x is not None:
+        xi = keys.index(sweep.plot_x)
+    else:
+        xi = next((k for k in range(len(keys)) if len({g.labels[k] for g in groups}) > 1), None)
+    pi = keys.index(sweep.plot_panels) if sweep.plot_panels is not None else None
+    panels: dict[Any, dict[tuple, list[GroupStats]]] = {}
     for g in groups:
-        skey = tuple(v for k, v in enumerate(g.labels) if k != xi)
-        series.setdefault(skey, []).append(g)
+        pkey = g.labels[pi] if pi is not None else None
+        skey = tuple(v for k, v in enumerate(g.labels) if k not in (xi, pi))
+        panels.setdefault(pkey, {}).setdefault(skey, []).append(g)
     xs_all = list(dict.fromkeys(g.labels[xi] for g in groups)) if xi is not None else [""]
     numeric = xi is not None and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in xs_all)
-    others = [keys[k] for k in range(len(keys)) if k != xi]
+    others = [keys[k] for k in range(len(keys)) if k not in (xi, pi)]
 
     def xpos(g, j, nser):
         if xi is None:
@@ -199,27 +215,35 @@ def plot_summary(sweep: Sweep, groups: Sequence[GroupStats], plots_dir: str | os
         return ", ".join(f"{k}={_label(v)}" for k, v in zip(others, skey)) or sweep.name
 
     paths = []
+    npan = len(panels)
+    cols = min(npan, 3)
+    rows_ = math.ceil(npan / cols)
     for m in sweep.summary:
-        fig = Figure(figsize=(7, 4.2), layout="constrained")
-        ax = fig.add_subplot()
-        for j, (skey, gs) in enumerate(series.items()):
-            x = np.array([xpos(g, j, len(series)) for g in gs])
-            y = np.array([g.metrics[m].mean for g in gs])
-            lo = np.array([g.metrics[m].ci_low for g in gs])
-            hi = np.array([g.metrics[m].ci_high for g in gs])
-            err = np.vstack([np.where(np.isfinite(lo), y - lo, 0.0), np.where(np.isfinite(hi), hi - y, 0.0)])
-            ax.errorbar(x, y, yerr=err, marker="o", capsize=3, linestyle="-" if numeric else "none", label=name(skey))
-        if xi is not None:
-            ax.set_xlabel(keys[xi])
-            if not numeric:
-                ax.set_xticks(range(len(xs_all)), [_label(v) for v in xs_all], rotation=20)
-        else:
-            ax.set_xticks([])
-        ax.set_ylabel(f"{m} (mean, 95 % CI)")
-        ax.set_title(f"{sweep.name}: {m}")
-        ax.grid(alpha=0.3)
-        if len(series) > 1:
-            ax.legend(fontsize="small")
+        fig = Figure(figsize=(6.5 * cols, 4.2 * rows_), layout="constrained")
+        axes = fig.subplots(rows_, cols, squeeze=False)
+        for ax, (pkey, series) in zip(axes.flat, panels.items()):
+            for j, (skey, gs) in enumerate(series.items()):
+                x = np.array([xpos(g, j, len(series)) for g in gs])
+                y = np.array([g.metrics[m].mean for g in gs])
+                lo = np.array([g.metrics[m].ci_low for g in gs])
+                hi = np.array([g.metrics[m].ci_high for g in gs])
+                err = np.vstack([np.where(np.isfinite(lo), y - lo, 0.0), np.where(np.isfinite(hi), hi - y, 0.0)])
+                ax.errorbar(x, y, yerr=err, marker="o", capsize=3, linestyle="-" if numeric else "none",
+                            label=name(skey))
+            if xi is not None:
+                ax.set_xlabel(keys[xi])
+                if not numeric:
+                    ax.set_xticks(range(len(xs_all)), [_label(v) for v in xs_all], rotation=30, ha="right",
+                                  fontsize="small")
+            else:
+                ax.set_xticks([])
+            ax.set_ylabel(f"{m} (mean, 95 % CI)")
+            ax.set_title(f"{sweep.name}: {m}" + ("" if pi is None else f" ({keys[pi]}={_label(pkey)})"))
+            ax.grid(alpha=0.3)
+            if len(series) > 1:
+                ax.legend(fontsize="small")
+        for ax in list(axes.flat)[npan:]:
+            ax.set_visible(False)
         p = plots_dir / f"{m}.png"
         fig.savefig(p, dpi=110)
         paths.append(p)
@@ -248,6 +272,7 @@ def write_summary(sweep: Sweep, table, out_dir: str | os.PathLike, *, expected: 
     import pyarrow.csv as pacsv
 
     out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
     groups = summarise(sweep, table)
     md = markdown(sweep, groups, expected=expected, rows=table.num_rows, missing=missing)
     files = {}
