@@ -6,7 +6,7 @@ Prints, never asserts.  Targets (issue 6): N = 5 in <= 1 s, N = 50 ellipses in
 ::
 
     python benchmarks/bench_reconfiguration.py                 # all sizes, objective "sum"
-    python benchmarks/bench_reconfiguration.py --objectives sum sumsq makespan
+    python benchmarks/bench_reconfiguration.py --objectives sum sumsq bottleneck
     python benchmarks/bench_reconfiguration.py --sizes 5 50 --no-thesis
 
 Instances: N = 5 are the thesis's Examples 2 (circles) and 3 (ellipses),
@@ -23,6 +23,7 @@ import argparse
 import time
 from pathlib import Path
 
+from optformation.params import as_objective
 from optformation.problem import generate_problem, load_problem
 from optformation.reconfiguration import OBJECTIVES, special_formation
 
@@ -54,13 +55,15 @@ def crowded():
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[5, 50, 200])
-    ap.add_argument("--objectives", nargs="+", default=["sum"], choices=OBJECTIVES)
+    ap.add_argument("--objectives", nargs="+", default=["sum"], choices=OBJECTIVES + ("makespan",),
+                    help="\"makespan\" is the deprecated name of \"bottleneck\"")
     ap.add_argument("--no-thesis", action="store_true", help="skip the thesis heuristic")
     ap.add_argument("--no-crowded", action="store_true", help="skip the crowded instances")
     args = ap.parse_args(argv)
+    args.objectives = [as_objective(o) for o in args.objectives]
 
-    head = (f"{'instance':<34} {'N':>4} {'shape':<7} {'objective':<9} {'NLP s':>7} {'target':>6} "
-            f"{'NLP cost':>12} {'clear.':>7} {'status':<15} {'thesis s':>8} {'thesis cost':>12} {'clear.':>7} {'conv.':>5} {'gain':>7}")
+    head = (f"{'instance':<34} {'N':>4} {'shape':<7} {'objective':<10} {'NLP s':>7} {'target':>6} "
+            f"{'NLP cost':>12} {'min cl.':>7} {'status':<15} {'thesis s':>8} {'thesis cost':>12} {'min cl.':>7} {'conv.':>5} {'gain':>7}")
     print(head)
     print("-" * len(head))
     cases = list(instances(args.sizes)) + ([] if args.no_crowded else list(crowded()))
@@ -83,7 +86,7 @@ def main(argv=None) -> None:
             target = TARGETS.get((pb.n, pb.agents.shape))
             tc = thesis.costs[obj] if thesis is not None else float("nan")
             gain = (tc - cost) / tc if thesis is not None and tc > 0 else float("nan")
-            print(f"{label:<34} {pb.n:>4} {pb.agents.shape:<7} {obj:<9} {t:>7.2f} "
+            print(f"{label:<34} {pb.n:>4} {pb.agents.shape:<7} {obj:<10} {t:>7.2f} "
                   f"{(f'{target:g}' if target else '-'):>6} {cost:>12.6g} {clear:>7.3g} {status:<15} "
                   f"{t_thesis:>8.2f} {tc:>12.6g} {(thesis.min_clearance if thesis else float('nan')):>7.3g} "
                   f"{(str(thesis.converged) if thesis else '-'):>5} {100 * gain:>6.1f}%", flush=True)

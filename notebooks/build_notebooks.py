@@ -120,14 +120,14 @@ CH5 = [
     *exact* per-formation assignments $\sigma^s$ (`optformation.assign`), under *exact* non-overlap (one
     separating line per pair of ellipses, exact by convex duality; every answer is verified with the exact
     distance), for three objectives: the thesis's expected total distance ("sum", eq. 5.9), the expected energy
-    ("sumsq") and the expected reconfiguration time at unit speed ("makespan").  Every answer (the thesis's
+    ("sumsq") and the expected reconfiguration time at unit speed ("bottleneck").  Every answer (the thesis's
     printed positions included) is evaluated by `optformation.expected_cost` with exact assignments.
 
     This notebook runs all twelve cases of Section 5.5 (agents located in $F^1 \dots F^4$ for Examples 1-3),
-    draws them like Figures 5.1-5.12, tabulates costs and clearances against the thesis's printed positions, and
+    draws them like Figures 5.1-5.12, tabulates costs and min clearances against the thesis's printed positions, and
     runs one crowded instance where the heuristic's shifts are costly.  Everything runs at full size here
     (about 20 s); the benchmark with 50 and 200 agents is
-    `python benchmarks/bench_reconfiguration.py --objectives sum sumsq makespan`.
+    `python benchmarks/bench_reconfiguration.py --objectives sum sumsq bottleneck`.
     '''),
     SETUP,
     md(r'''
@@ -141,7 +141,7 @@ CH5 = [
     code(r'''
     from optformation.plotting.reconfiguration import plot_comparison, plot_special_formation
     from optformation.runs.special_formation import reproduce_section_5_5
-    from optformation.thesis.anti_overlap import special_positions
+    from optformation.reconfiguration import special_positions
 
     files = sorted(THESIS.glob("ch5-example*-F*.toml"))
     problems = [of.load_problem(f) for f in files]
@@ -163,12 +163,13 @@ CH5 = [
     ))
     '''),
     md(r'''
-    ## Costs and clearances: thesis heuristic, thesis's printed positions, NLP
+    ## Costs and min clearances: thesis heuristic, thesis's printed positions, NLP
 
     `reproduce_section_5_5` runs, for every file, the thesis baseline (the file's `[method]`: Algorithm 10 with
     Theorem 3 or 4, seeded by the file), evaluates the thesis's printed positions, and solves the NLP for each
-    objective (clearance 0.2, the thesis's $\varepsilon$).  Costs are expected costs with exact per-formation
-    assignments; clearances are exact minimum distances (centre distances for dots).  The last column is the NLP's
+    objective (the gap `d_safe` = 0.2, the thesis's $\varepsilon$).  Costs are expected costs with exact
+    per-formation assignments; min clearances are exact smallest distances (centre distances for dots).  The last
+    column is the NLP's
     change against the better of the thesis baseline and the printed positions.
     '''),
     code(r'''
@@ -179,26 +180,26 @@ CH5 = [
     '''),
     md(r'''
     Per example and objective (over the four starting formations): the NLP's mean and worst change against the
-    best thesis answer, and the smallest clearance of each method.
+    best thesis answer, and the smallest min clearance of each method.
     '''),
     code(r'''
     rows = []
     for ex in (1, 2, 3):
-        for obj in ("sum", "sumsq", "makespan"):
+        for obj in ("sum", "sumsq", "bottleneck"):
             rs = [r for r in table.rows if r.example == ex and r.objective == obj]
-            printed = [r.printed_clearance for r in rs if r.printed_clearance is not None]
+            printed = [r.printed_min_clearance for r in rs if r.printed_min_clearance is not None]
             rows.append([
                 ex, rs[0].shape, obj,
                 f"{-100 * np.mean([r.improvement for r in rs]):+.2f}%",
                 f"{-100 * min(r.improvement for r in rs):+.2f}%",
-                fmt(min(r.thesis_clearance for r in rs), ".3g"),
+                fmt(min(r.thesis_min_clearance for r in rs), ".3g"),
                 fmt(min(printed) if printed else None, ".3g"),
-                fmt(min(r.nlp_clearance for r in rs), ".3g"),
+                fmt(min(r.nlp_min_clearance for r in rs), ".3g"),
             ])
     display(md_table(["example", "shape", "objective", "NLP vs best thesis (mean)", "(worst)",
-                      "thesis clearance (min)", "printed clearance (min)", "NLP clearance (min)"], rows))
+                      "thesis min clearance", "printed min clearance", "NLP min clearance"], rows))
     never_worse = all(r.nlp_cost <= r.best_thesis * (1 + 1e-9) for r in table.rows)
-    shaped_ok = all(r.nlp_clearance >= 0.2 - 1e-9 for r in table.rows if r.shape != "point")
+    shaped_ok = all(r.nlp_min_clearance >= 0.2 for r in table.rows if r.shape != "point")
     print("NLP never worse than the thesis's best:", never_worse, "| shaped agents at least 0.2 apart:", shaped_ok)
     '''),
     md(r'''
@@ -268,7 +269,7 @@ CH5 = [
     for j in range(pb.n):
         rows.append([j + 1] + [f"({x:.2f}, {y:.2f})" for x, y in
                                (s["printed"][j], s["thesis"].positions[j], s["nlp"].positions[j])])
-    costs = [of.expected_cost(s["printed"], pb.formations, pb.probabilities, "sum"),
+    costs = [of.expected_cost(s["printed"], pb.formations, pb.probabilities, objective="sum"),
              s["thesis"].costs["sum"], s["nlp"].expected_cost]
     rows.append(["expected cost (sum)"] + [f"{c:.4f}" for c in costs])
     display(md_table(["agent", "thesis printed P_1(c)", "thesis heuristic (run here)", "NLP (sum)"], rows))
@@ -276,21 +277,21 @@ CH5 = [
     md(r'''
     ### Thesis heuristic against the NLP for each objective (agents located in $F^1$)
 
-    "makespan" is the expected time to reach the next formation at unit speed, which the thesis does not
+    "bottleneck" is the expected time to reach the next formation at unit speed, which the thesis does not
     optimise; its optimum is visibly different from the "sum" optimum.
     '''),
     code(r'''
     for name in ("ch5-example1-F1", "ch5-example2-F1", "ch5-example3-F1"):
         pb = next(p for p in problems if p.name == name)
         s = solutions[name]
-        mk = of.special_formation(pb.agents, pb.formations, pb.probabilities, objective="makespan", seed=pb.seed)
+        mk = of.special_formation(pb.agents, pb.formations, pb.probabilities, objective="bottleneck", seed=pb.seed)
         shaped = pb.agents.shape != "point"
         a, b = pb.agents.semi_axes
         results = {
-            f"thesis (sum {s['thesis'].costs['sum']:.2f}, makespan {s['thesis'].costs['makespan']:.2f})":
+            f"thesis (sum {s['thesis'].costs['sum']:.2f}, bottleneck {s['thesis'].costs['bottleneck']:.2f})":
                 s["thesis"].positions,
             f"NLP sum ({s['nlp'].costs['sum']:.2f})": s["nlp"].positions,
-            f"NLP makespan ({mk.costs['makespan']:.2f})": mk.positions,
+            f"NLP bottleneck ({mk.costs['bottleneck']:.2f})": mk.positions,
         }
         plot_comparison(pb.formations, pb.agents.positions, results, a=a if shaped else None,
                         b=b if shaped else None, headings=pb.agents.headings, title=name)
@@ -313,10 +314,10 @@ CH5 = [
     nl = of.special_formation(crowd.agents, crowd.formations, crowd.probabilities, objective="sum", seed=crowd.seed)
     t_nl = time.perf_counter() - t0
     display(md_table(
-        ["method", "expected sum", "expected sumsq", "expected makespan", "min clearance", "status", "seconds"],
+        ["method", "expected sum", "expected sumsq", "expected bottleneck", "min clearance", "status", "seconds"],
         [[f"thesis (Algorithm 10 + Theorem 4)", f"{th.costs['sum']:.2f}", f"{th.costs['sumsq']:.1f}",
-          f"{th.costs['makespan']:.3f}", f"{th.min_clearance:.3g}", th.status, f"{t_th:.2f}"],
-         [f"NLP (sum)", f"{nl.costs['sum']:.2f}", f"{nl.costs['sumsq']:.1f}", f"{nl.costs['makespan']:.3f}",
+          f"{th.costs['bottleneck']:.3f}", f"{th.min_clearance:.3g}", th.status, f"{t_th:.2f}"],
+         [f"NLP (sum)", f"{nl.costs['sum']:.2f}", f"{nl.costs['sumsq']:.1f}", f"{nl.costs['bottleneck']:.3f}",
           f"{nl.min_clearance:.3g}", nl.status, f"{t_nl:.2f}"]],
     ))
     print(f"NLP reduces the expected total distance by {100 * (1 - nl.costs['sum'] / th.costs['sum']):.1f}%")
@@ -332,10 +333,11 @@ CH5 = [
       printed positions are evaluated on the same exact cost.
     - The NLP is checked above never to be worse than the better of the two, and it keeps shaped agents at least
       0.2 apart by the exact distance; Theorem 3 keeps $\varepsilon = 0.2$ between circles, Theorem 4 only
-      non-overlap (its $\varepsilon$ is an extra moving length), which is why the thesis clearances of Example 3
-      and the printed $P_2(e)$, $P_4(e)$ fall below 0.2.
+      non-overlap (its $\varepsilon$ is an extra moving length), which is why the thesis min clearances of
+      Example 3 and the printed $P_2(e)$, $P_4(e)$ fall below 0.2 (the thesis's answers say so:
+      `clearance_met` is False and `warnings` names the shortfall).
     - With five agents and far-apart formations, eq. (5.13) is nearly optimal for "sum" and "sumsq" and the
-      gains are small; "makespan", which the thesis does not optimise, gains more; on the crowded instance the
+      gains are small; "bottleneck", which the thesis does not optimise, gains more; on the crowded instance the
       heuristic's shifts cost far more than the NLP's answer.
     - For the same probabilities the optimum does not depend on where the agents start (only the assignments
       do), which is why the NLP costs of the four files of an example nearly agree.

@@ -12,40 +12,61 @@ assignments :math:`\sigma^s` (agent :math:`j` goes to slot
     c = \begin{cases}
     \sum_j \|p_j - f^s_{\sigma^s(j)}\| & \text{"sum" (the thesis's eq. 5.9)}\\
     \sum_j \|p_j - f^s_{\sigma^s(j)}\|^2 & \text{"sumsq" (energy)}\\
-    \max_j \|p_j - f^s_{\sigma^s(j)}\| & \text{"makespan" (time at unit speed)}
+    \max_j \|p_j - f^s_{\sigma^s(j)}\| & \text{"bottleneck" (time at unit speed)}
     \end{cases}
 
 and for fixed :math:`P` the best :math:`\sigma^s` is an exact linear (or
-bottleneck) assignment per formation (:func:`optformation.assignment.assign`).
-For point agents and "sumsq" the minimiser is the free-support Wasserstein
-barycenter of the formations.  Shaped agents must not overlap: every pair is
-kept at least ``clearance`` apart by the exact distance.
+bottleneck) assignment per formation (:func:`optformation.assignment.assign`;
+``"bottleneck"`` is the word of ``assign``, ``"makespan"`` its deprecated
+name here).  For point agents and "sumsq" the minimiser is the free-support
+Wasserstein barycenter of the formations.  Shaped agents must not overlap:
+every pair is kept at least ``d_safe`` apart by the exact distance (the word
+of the safety filter; ``clearance`` is its deprecated name, and the measured
+smallest distance of an answer is ``min_clearance``).
 
-:func:`special_formation` solves it (``method="nlp"``) or runs the thesis's
-two-stage heuristic (``method="thesis"``, Algorithm 10 with Theorem 3 or 4,
-:mod:`optformation.thesis.anti_overlap`).  :func:`expected_cost` evaluates
-any positions the same way.  :func:`run_problem` is the runner of problem
-kind ``special_formation`` and :func:`reproduce_section_5_5` builds the
-comparison table of the thesis's Section 5.5.
+:func:`special_formation` dispatches by ``method`` through
+:mod:`optformation.registry` (interface ``"special_formation"``, in the
+style of qpsolvers' ``solve_function`` table): ``"nlp"`` is
+:func:`special_formation_nlp` below, ``"thesis"`` the thesis's two-stage
+heuristic (Algorithm 10 with Theorem 3 or 4,
+``optformation.thesis.anti_overlap.special_formation_thesis``), which sits
+beside this module and is never imported by it.  Every registered solver
+takes one signature,
+
+.. code-block:: python
+
+    solver(agents, formations, probabilities, *, objective=None, d_safe=None,
+           seed=0, params=None, **options) -> SpecialFormationResult
+
+with its parameters in one dataclass of :mod:`optformation.params`
+(:class:`~optformation.params.SpecialNLPParams`,
+:class:`~optformation.params.SpecialThesisParams`), the one source of their
+defaults and ranges; the helpers a solver needs (:func:`agent_shapes`,
+:func:`formation_data`, :func:`resolve_params`, :func:`check_scene` (and
+:func:`check_scene_of`),
+:func:`evaluate`) are public to the package.  :func:`expected_cost`
+evaluates any positions the same way.  The driver of problem kind
+``special_formation`` and the Section 5.5 comparison live in
+:mod:`optformation.runs.special_formation`.
 
 The NLP (``method="nlp"``)
 --------------------------
 *Variables*: the positions :math:`p_j` (headings fixed; with
 ``free_headings=True`` the headings :math:`\phi_j` of non-circular agents
 too), one angle :math:`\alpha_{jl}` per constrained pair of agents of which
-at least one is not a circle, and for "makespan" one epigraph variable
+at least one is not a circle, and for "bottleneck" one epigraph variable
 :math:`z_s` per formation.
 
-*Objective* (fixed assignments): "sumsq" is smooth.  "sum" and "makespan"
+*Objective* (fixed assignments): "sumsq" is smooth.  "sum" and "bottleneck"
 use the smoothed norm :math:`\|d\|_\epsilon = \sqrt{\|d\|^2 + \epsilon^2}`
-(for "makespan" in the epigraph constraints :math:`\|p_j -
+(for "bottleneck" in the epigraph constraints :math:`\|p_j -
 f^s_{\sigma^s(j)}\|_\epsilon \le z_s`, objective :math:`\sum_s q^s z_s`).
 It is smooth everywhere, including where an agent sits on a slot (which is
 where the weighted Fermat-Weber optimum of "sum" often is), adds no variables
 or degenerate constraints (an epigraph :math:`t^2 \ge \|d\|^2` loses its
 constraint qualification at :math:`t = 0`), and is within :math:`\epsilon`
 of the norm, so the minimiser of the smoothed problem is within
-:math:`N\epsilon` (sum) or :math:`\epsilon` (makespan) of the optimal
+:math:`N\epsilon` (sum) or :math:`\epsilon` (bottleneck) of the optimal
 expected cost of the exact one.  :math:`\epsilon` = ``smoothing`` times the
 median slot spacing (default 1e-2: smaller values made ipopt need up to 30
 times more iterations on 200 agents for a change of the cost below 1e-5
@@ -53,7 +74,7 @@ relative); the best answer is re-solved once with :math:`\epsilon/100`
 (``polish``, N <= 50) and kept if its exact cost is lower.  The cost reported
 is always the exact one, recomputed afterwards.
 
-*Constraints*, exact for the shapes with clearance :math:`c`:
+*Constraints*, exact for the shapes with the gap :math:`c` = ``d_safe``:
 
 - two circles: :math:`(\|p_j - p_l\|^2 - s^2)/(2s) \ge 0`,
   :math:`s = r_j + r_l + c`;
@@ -79,7 +100,7 @@ is always the exact one, recomputed afterwards.
   from running away on the nearly linear "sum" objective).
 
 Every constraint is imposed with a margin of ``1e-6`` times the slot spacing
-so that ipopt's constraint tolerance cannot eat into the clearance.
+so that ipopt's constraint tolerance cannot eat into the gap.
 
 *Solution*: casadi's ``Opti`` with ipopt (``mu_strategy="adaptive"``,
 simple bounds detected), alternating with the exact assignment at the new
@@ -94,10 +115,24 @@ barycenter algorithm (Cuturi and Doucet 2014; POT's
 ``ot.lp.free_support_barycenter``).  Starts (``n_starts``, default 4 for N <=
 10, 2 for N <= 50, else 1): the barycenter of the exact assignments from the
 current positions (the first step of that algorithm), the "sumsq" answer
-(for "sum" and "makespan"), random perturbations of the first; plus the
+(for "sum" and "bottleneck"), random perturbations of the first; plus the
 thesis's heuristic answer when cheap (``thesis_start``, by default for
-shaped agents with N <= 20) and any user ``starts``.  Feasible starts are
-candidates themselves, so the answer is never worse than them.
+shaped agents with N <= 20; reached through the registry) and any user
+``starts``.  Feasible starts are candidates themselves, so the answer is
+never worse than them.
+
+*Limits*: every ipopt call is bounded by ``ipopt_max_iter`` iterations
+(default 3000) and ``ipopt_max_wall_time`` seconds (default 120); a call that
+reaches a limit reports ipopt's status (``Maximum_Iterations_Exceeded``,
+``Maximum_WallTime_Exceeded``), its iterate is kept only if it passes the
+exact audit, and when no start gives a verified answer
+:class:`~optformation.errors.SolverError` carries that status.
+``time_limit`` bounds the whole search (no new start or alternation after
+it).  Inputs whose scale makes the problem meaningless are rejected before
+any solve (:func:`check_scene`): a ``d_safe`` more than
+:data:`~optformation.params.D_SAFE_SCENE_RATIO` (1e6) times the extent of
+the scene (such a gap overflowed ipopt's arithmetic and hung it for minutes
+at 1e160 and beyond).
 
 *Large N*: only pairs that can come close are constrained: those whose
 bounding discs are within ``neighbour_margin`` of each other at the start
@@ -107,15 +142,65 @@ closer than the margin and the solve is repeated, warm-started, until the
 audit passes (``max_repairs``).
 
 *Verification*: the returned positions are audited with the exact distance
-(:func:`optformation.separation.pairwise_distances`) and every pair is at
-least ``clearance`` apart, or :class:`~optformation.errors.SolverError`
-(carrying ipopt's status) is raised.  Point agents have no shape and get no
+(:func:`optformation.separation.pairwise_distances`; for two circles the
+closed form :math:`|p_j - p_l| - r_j - r_l`) and every pair is at least
+``d_safe`` apart, or :class:`~optformation.errors.SolverError` (carrying
+ipopt's status) is raised.  Point agents have no shape and get no
 constraint (the thesis: "no collision will occur among the dots");
 ``min_clearance`` is then the smallest distance between centres.
+
+References
+----------
+.. [1] The thesis this package is built from, Chapter 5 ("Two-stage
+   reconfiguration strategy for multi-agent systems"): Sections 5.2-5.5,
+   Algorithm 10, Theorems 3-4, eqs. (5.6)-(5.61).
+.. [2] A. Wächter and L. T. Biegler, "On the implementation of an
+   interior-point filter line-search algorithm for large-scale nonlinear
+   programming", Mathematical Programming 106(1), 25-57, 2006 (ipopt).
+.. [3] J. A. E. Andersson, J. Gillis, G. Horn, J. B. Rawlings and M. Diehl,
+   "CasADi: a software framework for nonlinear optimization and optimal
+   control", Mathematical Programming Computation 11(1), 1-36, 2019.
+.. [4] M. Cuturi and A. Doucet, "Fast computation of Wasserstein
+   barycenters", Proceedings of the 31st International Conference on
+   Machine Learning (ICML), PMLR 32(2), 685-693, 2014 (the free-support
+   barycenter; POT's ``ot.lp.free_support_barycenter``: R. Flamary et al.,
+   "POT: Python Optimal Transport", JMLR 22(78), 1-8, 2021).
+
+Examples
+--------
+Point agents with the energy objective: the answer is the barycenter of the
+assigned slots (closed form, no ipopt).
+
+>>> import numpy as np
+>>> from optformation.reconfiguration import special_formation, expected_cost
+>>> F = [np.array([[0.0, 0.0], [4.0, 0.0]]), np.array([[0.0, 4.0], [4.0, 4.0]])]
+>>> res = special_formation(np.array([[0.0, 0.0], [4.0, 0.0]]), F, [0.5, 0.5], objective="sumsq")
+>>> res.positions.tolist(), res.expected_cost
+([[0.0, 2.0], [4.0, 2.0]], 8.0)
+>>> expected_cost(res.positions, F, [0.5, 0.5], objective="bottleneck")
+2.0
+
+Two unit circles that both want to be near the origin are kept ``d_safe``
+apart (verified with the exact distance):
+
+>>> from optformation.geometry import Circle
+>>> res = special_formation([Circle((-5, 0), 1), Circle((5, 0), 1)], [np.array([[-0.5, 0.0], [0.5, 0.0]])], [1.0],
+...                         objective="sumsq", d_safe=0.2)
+>>> (res.positions.round(3) + 0.0).tolist(), round(res.min_clearance, 3), res.clearance_met, res.collided
+([[-1.1, 0.0], [1.1, 0.0]], 0.2, True, False)
+
+A gap far beyond the scene is refused before any solve:
+
+>>> special_formation([Circle((-5, 0), 1), Circle((5, 0), 1)], [np.array([[-0.5, 0.0], [0.5, 0.0]])], [1.0],
+...                   d_safe=1e300)  # doctest: +ELLIPSIS
+Traceback (most recent call last):
+...
+optformation.errors.ValidationError: d_safe=1e+300: is more than 1e+06 times the extent of the scene (12: ...
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -124,13 +209,14 @@ from typing import Any, Sequence
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .proximity import candidate_pairs
-
-from ._validate import as_array, as_choice, as_float, as_int, as_points, as_rng
+from . import registry
+from ._deprecated import keyword_only, moved, warn_renamed
+from ._validate import as_choice, as_permutation, as_points, as_rng, did_you_mean
 from .errors import SolverError, ValidationError
 from .geometry import Ellipse, EllipseArray
+from .params import D_SAFE_SCENE_RATIO, SPECIAL_OBJECTIVES, SpecialNLPParams, as_objective
+from .proximity import candidate_pairs
 from .separation import distances, pairwise_distances
-from ._deprecated import moved
 
 __all__ = [
     "OBJECTIVES",
@@ -141,19 +227,53 @@ __all__ = [
     "special_positions",
     "min_clearance",
     "special_formation",
+    "special_formation_nlp",
 ]
 
-#: the objectives of :func:`special_formation`
-OBJECTIVES: tuple[str, ...] = ("sum", "sumsq", "makespan")
+#: the objectives of :func:`special_formation` (``"makespan"`` is accepted as
+#: the deprecated name of ``"bottleneck"``)
+OBJECTIVES: tuple[str, ...] = SPECIAL_OBJECTIVES
 
-_ASSIGN_COST = {"sum": "sum", "sumsq": "sumsq", "makespan": "bottleneck"}
 _OK_STATUS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+_LIMIT_STATUS = {"Maximum_Iterations_Exceeded": "ipopt_max_iter", "Maximum_WallTime_Exceeded": "ipopt_max_wall_time",
+                 "Maximum_CpuTime_Exceeded": "ipopt_max_wall_time"}
 PROBABILITY_TOL = 1e-9
 
 
 # ---------------------------------------------------------------------------
 # result
 # ---------------------------------------------------------------------------
+
+class RenamedKeys(dict):
+    """A dict whose deprecated keys (``renamed``: old -> new) still read, with a DeprecationWarning.
+
+    Only the new keys are stored (and written to JSON); ``d["makespan"]``
+    returns ``d["bottleneck"]`` for one release.
+    """
+
+    def __init__(self, data: Any = (), renamed: dict | None = None, where: str = "result"):
+        super().__init__(data)
+        self._renamed = dict(renamed or {})
+        self._where = where
+
+    def __missing__(self, key):
+        new = self.__dict__.get("_renamed", {}).get(key)
+        if new is None or new not in self:
+            raise KeyError(key)
+        warn_renamed(self._where, key, new)
+        return self[new]
+
+    def get(self, key, default=None):
+        try:
+            return self[key]
+        except KeyError:
+            return default
+
+
+def cost_table(values: dict) -> RenamedKeys:
+    """The expected costs by objective; ``"makespan"`` still reads ``"bottleneck"`` (deprecated)."""
+    return RenamedKeys(values, {"makespan": "bottleneck"}, "costs")
+
 
 @dataclass(frozen=True)
 class SpecialFormationResult:
@@ -172,17 +292,18 @@ class SpecialFormationResult:
     expected_cost : float
         :math:`\sum_s q^s c(P, F^s_{\sigma^s})` for ``objective``, exact.
     objective : str
-        ``"sum"``, ``"sumsq"`` or ``"makespan"``.
+        ``"sum"``, ``"sumsq"`` or ``"bottleneck"``.
     costs : dict
         The expected cost under every objective (each with its own exact
-        assignments).
+        assignments); ``costs["makespan"]`` still reads ``"bottleneck"``
+        (deprecated).
     min_clearance : float
         Smallest exact distance between two agents (0 when two overlap; the
         smallest distance between centres for point agents; ``inf`` for one
         agent).
-    clearance : float
-        The clearance that was required (``nlp``) or the thesis's
-        :math:`\varepsilon` (``thesis``).
+    d_safe : float
+        The gap that was required: ``nlp``: its ``d_safe``; ``thesis``:
+        its ``d_safe``, by default the thesis's :math:`\varepsilon`.
     status : str
         ``nlp``: ``"locally_optimal"`` (ipopt converged and the alternation
         reached a fixed point), ``"feasible"`` (verified, but the last solve
@@ -204,6 +325,14 @@ class SpecialFormationResult:
         anti-overlap sweeps.
     message : str
         One line for humans.
+    clearance_met : bool
+        ``min_clearance >= d_safe`` (always for ``nlp``, which raises
+        otherwise; the thesis's heuristic does not guarantee it: Theorem 4
+        only separates the ellipses).  True for point agents and for one agent
+        (no pair to keep apart).
+    warnings : tuple of str
+        What a reader must know about this answer, e.g. ``"the thesis's
+        heuristic does not guarantee the clearance: 0.0194 < 0.2"``.
     info : dict
         Details (starts, ipopt statuses and iterations, pairs, repairs; the
         thesis's own mappings and the cost under them).
@@ -216,7 +345,7 @@ class SpecialFormationResult:
     objective: str
     costs: dict
     min_clearance: float
-    clearance: float
+    d_safe: float
     status: str
     converged: bool
     solve_time: float
@@ -224,6 +353,8 @@ class SpecialFormationResult:
     shape: str
     iterations: int = 0
     message: str = ""
+    clearance_met: bool = True
+    warnings: tuple = ()
     info: dict = field(default_factory=dict, compare=False, repr=False)
 
     @property
@@ -231,13 +362,28 @@ class SpecialFormationResult:
         return int(self.positions.shape[0])
 
     @property
-    def overlapping(self) -> bool:
-        """True when two shaped agents overlap (exact distance 0)."""
+    def collided(self) -> bool:
+        """True when two shaped agents overlap in this answer (exact distance 0); the word of simulation summaries."""
         return self.shape != "point" and self.n > 1 and not self.min_clearance > 0.0
 
+    @property
+    def overlapping(self) -> bool:
+        """Deprecated name of :attr:`collided`."""
+        warn_renamed("SpecialFormationResult", "overlapping", "collided")
+        return self.collided
+
+    @property
+    def clearance(self) -> float:
+        """Deprecated name of :attr:`d_safe` (the required gap; the measured one is :attr:`min_clearance`)."""
+        warn_renamed("SpecialFormationResult", "clearance", "d_safe")
+        return self.d_safe
+
     def to_dict(self) -> dict:
-        """Plain JSON-ready fields (assignments 0-based, as in the library)."""
-        return {
+        """Plain JSON-ready fields (assignments 0-based, as in the library).
+
+        The old key ``"clearance"`` still reads ``"d_safe"`` (deprecated).
+        """
+        return RenamedKeys({
             "method": self.method,
             "objective": self.objective,
             "shape": self.shape,
@@ -246,23 +392,26 @@ class SpecialFormationResult:
             "headings_deg": np.degrees(self.headings).tolist(),
             "assignments": [np.asarray(a).tolist() for a in self.assignments],
             "expected_cost": self.expected_cost,
-            "costs": dict(self.costs),
+            "costs": cost_table(self.costs),
             "min_clearance": self.min_clearance,
-            "clearance": self.clearance,
+            "d_safe": self.d_safe,
+            "clearance_met": bool(self.clearance_met),
+            "collided": bool(self.collided),
+            "warnings": list(self.warnings),
             "status": self.status,
             "converged": self.converged,
             "solve_time": self.solve_time,
             "iterations": self.iterations,
             "message": self.message,
-        }
+        }, {"clearance": "d_safe"}, "SpecialFormationResult.to_dict()")
 
 
 # ---------------------------------------------------------------------------
-# inputs
+# inputs (public to the package: the helpers of every registered solver)
 # ---------------------------------------------------------------------------
 
 @dataclass(frozen=True)
-class _Shapes:
+class AgentShapes:
     """The agents: current positions and shapes (a = b = 0 for points)."""
 
     positions: np.ndarray
@@ -291,14 +440,14 @@ class _Shapes:
         )
 
 
-def _as_shapes(agents: Any) -> _Shapes:
-    """Accept Ellipse sequences, an EllipseArray, problem ``Agents`` or an (N, 2) array of points."""
-    from .problem import Agents
-
-    if isinstance(agents, Agents):
+def agent_shapes(agents: Any) -> AgentShapes:
+    """Accept Ellipse sequences, an EllipseArray, problem ``Agents``, an :class:`AgentShapes` or an (N, 2) array of points."""
+    if isinstance(agents, AgentShapes):
+        return agents
+    if all(hasattr(agents, k) for k in ("positions", "semi_axes", "headings", "shape")):  # problem Agents
         a, b = agents.semi_axes
-        return _Shapes(np.array(agents.positions, dtype=float), np.array(a, float), np.array(b, float),
-                       np.array(agents.headings, float), agents.shape)
+        return AgentShapes(np.array(agents.positions, dtype=float), np.array(a, float), np.array(b, float),
+                           np.array(agents.headings, float), agents.shape)
     if isinstance(agents, Ellipse):
         agents = [agents]
     if isinstance(agents, (list, tuple)) and agents and all(isinstance(e, Ellipse) for e in agents):
@@ -308,15 +457,16 @@ def _as_shapes(agents: Any) -> _Shapes:
             raise ValidationError("agents", agents, "must contain at least one agent")
         a, b = np.array(agents.a), np.array(agents.b)
         kind = "circle" if np.all(a == b) else "ellipse"
-        return _Shapes(np.array(agents.centers), a, b, np.array(agents.headings), kind)
+        return AgentShapes(np.array(agents.centers), a, b, np.array(agents.headings), kind)
     if isinstance(agents, (list, tuple)) and any(isinstance(e, Ellipse) for e in agents):
         raise ValidationError("agents", agents, "must be all Ellipse, or an (N, 2) array of points")
     P = as_points("agents", agents)
     z = np.zeros(P.shape[0])
-    return _Shapes(np.array(P, dtype=float), z, z.copy(), z.copy(), "point")
+    return AgentShapes(np.array(P, dtype=float), z, z.copy(), z.copy(), "point")
 
 
-def _as_problem_data(formations: Any, probabilities: Any, n: int):
+def formation_data(formations: Any, probabilities: Any, n: int):
+    """``(forms, q)``: the formations as (n, 2) float arrays and the probabilities, validated."""
     if isinstance(formations, np.ndarray) and formations.ndim == 2:
         raise ValidationError("formations", formations, "must be a sequence of (N, 2) arrays (one per formation)")
     try:
@@ -326,11 +476,130 @@ def _as_problem_data(formations: Any, probabilities: Any, n: int):
     if not forms:
         raise ValidationError("formations", formations, "must contain at least one formation")
     forms = [np.array(as_points(f"formations[{s}]", F, n=n), dtype=float) for s, F in enumerate(forms)]
+    from ._validate import as_array
+
     q = as_array("probabilities", probabilities, shape=(len(forms),), nonnegative=True)
     total = math.fsum(q.tolist())
     if abs(total - 1.0) > PROBABILITY_TOL:
         raise ValidationError("probabilities", probabilities, f"must sum to 1 within {PROBABILITY_TOL:g}, got {total!r}")
     return forms, np.array(q, dtype=float)
+
+
+def resolve_params(cls, params: Any, *, method: str, options: dict, **explicit) -> Any:
+    """The parameter dataclass ``cls`` of a special-formation solver, from ``params`` or from keywords.
+
+    ``explicit`` are the named keywords of the entry point (``objective``,
+    ``d_safe``; ``None`` = not given), ``options`` the rest.  ``params`` and
+    any keyword given together is a :class:`ValidationError` (not a silent
+    override); an option that is not a field of ``cls`` is one too, naming
+    it, with "did you mean" and, when it belongs to the other method, which.
+    Deprecated names (``cls.renamed``) warn and map to the new ones.
+    """
+    given = {k: v for k, v in explicit.items() if v is not None}
+    if params is not None:
+        if not isinstance(params, cls):
+            owner = getattr(type(params), "method_name", "")
+            hint = f" (it holds the parameters of method {owner!r})" if owner else ""
+            raise ValidationError("params", params, f"must be a {cls.__name__} for method {method!r}{hint}")
+        both = {**given, **options}
+        if both:
+            key = next(iter(both))
+            raise ValidationError(key, both[key], f"is given together with params=: set it in the parameters "
+                                  f"(params.replace({key}=...)) or leave params out")
+        return params
+    names = [f.name for f in dataclasses.fields(cls)]
+    renamed = getattr(cls, "renamed", {})
+    kwargs = dict(given)
+    used: dict[str, str] = {}
+    for key, value in options.items():
+        new = renamed.get(key, key)
+        if new not in names:
+            reason = f"is not an option of method {method!r}"
+            for other in registry.names("special_formation"):
+                ocls = _params_class(other)
+                if other != method and ocls is not None and (key in {f.name for f in dataclasses.fields(ocls)}
+                                                             or key in getattr(ocls, "renamed", {})):
+                    reason += f" (it is one of method {other!r})"
+                    break
+            else:
+                reason += did_you_mean(key, names + list(renamed))
+            raise ValidationError(key, value, reason + "; its options: " + ", ".join(names))
+        if new != key:
+            if new in kwargs or new in options:
+                raise ValidationError(key, value, f"is the deprecated name of {new!r}, which is given too")
+            warn_renamed(f"special_formation(method={method!r})", key, new, stacklevel=4)
+            used[new] = key
+        kwargs[new] = value
+    try:
+        return cls(**kwargs)
+    except ValidationError as exc:
+        if exc.field in used:
+            raise ValidationError(used[exc.field], exc.value, exc.reason) from None
+        raise
+
+
+def check_scene_of(cls, options: dict, shapes: AgentShapes, forms, gap: float, *, field: str) -> float:
+    """:func:`check_scene`, its error naming ``field`` as the caller wrote it (a deprecated name of ``options``)."""
+    try:
+        return check_scene(shapes, forms, gap, field=field)
+    except ValidationError as exc:
+        old = next((o for o, new in getattr(cls, "renamed", {}).items() if new == field and o in options), None)
+        if old is None:
+            raise
+        raise ValidationError(old, exc.value, exc.reason) from None
+
+
+def _params_class(method: str):
+    from .params import METHODS
+
+    cls = METHODS.get(method)
+    return cls if cls is not None and getattr(cls, "method_name", None) == method else None
+
+
+def scene_extent(shapes: AgentShapes, forms: Sequence[np.ndarray]) -> float:
+    r"""The extent :math:`L` of a special-formation scene.
+
+    :math:`L` = the diagonal of the bounding box of the agents' current
+    positions and of every formation slot, plus twice the largest bounding
+    radius of an agent.
+    """
+    pts = np.vstack(list(forms) + [shapes.positions])
+    with np.errstate(over="ignore", invalid="ignore"):
+        span = pts.max(axis=0) - pts.min(axis=0)
+    return float(math.hypot(float(span[0]), float(span[1]))) + 2.0 * float(shapes.radii.max())
+
+
+def check_scene(shapes: AgentShapes, forms: Sequence[np.ndarray], gap: float, *, field: str = "d_safe") -> float:
+    r"""Reject a required gap that makes the problem meaningless at the scale of the scene; return :math:`L`.
+
+    The bound is ``gap`` :math:`\le` :data:`~optformation.params.D_SAFE_SCENE_RATIO`
+    :math:`\cdot L` (1e6 :math:`L`), :math:`L` from :func:`scene_extent`.  A
+    larger gap spreads the agents over a region more than a million times the
+    size of everything the problem is about: the formations then sit below
+    the resolution of the solution (the NLP's constraint margin is 1e-6 of
+    the slot spacing and ipopt's tolerance 1e-8), so the answer would be a
+    spreading pattern that no longer depends on the formations, and from
+    about 1e150 its squared distances overflow double precision (such gaps
+    hung ipopt inside one iteration).  Point agents and a single agent have
+    no pair to keep apart and are not checked.
+
+    Raises
+    ------
+    ValidationError
+        Naming ``field`` and saying why.
+    """
+    if shapes.kind == "point" or shapes.n < 2:
+        return math.nan
+    L = scene_extent(shapes, forms)
+    if not math.isfinite(L):
+        raise ValidationError("formations", "(extent overflows)",
+                              "the agents and formation slots span more than double precision can represent")
+    if not gap <= D_SAFE_SCENE_RATIO * L:
+        raise ValidationError(field, gap, f"is more than {D_SAFE_SCENE_RATIO:g} times the extent of the scene "
+                              f"({L:.3g}: the bounding box of the agents and the formation slots plus the largest "
+                              "agent): the formations would lie below the resolution of the solution; "
+                              "use a gap at the scale of the agents")
+    return L
 
 
 # ---------------------------------------------------------------------------
@@ -340,7 +609,7 @@ def _as_problem_data(formations: Any, probabilities: Any, n: int):
 def _assign(P: np.ndarray, F: np.ndarray, objective: str) -> np.ndarray:
     from .assignment import assign
 
-    return np.array(assign(P, F, cost=_ASSIGN_COST[objective]).permutation, dtype=np.int64)
+    return np.array(assign(P, F, cost=objective).permutation, dtype=np.int64)
 
 
 def _formation_cost(P: np.ndarray, F: np.ndarray, perm: np.ndarray, objective: str) -> float:
@@ -352,9 +621,10 @@ def _formation_cost(P: np.ndarray, F: np.ndarray, perm: np.ndarray, objective: s
     return float(d.max())
 
 
-def optimal_assignments(positions: Any, formations: Sequence[Any], objective: str = "sum") -> tuple:
-    """The exact assignment of ``objective`` per formation (bottleneck for ``"makespan"``)."""
-    objective = as_choice("objective", objective, OBJECTIVES)
+@keyword_only
+def optimal_assignments(positions: Any, formations: Sequence[Any], *, objective: str = SpecialNLPParams.objective) -> tuple:
+    """The exact assignment of ``objective`` per formation (bottleneck for ``"bottleneck"``)."""
+    objective = as_objective(objective)
     P = as_points("positions", positions)
     return tuple(_assign(P, np.asarray(F, dtype=float), objective) for F in formations)
 
@@ -366,11 +636,18 @@ def _expected(P, forms, q, objective, assignments=None):
     return float(np.dot(q, per)), tuple(assignments), per
 
 
+def evaluate(P: np.ndarray, forms, q, objective: str, assignments=None):
+    """``(expected_cost, assignments, per_formation)`` of validated data (exact assignments unless given)."""
+    return _expected(np.asarray(P, dtype=float), forms, q, objective, assignments)
+
+
+@keyword_only
 def expected_cost(
     positions: Any,
     formations: Sequence[Any],
     probabilities: Any,
-    objective: str = "sum",
+    *,
+    objective: str = SpecialNLPParams.objective,
     assignments: Sequence[Any] | None = None,
 ) -> float:
     r"""Expected reconfiguration cost :math:`\sum_s q^s c(P, F^s_{\sigma^s})`.
@@ -382,18 +659,22 @@ def expected_cost(
     formations : sequence of (N, 2) arrays
     probabilities : (q,) array
         :math:`q^s \ge 0`, summing to 1 within 1e-9.
-    objective : {"sum", "sumsq", "makespan"}
-        Sum of distances, sum of squared distances, or largest distance.
+    objective : {"sum", "sumsq", "bottleneck"}
+        Sum of distances, sum of squared distances, or largest distance
+        (``"makespan"``: deprecated name of ``"bottleneck"``).
     assignments : sequence of permutations, optional
         :math:`\sigma^s` (``perm[i]`` = slot of agent i); default the exact
-        optimal ones (linear assignment; bottleneck for ``"makespan"``).
-    """
-    objective = as_choice("objective", objective, OBJECTIVES)
-    P = as_points("positions", positions)
-    forms, q = _as_problem_data(formations, probabilities, P.shape[0])
-    if assignments is not None:
-        from ._validate import as_permutation
+        optimal ones (linear assignment; bottleneck for ``"bottleneck"``).
 
+    Examples
+    --------
+    >>> expected_cost([[0, 0], [2, 0]], [[[0, 1], [2, 1]], [[0, 3], [2, 3]]], [0.5, 0.5], objective="sum")
+    4.0
+    """
+    objective = as_objective(objective)
+    P = as_points("positions", positions)
+    forms, q = formation_data(formations, probabilities, P.shape[0])
+    if assignments is not None:
         if len(assignments) != len(forms):
             raise ValidationError("assignments", assignments, f"must have one permutation per formation ({len(forms)})")
         assignments = tuple(as_permutation(f"assignments[{s}]", m, P.shape[0]) for s, m in enumerate(assignments))
@@ -402,14 +683,31 @@ def expected_cost(
 
 def expected_costs(positions: Any, formations: Sequence[Any], probabilities: Any) -> dict:
     """:func:`expected_cost` under every objective, each with its own exact assignments."""
-    return {o: expected_cost(positions, formations, probabilities, o) for o in OBJECTIVES}
+    return cost_table({o: expected_cost(positions, formations, probabilities, objective=o) for o in OBJECTIVES})
 
 
 # ---------------------------------------------------------------------------
 # exact audit
 # ---------------------------------------------------------------------------
 
-def _min_clearance(shapes: _Shapes, P: np.ndarray, headings: np.ndarray) -> float:
+def _pair_distances(shapes: AgentShapes, P: np.ndarray, headings: np.ndarray, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+    """Exact distances of the pairs ``(i, j)``: closed form for two circles, the exact kernel otherwise."""
+    out = np.empty(i.shape[0])
+    if i.size == 0:
+        return out
+    circ = shapes.circle[i] & shapes.circle[j]
+    if np.any(circ):
+        ic, jc = i[circ], j[circ]
+        d = np.hypot(*(P[ic] - P[jc]).T) - shapes.a[ic] - shapes.a[jc]
+        out[circ] = np.maximum(d, 0.0)
+    if not np.all(circ):
+        E = shapes.ellipses(P, headings)
+        ie, je = i[~circ], j[~circ]
+        out[~circ] = distances(E[ie], E[je]).distance
+    return out
+
+
+def _min_clearance(shapes: AgentShapes, P: np.ndarray, headings: np.ndarray) -> float:
     """Smallest exact distance between two agents (centre distance for points)."""
     n = shapes.n
     if n < 2:
@@ -417,22 +715,25 @@ def _min_clearance(shapes: _Shapes, P: np.ndarray, headings: np.ndarray) -> floa
     if shapes.kind == "point":
         d, _ = cKDTree(P).query(P, k=2)
         return float(d[:, 1].min())
-    E = shapes.ellipses(P, headings)
-    if n <= 400:
-        D = pairwise_distances(E)
+    if shapes.kind == "ellipse" and n <= 400 and not np.any(shapes.circle):
+        D = pairwise_distances(shapes.ellipses(P, headings))
         iu = np.triu_indices(n, 1)
         return float(D[iu].min())
-    # the nearest centres bound the minimum from above (U); a pair whose
-    # bounding discs are more than U apart cannot attain it
+    # a pair of nearest centres bounds the minimum from above (U); a pair
+    # whose bounding discs are more than U apart cannot attain it
     R = shapes.radii
-    d, _ = cKDTree(P).query(P, k=2)
-    U = float(d[:, 1].min())
-    pairs = candidate_pairs(P, R, U)
-    res = distances(E[pairs[:, 0]], E[pairs[:, 1]])
-    return float(res.distance.min())
+    tree = cKDTree(P)
+    _, nn = tree.query(P, k=2)
+    i0 = np.arange(n)
+    lo, hi = np.minimum(i0, nn[:, 1]), np.maximum(i0, nn[:, 1])
+    U = float(_pair_distances(shapes, P, headings, lo, hi).min())
+    if not U > 0.0:
+        return 0.0
+    pairs = candidate_pairs(P, R, U, tree=tree)
+    return float(min(U, _pair_distances(shapes, P, headings, pairs[:, 0], pairs[:, 1]).min(initial=math.inf)))
 
 
-def _audit(shapes: _Shapes, P: np.ndarray, headings: np.ndarray, clearance: float, near: float):
+def _audit(shapes: AgentShapes, P: np.ndarray, headings: np.ndarray, clearance: float, near: float):
     """Exact audit: ``(violating_pairs, near_pairs, min_distance_of_checked)``.
 
     Pairs whose bounding discs are more than ``max(clearance, near)`` apart
@@ -450,15 +751,13 @@ def _audit(shapes: _Shapes, P: np.ndarray, headings: np.ndarray, clearance: floa
     i, j = pairs[:, 0], pairs[:, 1]
     if i.size == 0:
         return empty, empty, math.inf
-    E = shapes.ellipses(P, headings)
-    d = distances(E[i], E[j]).distance
+    d = _pair_distances(shapes, P, headings, i, j)
     viol = d < clearance
     nr = d < near
     return (np.column_stack([i[viol], j[viol]]).astype(np.int64),
             np.column_stack([i[nr], j[nr]]).astype(np.int64), float(d.min()))
 
 
-# ---------------------------------------------------------------------------
 # the NLP for fixed assignments
 # ---------------------------------------------------------------------------
 
@@ -474,7 +773,7 @@ class _Solve:
 class _NLPModel:
     """casadi ``Opti`` model for one set of constrained pairs; re-solved with new targets."""
 
-    def __init__(self, shapes: _Shapes, q: np.ndarray, objective: str, pairs: np.ndarray,
+    def __init__(self, shapes: AgentShapes, q: np.ndarray, objective: str, pairs: np.ndarray,
                  free_headings: bool, c_eff: float, box: tuple, ipopt: dict):
         import casadi as ca
 
@@ -582,8 +881,11 @@ class _NLPModel:
         try:
             opti.solve()
         except RuntimeError:
-            pass
-        stats = opti.stats()
+            pass  # the status below says why
+        try:
+            stats = opti.stats()
+        except RuntimeError as exc:  # ipopt never started (e.g. an option it refused)
+            raise SolverError("ipopt", "not_started", f"ipopt did not start: {str(exc).strip().splitlines()[-1]}") from None
         status = str(stats.get("return_status", "unknown"))
         try:
             X = np.array(opti.debug.value(self.X), dtype=float).reshape(-1, 2)
@@ -627,6 +929,7 @@ class _Solver:
             "sb": "yes",
             "tol": opts["tol"],
             "max_iter": opts["max_iter"],
+            "max_wall_time": opts["max_wall_time"],
             "constr_viol_tol": 1e-9,
             "mu_strategy": "adaptive",
         }
@@ -777,189 +1080,126 @@ def min_clearance(agents: Any, positions: Any = None, headings: Any = None) -> f
     """Smallest exact distance between two agents placed at ``positions`` (centre distance for points).
 
     ``agents`` as in :func:`special_formation`; ``positions`` default to the
-    agents' own, ``headings`` too.  ``inf`` for fewer than two agents.
+    agents' own, ``headings`` too.  ``inf`` for fewer than two agents.  Two
+    circles are measured in closed form, :math:`|p_j - p_l| - r_j - r_l`
+    (0 when they overlap), any other pair by the exact kernel.
+
+    Examples
+    --------
+    >>> from optformation.geometry import Circle
+    >>> min_clearance([Circle((0, 0), 1), Circle((3, 0), 1e-300)])
+    2.0
     """
-    shapes = _as_shapes(agents)
+    shapes = agent_shapes(agents)
     P = shapes.positions if positions is None else as_points("positions", positions, n=shapes.n)
     H = shapes.headings if headings is None else np.asarray(headings, dtype=float)
     return _min_clearance(shapes, P, H)
 
 
+def clearance_verdict(shapes: AgentShapes, mc: float, gap: float, *, who: str, tol: float = 0.0) -> tuple[bool, tuple]:
+    """``(clearance_met, warnings)`` of an answer with smallest exact distance ``mc`` against the gap ``gap``.
+
+    ``tol`` is the solver's own stopping tolerance on the gap (the thesis's
+    Theorem 3 stops at 1e-9); point agents and one agent always meet it.
+    """
+    if shapes.kind == "point" or shapes.n < 2:
+        return True, ()
+    warns = []
+    if not mc > 0.0:
+        warns.append(f"agents overlap in this answer (smallest exact distance {mc:g})")
+    met = bool(mc >= gap - tol)
+    if not met:
+        shown = f"{mc:.3g}"
+        if float(shown) >= gap:
+            shown = repr(float(mc))
+        warns.append(f"{who} does not guarantee the clearance: {shown} < {gap:g}")
+    return met, tuple(warns)
+
+
 # ---------------------------------------------------------------------------
-# the public entry point
+# the NLP entry point (registered as "nlp")
 # ---------------------------------------------------------------------------
 
-def special_formation(
+def special_formation_nlp(
     agents: Any,
     formations: Sequence[Any],
     probabilities: Any,
-    objective: str = "sum",
-    method: str = "nlp",
-    clearance: float = 0.2,
-    seed: Any = 0,
     *,
-    params: Any = None,
-    free_headings: bool = False,
-    n_starts: int | str = "auto",
-    starts: Sequence[Any] | None = None,
-    thesis_start: Any = "auto",
-    max_alternations: int = 30,
-    max_iter: int = 3000,
-    tol: float = 1e-8,
-    smoothing: float = 1e-2,
-    alternation_tol: float | None = None,
-    patience: int = 1,
-    polish: bool | str = "auto",
-    time_limit: float | None = None,
-    all_pairs_max: int = 40,
-    neighbour_margin: float | None = None,
-    max_repairs: int = 8,
-    kappa: int = 10,
-    eta: int = 5,
-    mu: float = 0.3,
-    epsilon: float = 0.2,
-    thesis_max_iter: int = 1000,
+    objective: str | None = None,
+    d_safe: float | None = None,
+    seed: Any = 0,
+    params: SpecialNLPParams | None = None,
+    **options: Any,
 ) -> SpecialFormationResult:
-    r"""The special formation of Chapter 5: the NLP, or the thesis's two-stage heuristic.
+    r"""The special formation as a constrained NLP (casadi + ipopt), verified by the exact distance.
 
-    Parameters
-    ----------
-    agents : sequence of Ellipse, EllipseArray, problem Agents, or (N, 2) array
-        The current agents; their centres are the current positions :math:`P`.
-        Circles are ellipses with ``a == b``; an array means point agents.
-    formations : sequence of (N, 2) arrays
-        :math:`F^1 \dots F^q`.
-    probabilities : (q,) array
-        :math:`q^s \ge 0` summing to 1 within 1e-9 (else
-        :class:`~optformation.errors.ValidationError`).
-    objective : {"sum", "sumsq", "makespan"}
-        Expected total distance (the thesis's, Section 5.2), expected energy
-        (for points: the W2 barycenter) or expected reconfiguration time at
-        unit speed.
-    method : {"nlp", "thesis"}
-        ``"nlp"``: see the module docstring.  ``"thesis"``: Algorithm 10 and,
-        for circles, Theorem 3 (Remark 7) or, for ellipses, Theorem 4 (Remark
-        8) (:func:`optformation.thesis.anti_overlap.two_stage_reconfiguration`);
-        its result is evaluated under ``objective`` with exact assignments.
-    clearance : float
-        Minimum exact distance between two agents (``nlp``; >= 0).
-    seed : int or Generator
-        All randomness (random starts; the thesis's random mapping).
-    params : SpecialNLPParams or SpecialThesisParams, optional
-        Take the method and its parameters from a parameter dataclass of
-        :mod:`optformation.params` (overrides the keyword values it has).
-    free_headings : bool
-        ``nlp``: optimise the headings of non-circular agents too.
-    n_starts : int or "auto"
-        ``nlp``: the number of own starts: the barycenter of the assignments
-        from the current positions, then (for "sum" and "makespan") the
-        "sumsq" answer, then random perturbations of the barycenter.
-        ``"auto"``: 4 for N <= 10, 2 for N <= 50, else 1.
-    starts : sequence of (N, 2) arrays, optional
-        ``nlp``: extra starting positions (feasible ones are candidates too).
-    thesis_start : bool or "auto"
-        ``nlp``: also start from the thesis heuristic's answer; ``"auto"``:
-        for shaped agents with N <= 20.
-    max_alternations, max_iter, tol, smoothing, alternation_tol, patience, polish
-        ``nlp``: alternation cap; ipopt's iteration cap and tolerance; the
-        smoothing :math:`\epsilon` relative to the slot spacing (default
-        1e-2); the relative improvement below which an alternation counts as
-        no progress (default 1e-12 for points, 1e-5 for N <= 50, else 1e-4) and how many
-        of those in a row are tolerated (default 1); re-solve the best answer
-        with :math:`\epsilon/100` ("sum", "makespan") and keep it if better
-        (``"auto"``: for N <= 50).
-    time_limit : float, optional
-        ``nlp``: seconds after which no new start or alternation is begun
-        (the best verified answer so far is returned).
-    all_pairs_max, neighbour_margin, max_repairs
-        ``nlp``: constrain all pairs up to this N; the distance (default
-        :math:`2R_{max} + c +` spacing) between bounding discs within which
-        pairs are constrained; repair rounds.
-    kappa, eta, mu, epsilon, thesis_max_iter
-        ``thesis``: Section 5.5's :math:`\kappa = 10`, :math:`\eta = 5`,
-        :math:`\mu = 0.3`, :math:`\varepsilon = 0.2`, and the cap on the
-        mapping rounds and anti-overlap sweeps.
-
-    Returns
-    -------
-    SpecialFormationResult
+    The solver registered as ``"nlp"`` (see the module docstring for the
+    method); the arguments are those of :func:`special_formation`, the
+    options the fields of :class:`~optformation.params.SpecialNLPParams`
+    (``free_headings``, ``n_starts``, ``starts``, ``thesis_start``,
+    ``max_alternations``, ``ipopt_max_iter``, ``ipopt_max_wall_time``,
+    ``tol``, ``smoothing``, ``alternation_tol``, ``patience``, ``polish``,
+    ``time_limit``, ``all_pairs_max``, ``neighbour_margin``,
+    ``max_repairs``), with their defaults and ranges.
 
     Raises
     ------
     ValidationError
-        Bad input.
+        Bad input, an unknown option, ``params`` together with a keyword, or
+        a ``d_safe`` beyond :func:`check_scene`'s bound.
     SolverError
-        ``nlp`` found no verified non-overlapping answer (carries ipopt's status).
+        No start gave a verified non-overlapping answer; carries ipopt's
+        status (e.g. ``Maximum_Iterations_Exceeded``,
+        ``Maximum_WallTime_Exceeded``).
     """
     t0 = time.perf_counter()
-    from . import params as P_
-
-    if params is not None:
-        if isinstance(params, P_.SpecialNLPParams):
-            method = "nlp"
-            objective, clearance, free_headings = params.objective, params.clearance, params.free_headings
-            n_starts, max_iter, tol = params.n_starts, params.max_iter, params.tol
-        elif isinstance(params, P_.SpecialThesisParams):
-            method = "thesis"
-            kappa, eta, mu, epsilon, thesis_max_iter = params.kappa, params.eta, params.mu, params.epsilon, params.max_iter
-        else:
-            raise ValidationError("params", params, "must be SpecialNLPParams or SpecialThesisParams")
-    objective = as_choice("objective", objective, OBJECTIVES)
-    method = as_choice("method", method, ("nlp", "thesis"))
-    clearance = as_float("clearance", clearance, nonnegative=True)
-    shapes = _as_shapes(agents)
-    forms, q = _as_problem_data(formations, probabilities, shapes.n)
-    rng = as_rng(seed)
-    rng_thesis, rng_random = rng.spawn(2)
-    thesis_kw = dict(kappa=as_int("kappa", kappa, low=1), eta=as_int("eta", eta, low=1),
-                     mu=as_float("mu", mu, low=0.0, high=1.0, low_open=True, high_open=True),
-                     epsilon=as_float("epsilon", epsilon, positive=True),
-                     max_iter=as_int("thesis_max_iter", thesis_max_iter, low=1))
-    if method == "thesis":
-        return _thesis(shapes, forms, q, objective, rng_thesis, thesis_kw, t0)
-
-    if not isinstance(free_headings, (bool, np.bool_)):
-        raise ValidationError("free_headings", free_headings, "must be True or False")
+    p = resolve_params(SpecialNLPParams, params, method="nlp", options=options, objective=objective, d_safe=d_safe)
+    objective, clearance = p.objective, p.d_safe
+    shapes = agent_shapes(agents)
+    forms, q = formation_data(formations, probabilities, shapes.n)
+    check_scene_of(SpecialNLPParams, options, shapes, forms, clearance, field="d_safe")
+    extra = [] if p.starts is None else [as_points(f"starts[{k}]", s, n=shapes.n) for k, s in enumerate(p.starts)]
     opts = {
-        "max_alternations": as_int("max_alternations", max_alternations, low=1),
-        "max_iter": as_int("max_iter", max_iter, low=1),
-        "tol": as_float("tol", tol, positive=True),
-        "smoothing": as_float("smoothing", smoothing, positive=True),
-        "all_pairs_max": as_int("all_pairs_max", all_pairs_max, low=0),
-        "neighbour_margin": None if neighbour_margin is None else as_float("neighbour_margin", neighbour_margin, nonnegative=True),
-        "max_repairs": as_int("max_repairs", max_repairs, low=0),
+        "max_alternations": p.max_alternations,
+        "max_iter": p.ipopt_max_iter,
+        "max_wall_time": p.ipopt_max_wall_time,
+        "tol": p.tol,
+        "smoothing": p.smoothing,
+        "all_pairs_max": p.all_pairs_max,
+        "neighbour_margin": p.neighbour_margin,
+        "max_repairs": p.max_repairs,
         "alternation_tol": (1e-12 if shapes.kind == "point" else (1e-5 if shapes.n <= 50 else 1e-4))
-        if alternation_tol is None
-        else as_float("alternation_tol", alternation_tol, nonnegative=True),
-        "patience": as_int("patience", patience, low=0),
-        "deadline": None if time_limit is None else t0 + as_float("time_limit", time_limit, positive=True),
+        if p.alternation_tol is None else p.alternation_tol,
+        "patience": p.patience,
+        "deadline": None if p.time_limit is None else t0 + p.time_limit,
     }
+    n_starts = p.n_starts
     if n_starts == "auto":
         n_starts = 4 if shapes.n <= 10 else (2 if shapes.n <= 50 else 1)
-    n_starts = as_int("n_starts", n_starts, low=1)
-    if thesis_start == "auto":
-        use_thesis = shapes.kind != "point" and shapes.n <= 20
-    elif isinstance(thesis_start, (bool, np.bool_)):
-        use_thesis = bool(thesis_start)
-    else:
-        raise ValidationError("thesis_start", thesis_start, "must be True, False or 'auto'")
-    extra = [] if starts is None else [as_points(f"starts[{k}]", s, n=shapes.n) for k, s in enumerate(starts)]
+    use_thesis = (shapes.kind != "point" and shapes.n <= 20) if p.thesis_start == "auto" else bool(p.thesis_start)
 
-    solver = _Solver(shapes, forms, q, objective, clearance, bool(free_headings), opts)
+    thesis_res = None
+    if use_thesis:
+        # the registered thesis solver with this seed: the same answer as
+        # method="thesis" (its stream is the first child of the seed's)
+        from .params import SpecialThesisParams
+
+        thesis = registry.get("special_formation", "thesis")
+        thesis_res = thesis(shapes, forms, q, seed=seed, params=SpecialThesisParams(objective=objective))
+    rng_random = as_rng(seed).spawn(2)[1]
+
+    solver = _Solver(shapes, forms, q, objective, clearance, p.free_headings, opts)
     P = shapes.positions
     a0 = tuple(_assign(P, F, objective) for F in forms)
     start_list = [("barycenter", special_positions(forms, q, a0), a0, False)]
-    thesis_res = None
-    if use_thesis:
-        # the same stream as method="thesis" with this seed: the same answer
-        thesis_res = _thesis(shapes, forms, q, objective, rng_thesis, thesis_kw, time.perf_counter())
+    if thesis_res is not None:
         start_list.append(("thesis", thesis_res.positions, None, True))
     for k, s in enumerate(extra):
         start_list.append((f"user{k}", s, None, True))
     n_own = n_starts
     if objective != "sumsq" and n_own >= 2:
-        # the energy optimum (smooth, quick) as a start for "sum" and "makespan"
-        sq = _Solver(shapes, forms, q, "sumsq", clearance, bool(free_headings), opts)
+        # the energy optimum (smooth, quick) as a start for "sum" and "bottleneck"
+        sq = _Solver(shapes, forms, q, "sumsq", clearance, p.free_headings, opts)
         a_sq = tuple(_assign(P, F, "sumsq") for F in forms)
         c_sq, _ = sq.run_start("energy", special_positions(forms, q, a_sq), a_sq, False)
         solver.log.extend(sq.log)
@@ -991,11 +1231,15 @@ def special_formation(
             "n_candidates": len(cands)}
     if not cands:
         last = next((e[1] for e in reversed(solver.log) if e[0] == "ipopt"), "not_run")
+        limits = sorted({_LIMIT_STATUS[e[1]] for e in solver.log if e[0] == "ipopt" and e[1] in _LIMIT_STATUS})
+        hint = ""
+        if limits:
+            hint = "; ipopt reached its limit " + " and ".join(
+                f"{k}={getattr(p, k):g}" for k in limits) + " (raise it, or give time)"
         raise SolverError("ipopt", last, "no start gave a special formation that passes the exact non-overlap audit "
-                          f"(clearance {clearance:g}); starts: {statuses}")
+                          f"(d_safe {clearance:g}); starts: {statuses}{hint}")
     best = min(cands, key=lambda c: c["cost"])
-    if polish == "auto":
-        polish = shapes.n <= 50
+    polish = shapes.n <= 50 if p.polish == "auto" else p.polish
     if polish and objective != "sumsq" and "pairs" in best and not solver.out_of_time():
         pol = solver.polish(best)
         if pol is not None and pol["cost"] < best["cost"]:
@@ -1005,21 +1249,22 @@ def special_formation(
     mc = _min_clearance(shapes, best["X"], best["headings"])
     if shapes.kind != "point" and shapes.n > 1 and not mc >= clearance:
         raise SolverError("ipopt", best.get("ipopt_status", best["status"]),
-                          f"the best answer fails the exact audit: min distance {mc!r} < clearance {clearance!r}")
+                          f"the best answer fails the exact audit: min distance {mc!r} < d_safe {clearance!r}")
     costs = {o: _expected(best["X"], forms, q, o)[0] for o in OBJECTIVES}
     if thesis_res is not None:
         info["thesis_cost"] = thesis_res.expected_cost
     info["best_start"] = best["start"]
     info["ipopt_status"] = best.get("ipopt_status", "")
+    met, warns = clearance_verdict(shapes, mc, clearance, who="the NLP")
     return SpecialFormationResult(
         positions=np.array(best["X"]),
         headings=np.array(best["headings"]),
         assignments=tuple(np.array(a) for a in best["assignments"]),
         expected_cost=float(best["cost"]),
         objective=objective,
-        costs=costs,
+        costs=cost_table(costs),
         min_clearance=float(mc),
-        clearance=clearance,
+        d_safe=clearance,
         status=best["status"],
         converged=True,
         solve_time=time.perf_counter() - t0,
@@ -1027,53 +1272,105 @@ def special_formation(
         shape=shapes.kind,
         iterations=int(best["iterations"]),
         message=(f"NLP ({objective}): expected cost {best['cost']:.6g} from start {best['start']!r}, "
-                 f"min clearance {mc:.4g} >= {clearance:g}, {len(cands)} candidate(s), {elapsed:.2f} s"),
+                 f"min clearance {mc:.4g} >= d_safe {clearance:g}, {len(cands)} candidate(s), {elapsed:.2f} s"),
+        clearance_met=met,
+        warnings=warns,
         info=info,
     )
 
 
-def _thesis(shapes: _Shapes, forms, q, objective, rng, kw, t0) -> SpecialFormationResult:
-    from .thesis.anti_overlap import two_stage_reconfiguration
+# ---------------------------------------------------------------------------
+# the public entry point
+# ---------------------------------------------------------------------------
 
-    res = two_stage_reconfiguration(
-        shapes.positions, forms, q, shape=shapes.kind, a=shapes.a, b=shapes.b, headings=shapes.headings,
-        kappa=kw["kappa"], eta=kw["eta"], mu=kw["mu"], epsilon=kw["epsilon"], max_iter=kw["max_iter"], seed=rng,
-    )
-    X = np.array(res.positions)
-    cost, perms, _ = _expected(X, forms, q, objective)
-    own = _expected(X, forms, q, objective, res.stage1.mappings)[0]
-    mc = _min_clearance(shapes, X, shapes.headings)
-    st2 = res.stage2
-    status = "converged" if res.converged else "max_iter"
-    msg = "Algorithm 10 (dot agents)" if st2 is None else st2.message
-    info = {
-        "theorem": res.theorem,
-        "stage1_positions": res.stage1.positions.tolist(),
-        "thesis_mappings": [m.tolist() for m in res.stage1.mappings],
-        "expected_cost_thesis_mappings": own,
-        "mapper": res.stage1.info,
-    }
-    if st2 is not None:
-        info.update({"sweeps": st2.iterations, "moves": st2.n_moves, "history": list(st2.history),
-                     "overlapping_pairs": [list(p) for p in st2.overlapping_pairs]})
-    return SpecialFormationResult(
-        positions=X,
-        headings=shapes.headings.copy(),
-        assignments=tuple(perms),
-        expected_cost=cost,
-        objective=objective,
-        costs={o: _expected(X, forms, q, o)[0] for o in OBJECTIVES},
-        min_clearance=float(mc),
-        clearance=kw["epsilon"],
-        status=status,
-        converged=res.converged,
-        solve_time=time.perf_counter() - t0,
-        method="thesis",
-        shape=shapes.kind,
-        iterations=0 if st2 is None else st2.iterations,
-        message=msg,
-        info=info,
-    )
+@keyword_only
+def special_formation(
+    agents: Any,
+    formations: Sequence[Any],
+    probabilities: Any,
+    *,
+    objective: str | None = None,
+    method: str | None = None,
+    d_safe: float | None = None,
+    seed: Any = 0,
+    params: Any = None,
+    **options: Any,
+) -> SpecialFormationResult:
+    r"""The special formation of Chapter 5: the NLP, or the thesis's two-stage heuristic.
+
+    Dispatches to ``registry.get("special_formation", method)`` with one
+    signature for every solver (the module docstring says which).
+
+    Parameters
+    ----------
+    agents : sequence of Ellipse, EllipseArray, problem Agents, or (N, 2) array
+        The current agents; their centres are the current positions :math:`P`.
+        Circles are ellipses with ``a == b``; an array means point agents.
+    formations : sequence of (N, 2) arrays
+        :math:`F^1 \dots F^q`.
+    probabilities : (q,) array
+        :math:`q^s \ge 0` summing to 1 within 1e-9 (else
+        :class:`~optformation.errors.ValidationError`).
+    objective : {"sum", "sumsq", "bottleneck"}, optional
+        Expected total distance (the thesis's, Section 5.2; the default of
+        :mod:`optformation.params`), expected energy (for points: the W2
+        barycenter) or expected reconfiguration time at unit speed.
+        ``"makespan"``: deprecated name of ``"bottleneck"``.
+    method : {"nlp", "thesis"}, optional
+        ``"nlp"`` (the default, or the method of ``params``):
+        :func:`special_formation_nlp`.  ``"thesis"``: Algorithm 10 and, for
+        circles, Theorem 3 (Remark 7) or, for ellipses, Theorem 4 (Remark 8)
+        (``optformation.thesis.anti_overlap.special_formation_thesis``); its
+        result is evaluated under ``objective`` with exact assignments.
+    d_safe : float, optional
+        The gap between agents (exact distance, >= 0).  ``nlp``: kept
+        (default 0.2, :class:`~optformation.params.SpecialNLPParams`);
+        ``thesis``: the gap the answer is judged against (default its
+        :math:`\varepsilon`).  At most 1e6 times the extent of the scene
+        (:func:`check_scene`).  ``clearance`` is its deprecated name.
+    seed : int or Generator
+        All randomness (random starts; the thesis's random mapping).
+    params : SpecialNLPParams or SpecialThesisParams, optional
+        All parameters of the method at once; giving a keyword for one of
+        them as well is a :class:`~optformation.errors.ValidationError` (not a
+        silent override).
+    **options
+        The other fields of the method's parameter dataclass
+        (:class:`~optformation.params.SpecialNLPParams`: ``free_headings``,
+        ``n_starts``, ``starts``, ``thesis_start``, ``ipopt_max_iter``,
+        ``ipopt_max_wall_time``, ``time_limit``, ...;
+        :class:`~optformation.params.SpecialThesisParams`: ``kappa``,
+        ``eta``, ``mu``, ``epsilon``, ``max_iter``).  An unknown option is a
+        :class:`~optformation.errors.ValidationError` naming it.
+
+    Returns
+    -------
+    SpecialFormationResult
+
+    Raises
+    ------
+    ValidationError
+        Bad input.
+    SolverError
+        ``nlp`` found no verified non-overlapping answer (carries ipopt's status).
+
+    Notes
+    -----
+    Deprecated (one release, with a DeprecationWarning): ``clearance=`` for
+    ``d_safe=``, ``max_iter=`` (nlp) for ``ipopt_max_iter=``,
+    ``thesis_max_iter=`` for ``max_iter=`` (thesis), the objective
+    ``"makespan"``, and passing ``objective``, ``method``, ``clearance``,
+    ``seed`` by position.
+    """
+    owner = getattr(type(params), "method_name", None) if params is not None else None
+    if method is None:
+        method = owner if owner in registry.names("special_formation") else "nlp"
+    method = as_choice("method", method, registry.names("special_formation"))
+    if owner is not None and owner != method:
+        raise ValidationError("params", params, f"holds the parameters of method {owner!r}, not of method {method!r}")
+    solver = registry.get("special_formation", method)
+    return solver(agents, formations, probabilities, objective=objective, d_safe=d_safe, seed=seed,
+                  params=params, **options)
 
 
 __getattr__ = moved(__name__, {

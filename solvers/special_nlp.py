@@ -1,4 +1,4 @@
-"""Special formation as a constrained NLP (casadi + ipopt), objective "sum", clearance 0.2."""
+"""Special formation as a constrained NLP (casadi + ipopt), objective "sum", the default gap d_safe (0.2)."""
 
 from optformation.reconfiguration import special_formation
 
@@ -12,6 +12,7 @@ def _agents(problem):
 
 
 def solve(problem):
+    # d_safe: the default of optformation.params.SpecialNLPParams (the thesis's epsilon, 0.2)
     res = special_formation(_agents(problem), problem.formations, problem.probabilities,
-                            objective="sum", method="nlp", clearance=0.2, seed=problem.seed)
+                            method="nlp", objective="sum", seed=problem.seed)
     return res.positions, res.headings

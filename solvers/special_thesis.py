@@ -8,7 +8,7 @@ ROLE = "thesis baseline"
 
 
 def solve(problem):
+    # the thesis's parameters: the defaults of optformation.params.SpecialThesisParams (Section 5.5)
     agents = problem.agents.positions if problem.agents.shape == "point" else problem.agents.ellipses()
-    res = special_formation(agents, problem.formations, problem.probabilities, method="thesis",
-                            clearance=0.2, seed=problem.seed)
+    res = special_formation(agents, problem.formations, problem.probabilities, method="thesis", seed=problem.seed)
     return res.positions, res.headings

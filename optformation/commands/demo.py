@@ -115,7 +115,7 @@ def special_formation_demo(out_dir: Path, *, seed: int = 0, verbose: bool = True
     """Chapter 5, Example 3 from F^1: NLP against the thesis; writes ``special_formation.png``."""
     from ..plotting import plt, save
     from ..plotting.reconfiguration import plot_special_formation
-    from ..reconfiguration import expected_cost, special_formation
+    from ..reconfiguration import RenamedKeys, expected_cost, special_formation
     from ..separation import pairwise_distances
 
     a = np.array([s[0] for s in CH5_SHAPES], dtype=float)
@@ -127,28 +127,32 @@ def special_formation_demo(out_dir: Path, *, seed: int = 0, verbose: bool = True
     results = {}
     for label, kwargs in (
         ("NLP, sum (casadi + ipopt)", dict(method="nlp", objective="sum")),
-        ("NLP, makespan", dict(method="nlp", objective="makespan")),
+        ("NLP, bottleneck", dict(method="nlp", objective="bottleneck")),
         ("thesis (Alg. 10 + Theorem 4)", dict(method="thesis")),
     ):
-        res = special_formation(agents, F, CH5_PROBABILITIES, clearance=0.2, seed=seed, **kwargs)
+        # d_safe: the default of optformation.params (0.2, the thesis's epsilon)
+        res = special_formation(agents, F, CH5_PROBABILITIES, seed=seed, **kwargs)
         results[label] = res
-        rows.append({"method": label, "positions": res.positions, "sum": res.costs["sum"],
-                     "makespan": res.costs["makespan"], "clearance": res.min_clearance, "time": res.solve_time,
-                     "status": res.status})
+        rows.append(RenamedKeys({"method": label, "positions": res.positions, "sum": res.costs["sum"],
+                                 "bottleneck": res.costs["bottleneck"], "min_clearance": res.min_clearance,
+                                 "time": res.solve_time, "status": res.status},
+                                {"makespan": "bottleneck", "clearance": "min_clearance"}, "special_formation_demo"))
     P = np.asarray(CH5_PRINTED_P1E)
     from ..geometry import EllipseArray
 
     D = pairwise_distances(EllipseArray(P, a, b, h))
-    rows.append({"method": "thesis's printed P_1(e)", "positions": P,
-                 "sum": float(expected_cost(P, F, CH5_PROBABILITIES, "sum")),
-                 "makespan": float(expected_cost(P, F, CH5_PROBABILITIES, "makespan")),
-                 "clearance": float(D[np.triu_indices(5, 1)].min()), "time": float("nan"), "status": "printed"})
-    print("\nSpecial formation, thesis Section 5.5 Example 3 (five ellipses located in F^1, clearance 0.2)\n")
-    print("| method | expected total distance | expected makespan | min clearance | time | status |")
+    rows.append(RenamedKeys({"method": "thesis's printed P_1(e)", "positions": P,
+                             "sum": float(expected_cost(P, F, CH5_PROBABILITIES, objective="sum")),
+                             "bottleneck": float(expected_cost(P, F, CH5_PROBABILITIES, objective="bottleneck")),
+                             "min_clearance": float(D[np.triu_indices(5, 1)].min()), "time": float("nan"),
+                             "status": "printed"},
+                            {"makespan": "bottleneck", "clearance": "min_clearance"}, "special_formation_demo"))
+    print("\nSpecial formation, thesis Section 5.5 Example 3 (five ellipses located in F^1, d_safe 0.2)\n")
+    print("| method | expected total distance | expected bottleneck | min clearance | time | status |")
     print("|---|---|---|---|---|---|")
     for r in rows:
         t = "-" if not np.isfinite(r["time"]) else f"{r['time']:.2f} s"
-        print(f"| {r['method']} | {r['sum']:.3f} | {r['makespan']:.3f} | {r['clearance']:.3f} | {t} | {r['status']} |")
+        print(f"| {r['method']} | {r['sum']:.3f} | {r['bottleneck']:.3f} | {r['min_clearance']:.3f} | {t} | {r['status']} |")
     fig, axes = plt.subplots(1, 3, figsize=(16, 5.5))
     for ax, (label, res) in zip(axes, list(results.items())[:1] + list(results.items())[2:] + [("printed", None)]):
         special = res.positions if res is not None else P

@@ -8,6 +8,7 @@ positions and the NLP, and tabulates them.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from dataclasses import dataclass
@@ -16,10 +17,10 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from .._deprecated import warn_renamed
 from .._json import jsonable as _jsonable
-from .._validate import as_choice
-from ..errors import ValidationError
-from ..params import SpecialThesisParams
+from ..errors import ProblemFileError, ValidationError
+from ..params import SpecialThesisParams, as_objective
 from ..problem import load_problem
 from ..progress import progress as _progress
 from ..reconfiguration import OBJECTIVES, expected_cost, min_clearance, special_formation, special_positions
@@ -47,17 +48,43 @@ def _reference_positions(problem) -> tuple[np.ndarray | None, str]:
     return None, ""
 
 
+def _solve(problem):
+    """The problem's special formation with its method; a refused method parameter names ``method.<key>``."""
+    try:
+        return special_formation(problem.agents, problem.formations, problem.probabilities,
+                                 params=problem.method, seed=problem.seed)
+    except ValidationError as exc:
+        names = {f.name for f in dataclasses.fields(problem.method)}
+        if exc.field in names and not isinstance(exc, ProblemFileError):
+            raise ProblemFileError(problem.path or problem.name, f"method.{exc.field}", exc.value, exc.reason) from None
+        raise
+
+
+def _summary(problem, res) -> dict:
+    return {
+        "problem": problem.name,
+        "kind": problem.kind,
+        **res.to_dict(),  # "collided", "clearance_met" and "warnings" among them
+        "n_agents": res.n,
+    }
+
+
 def run_problem(problem, out_dir, *, progress: bool = True, animate: bool = False) -> dict:
-    """Runner of kind ``special_formation`` (see :mod:`optformation.runner`).
+    """Runner of kind ``special_formation`` (see :mod:`optformation.runs`).
 
     Solves the problem with its method (``nlp`` or ``thesis``), evaluates the
     thesis's printed positions when the file has them, writes
     ``result.json`` and ``special_formation.png`` (a figure like the thesis's
     Figures 5.1-5.12) into ``out_dir`` and returns the summary.
-    ``"collided"`` is True when two shaped agents overlap (only the thesis
-    heuristic can return that; the NLP raises instead).  ``animate`` is
-    accepted for the runner interface and ignored: a special formation is a
-    static answer, not a simulation.
+    ``"collided"`` is True when two shaped agents overlap by the exact
+    distance (only the thesis heuristic can return that; the NLP raises
+    instead); ``"clearance_met"`` is False, and ``"warnings"`` says why,
+    when the smallest exact distance is below the required ``d_safe`` (the
+    thesis's Theorem 4 does not keep its :math:`\varepsilon`).  A method
+    parameter refused while solving (a ``d_safe`` beyond the scale of the
+    scene) is a :class:`~optformation.errors.ProblemFileError` naming
+    ``method.<key>``.  ``animate`` is accepted for the runner interface and
+    ignored: a special formation is a static answer, not a simulation.
     """
     from ..plotting import save
     from ..plotting.reconfiguration import plot_special_formation
@@ -65,16 +92,9 @@ def run_problem(problem, out_dir, *, progress: bool = True, animate: bool = Fals
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     with _progress(total=1, enabled=progress, desc=f"{problem.name}: {problem.method_name}") as bar:
-        res = special_formation(problem.agents, problem.formations, problem.probabilities,
-                                params=problem.method, seed=problem.seed)
+        res = _solve(problem)
         bar.update(1)
-    summary: dict[str, Any] = {
-        "problem": problem.name,
-        "kind": problem.kind,
-        **res.to_dict(),
-        "collided": bool(res.overlapping),
-        "n_agents": res.n,
-    }
+    summary: dict[str, Any] = _summary(problem, res)
     if res.method == "thesis":
         summary["thesis"] = {k: res.info[k] for k in ("theorem", "thesis_mappings", "expected_cost_thesis_mappings") if k in res.info}
         summary["thesis"]["stage1_positions"] = res.info["stage1_positions"]
@@ -84,7 +104,8 @@ def run_problem(problem, out_dir, *, progress: bool = True, animate: bool = Fals
             "source": problem.reference.source,
             "how": how,
             "positions": refX.tolist(),
-            "costs": {o: expected_cost(refX, problem.formations, problem.probabilities, o) for o in OBJECTIVES},
+            "costs": {o: expected_cost(refX, problem.formations, problem.probabilities, objective=o)
+                      for o in OBJECTIVES},
             "min_clearance": min_clearance(problem.agents, refX),
         }
     point = problem.agents.shape == "point"
@@ -115,14 +136,33 @@ class ComparisonRow:
     shape: str
     objective: str
     thesis_cost: float
-    thesis_clearance: float
+    thesis_min_clearance: float
     thesis_converged: bool
     printed_cost: float | None
-    printed_clearance: float | None
+    printed_min_clearance: float | None
     nlp_cost: float
-    nlp_clearance: float
+    nlp_min_clearance: float
     nlp_status: str
     nlp_time: float
+
+    # deprecated names (one release): the measured smallest distance is "min_clearance"
+    @property
+    def thesis_clearance(self) -> float:
+        """Deprecated name of :attr:`thesis_min_clearance`."""
+        warn_renamed("ComparisonRow", "thesis_clearance", "thesis_min_clearance")
+        return self.thesis_min_clearance
+
+    @property
+    def printed_clearance(self) -> float | None:
+        """Deprecated name of :attr:`printed_min_clearance`."""
+        warn_renamed("ComparisonRow", "printed_clearance", "printed_min_clearance")
+        return self.printed_min_clearance
+
+    @property
+    def nlp_clearance(self) -> float:
+        """Deprecated name of :attr:`nlp_min_clearance`."""
+        warn_renamed("ComparisonRow", "nlp_clearance", "nlp_min_clearance")
+        return self.nlp_min_clearance
 
     @property
     def best_thesis(self) -> float:
@@ -157,16 +197,16 @@ def _fmt(x, digits=4):
 
 
 def _markdown(rows: Sequence[ComparisonRow]) -> str:
-    head = ("| problem | shape | objective | thesis cost | thesis clearance | printed cost | printed clearance "
-            "| NLP cost | NLP clearance | NLP vs best thesis |")
+    head = ("| problem | shape | objective | thesis cost | thesis min clearance | printed cost | printed min clearance "
+            "| NLP cost | NLP min clearance | NLP vs best thesis |")
     sep = "|" + "---|" * 10
     lines = [head, sep]
     for r in rows:
-        thesis_c = _fmt(r.thesis_clearance, 3) + ("" if r.thesis_converged else " (not converged)")
+        thesis_c = _fmt(r.thesis_min_clearance, 3) + ("" if r.thesis_converged else " (not converged)")
         lines.append(
             f"| {r.problem} | {r.shape} | {r.objective} | {_fmt(r.thesis_cost, 6)} | {thesis_c} | "
-            f"{_fmt(r.printed_cost, 6)} | {_fmt(r.printed_clearance, 3)} | {_fmt(r.nlp_cost, 6)} | "
-            f"{_fmt(r.nlp_clearance, 3)} | {-100 * r.improvement:+.2f}% |"
+            f"{_fmt(r.printed_cost, 6)} | {_fmt(r.printed_min_clearance, 3)} | {_fmt(r.nlp_cost, 6)} | "
+            f"{_fmt(r.nlp_min_clearance, 3)} | {-100 * r.improvement:+.2f}% |"
         )
     return "\n".join(lines) + "\n"
 
@@ -175,8 +215,8 @@ def _markdown(rows: Sequence[ComparisonRow]) -> str:
 TABLE_NOTES = (
     "Costs are expected costs with exact per-formation assignments at the given positions "
     "(`expected_cost`); \"printed\" are the thesis's P_k(c), P_k(e) (Example 1 prints mappings: "
-    "their positions by eq. (5.13)); clearances are exact minimum distances (centre distances "
-    "for point agents); the NLP keeps a clearance of 0.2; the last column is the NLP's change "
+    "their positions by eq. (5.13)); min clearances are exact smallest distances (centre distances "
+    "for point agents); the NLP keeps a gap d_safe = 0.2; the last column is the NLP's change "
     "against the better of the thesis baseline and the printed positions."
 )
 
@@ -185,7 +225,7 @@ def reproduce_section_5_5(
     problems_dir: str | Path = "problems",
     *,
     objectives: Sequence[str] = OBJECTIVES,
-    clearance: float = 0.2,
+    d_safe: float | None = None,
     **nlp_options,
 ) -> ComparisonTable:
     r"""Reproduce Section 5.5 (Examples 1-3, agents located in :math:`F^1 \dots F^4`) and compare.
@@ -195,15 +235,19 @@ def reproduce_section_5_5(
     ``[method]``, Algorithm 10 with Theorem 3 or 4, seeded by the file), the
     thesis's printed positions (Example 1 prints mappings: their positions by
     eq. 5.13), and the NLP for each objective, all evaluated by
-    :func:`expected_cost` with exact assignments; the clearance of each is the
-    exact minimum distance.
+    :func:`expected_cost` with exact assignments; the min clearance of each
+    is the exact smallest distance.
 
     Parameters
     ----------
     problems_dir : path
     objectives : sequence of str
-    clearance : float
-        The NLP's clearance (default 0.2, the thesis's :math:`\varepsilon`).
+        Default every objective (``"makespan"``: deprecated name of
+        ``"bottleneck"``).
+    d_safe : float, optional
+        The NLP's gap (default that of
+        :class:`~optformation.params.SpecialNLPParams`, 0.2, the thesis's
+        :math:`\varepsilon`).
     **nlp_options
         Passed to :func:`special_formation` (e.g. ``thesis_start=False``).
 
@@ -216,7 +260,7 @@ def reproduce_section_5_5(
     files = sorted(root.rglob("ch5-example*-F*.toml"))
     if not files:
         raise ValidationError("problems_dir", str(problems_dir), "contains no ch5-example*-F*.toml problem files")
-    objectives = [as_choice("objectives", o, OBJECTIVES) for o in objectives]
+    objectives = [as_objective(o, "objectives") for o in objectives]
     rows = []
     for f in files:
         pb = load_problem(f)
@@ -228,14 +272,15 @@ def reproduce_section_5_5(
         ref_clear = None if refX is None else min_clearance(pb.agents, refX)
         for obj in objectives:
             nlp = special_formation(pb.agents, pb.formations, pb.probabilities, objective=obj, method="nlp",
-                                    clearance=clearance, seed=pb.seed, **nlp_options)
+                                    d_safe=d_safe, seed=pb.seed, **nlp_options)
             rows.append(ComparisonRow(
                 problem=pb.name, example=ex, located_in=loc, shape=_shape(pb.agents), objective=obj,
-                thesis_cost=thesis.costs[obj], thesis_clearance=thesis.min_clearance,
+                thesis_cost=thesis.costs[obj], thesis_min_clearance=thesis.min_clearance,
                 thesis_converged=thesis.converged,
-                printed_cost=None if refX is None else expected_cost(refX, pb.formations, pb.probabilities, obj),
-                printed_clearance=ref_clear,
-                nlp_cost=nlp.expected_cost, nlp_clearance=nlp.min_clearance, nlp_status=nlp.status,
+                printed_cost=None if refX is None else expected_cost(refX, pb.formations, pb.probabilities,
+                                                                     objective=obj),
+                printed_min_clearance=ref_clear,
+                nlp_cost=nlp.expected_cost, nlp_min_clearance=nlp.min_clearance, nlp_status=nlp.status,
                 nlp_time=nlp.solve_time,
             ))
     rows.sort(key=lambda r: (r.example, r.located_in, OBJECTIVES.index(r.objective)))
@@ -244,7 +289,4 @@ def reproduce_section_5_5(
 
 def solve(problem: Any, *, progress: bool = False) -> dict:
     """Solve a ``special_formation`` problem in memory; return the summary of :meth:`SpecialFormationResult.to_dict`."""
-    res = special_formation(problem.agents, problem.formations, problem.probabilities,
-                            params=problem.method, seed=problem.seed)
-    return {"problem": problem.name, "kind": problem.kind, **res.to_dict(), "collided": bool(res.overlapping),
-            "n_agents": res.n}
+    return _summary(problem, _solve(problem))

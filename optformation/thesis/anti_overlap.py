@@ -28,7 +28,14 @@ Three pieces, in the order of the chapter:
     iterated until no two ellipses overlap (Remark 8).
 
 :func:`two_stage_reconfiguration` chains Algorithm 10 with Theorem 3 (all
-agents circles) or Theorem 4 (any ellipse).
+agents circles) or Theorem 4 (any ellipse), and
+:func:`special_formation_thesis` is that chain as the special-formation
+solver registered as ``"thesis"`` in :mod:`optformation.registry` (the
+signature of every such solver, see :mod:`optformation.reconfiguration`):
+what ``special_formation(..., method="thesis")`` runs.  Its parameters and
+their defaults are :class:`optformation.params.SpecialThesisParams` (the
+thesis's Section 5.5 values), the one source of the defaults of every
+function here.
 
 Both anti-overlap loops sweep over the agents in index order and apply each
 agent's move at once (Gauss-Seidel), so that agent :math:`j+1` sees the move
@@ -111,11 +118,26 @@ repeated in the docstring it concerns):
 - *Probabilities per agent.*  (5.13) writes :math:`q^i_j`, "the probability
   of agent :math:`E_j` to move to :math:`F^i`"; it equals :math:`q^i` for
   every agent (every agent takes part in every formation).
+- *The clearance of the answer.*  Theorem 3 keeps circles
+  :math:`\varepsilon` apart (up to its stopping tolerance 1e-9); Theorem 4
+  only separates the ellipses (its :math:`\varepsilon` is a moving length),
+  so the returned smallest distance can be far below :math:`\varepsilon`.
+  :func:`special_formation_thesis` says so in ``clearance_met`` and
+  ``warnings`` instead of leaving it to the reader.
+
+References
+----------
+.. [1] The thesis this package is built from, Chapter 5: Section 5.2
+   (Algorithm 10, eqs. 5.6-5.13), Section 5.3 (Theorem 3, Remark 7, eqs.
+   5.14-5.37), Section 5.4 (Theorem 4, Remark 8, eqs. 5.38-5.61), Section 5.5
+   (the examples and the values of :math:`\kappa, \eta, \mu,
+   \varepsilon`).
 """
 
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 from typing import Any, Sequence
 
@@ -124,9 +146,28 @@ import numpy as np
 from .._validate import as_array, as_float, as_int, as_points, as_rng
 from ..errors import ValidationError
 from ..geometry import Ellipse, EllipseArray
+from ..params import MAPPINGS_LIMIT, THESIS_MAX_ITER_LIMIT, SpecialThesisParams
 from ..proximity import candidate_pairs
-from ..reconfiguration import special_positions
+from ..reconfiguration import (
+    OBJECTIVES,
+    SpecialFormationResult,
+    agent_shapes,
+    check_scene,
+    check_scene_of,
+    clearance_verdict,
+    cost_table,
+    evaluate,
+    formation_data,
+    min_clearance,
+    resolve_params,
+    special_positions,
+)
 from ..separation import distances, relation
+
+#: the thesis's values (Section 5.5): one source, :class:`optformation.params.SpecialThesisParams`
+_TH = SpecialThesisParams()
+#: Theorem 3 stops when every overlap is at most this (its circles are then ``epsilon - THEOREM3_TOL`` apart)
+THEOREM3_TOL = 1e-9
 
 __all__ = [
     "Move",
@@ -144,6 +185,8 @@ __all__ = [
     "theorem4_move",
     "theorem4",
     "two_stage_reconfiguration",
+    "special_formation_thesis",
+    "THEOREM3_TOL",
 ]
 
 
@@ -254,16 +297,6 @@ class TwoStageResult:
 # Algorithm 10 (Section 5.2)
 # ---------------------------------------------------------------------------
 
-def _check_formations(formations, probabilities, n: int):
-    forms = [as_points(f"formations[{s}]", F, n=n) for s, F in enumerate(formations)]
-    if not forms:
-        raise ValidationError("formations", formations, "must contain at least one formation")
-    q = as_array("probabilities", probabilities, shape=(len(forms),), nonnegative=True)
-    if abs(math.fsum(q.tolist()) - 1.0) > 1e-9:
-        raise ValidationError("probabilities", probabilities, f"must sum to 1 within 1e-9, got {math.fsum(q.tolist())!r}")
-    return forms, q
-
-
 def _ch5_mapper(kappa: int, eta: int, r_min: int | None):
     """The Section 5.2 random mapper of :mod:`optformation.thesis.mappers`."""
     from .mappers import Ch5RandomMapper
@@ -276,10 +309,10 @@ def algorithm10(
     formations: Sequence[Any],
     probabilities: Any,
     *,
-    kappa: int = 10,
-    eta: int = 5,
+    kappa: int = _TH.kappa,
+    eta: int = _TH.eta,
     seed: Any = 0,
-    max_iter: int = 1000,
+    max_iter: int = _TH.max_iter,
     r_min: int | None = None,
 ) -> Algorithm10Result:
     r"""Algorithm 10: the special formation :math:`P(a)` of dot agents.
@@ -300,12 +333,15 @@ def algorithm10(
     probabilities : (q,) array
         :math:`q^s \ge 0`, summing to 1 within 1e-9.
     kappa, eta : int
-        Section 5.5: 10 and 5.
+        Section 5.5: 10 and 5 (the defaults of
+        :class:`~optformation.params.SpecialThesisParams`), 1 ..
+        :data:`~optformation.params.MAPPINGS_LIMIT`.
     seed : int or Generator
         One stream shared by the formations in order (deterministic).
     max_iter : int
         Cap on the mapping rounds per formation (the thesis loops "for k = 1 :
-        10000000" until the mapper's final mapping is found).
+        10000000" until the mapper's final mapping is found; that is the
+        upper bound, :data:`~optformation.params.THESIS_MAX_ITER_LIMIT`).
     r_min : int, optional
         The mapper's reading of ":math:`r \ll n`" (see
         :class:`~optformation.thesis.mappers.Ch5RandomMapper`; default
@@ -318,10 +354,10 @@ def algorithm10(
     """
     P = as_points("positions", positions)
     n = P.shape[0]
-    forms, q = _check_formations(formations, probabilities, n)
-    kappa = as_int("kappa", kappa, low=1)
-    eta = as_int("eta", eta, low=1)
-    max_iter = as_int("max_iter", max_iter, low=1)
+    forms, q = formation_data(formations, probabilities, n)
+    kappa = as_int("kappa", kappa, low=1, high=MAPPINGS_LIMIT)
+    eta = as_int("eta", eta, low=1, high=MAPPINGS_LIMIT)
+    max_iter = as_int("max_iter", max_iter, low=1, high=THESIS_MAX_ITER_LIMIT)
     rng = as_rng(seed)
     mappings, costs, info = [], [], {}
     for s, F in enumerate(forms):
@@ -377,7 +413,8 @@ def _side(dx: np.ndarray, dy: np.ndarray) -> tuple[bool, bool]:
     return one_x, one_y
 
 
-def theorem3_move(positions: Any, radii: Any, j: int, *, mu: float = 0.3, epsilon: float = 0.2, tol: float = 0.0) -> Move:
+def theorem3_move(positions: Any, radii: Any, j: int, *, mu: float = _TH.mu, epsilon: float = _TH.epsilon,
+                  tol: float = 0.0) -> Move:
     r"""The move of Theorem 3 for agent ``j`` at ``positions``.
 
     With :math:`d^c_{jl} = |p_j - p_l|` (5.14), :math:`d^f_{jl} = r_j + r_l +
@@ -472,10 +509,10 @@ def theorem3(
     positions: Any,
     radii: Any,
     *,
-    mu: float = 0.3,
-    epsilon: float = 0.2,
-    max_iter: int = 1000,
-    tol: float = 1e-9,
+    mu: float = _TH.mu,
+    epsilon: float = _TH.epsilon,
+    max_iter: int = _TH.max_iter,
+    tol: float = THEOREM3_TOL,
 ) -> AntiOverlapResult:
     r"""Theorem 3 iterated as Remark 7 says: :math:`P(a) \to P(c)` for circles.
 
@@ -498,7 +535,7 @@ def theorem3(
     r = as_array("radii", radii, shape=(n,), positive=True)
     mu = as_float("mu", mu, low=0.0, high=1.0, low_open=True, high_open=True)
     epsilon = as_float("epsilon", epsilon, positive=True)
-    max_iter = as_int("max_iter", max_iter, low=1)
+    max_iter = as_int("max_iter", max_iter, low=1, high=THESIS_MAX_ITER_LIMIT)
     tol = as_float("tol", tol, nonnegative=True)
     history = []
     moves = 0
@@ -721,7 +758,7 @@ def _overlapping_pairs(E: EllipseArray) -> list[tuple[int, int]]:
     return sorted(zip(i[res.overlap].tolist(), j[res.overlap].tolist()))
 
 
-def theorem4_move(ellipses: Any, j: int, *, mu: float = 0.3, epsilon: float = 0.2) -> Move:
+def theorem4_move(ellipses: Any, j: int, *, mu: float = _TH.mu, epsilon: float = _TH.epsilon) -> Move:
     r"""The move of Theorem 4 for agent ``j`` (an :class:`EllipseArray` at the current positions).
 
     With the overlap set :math:`E^j` (exact distance 0, inclusion included;
@@ -795,9 +832,9 @@ def theorem4(
     b: Any,
     headings: Any,
     *,
-    mu: float = 0.3,
-    epsilon: float = 0.2,
-    max_iter: int = 1000,
+    mu: float = _TH.mu,
+    epsilon: float = _TH.epsilon,
+    max_iter: int = _TH.max_iter,
 ) -> AntiOverlapResult:
     r"""Theorem 4 iterated until no overlap (Remark 8): :math:`P(a) \to P(e)`.
 
@@ -819,7 +856,7 @@ def theorem4(
     h = as_array("headings", headings, shape=(n,))
     mu = as_float("mu", mu, low=0.0, high=1.0, low_open=True, high_open=True)
     epsilon = as_float("epsilon", epsilon, positive=True)
-    max_iter = as_int("max_iter", max_iter, low=1)
+    max_iter = as_int("max_iter", max_iter, low=1, high=THESIS_MAX_ITER_LIMIT)
     E = EllipseArray(P.copy(), a, b, h)
     history = []
     moves = 0
@@ -854,11 +891,11 @@ def two_stage_reconfiguration(
     a: Any = None,
     b: Any = None,
     headings: Any = None,
-    kappa: int = 10,
-    eta: int = 5,
-    mu: float = 0.3,
-    epsilon: float = 0.2,
-    max_iter: int = 1000,
+    kappa: int = _TH.kappa,
+    eta: int = _TH.eta,
+    mu: float = _TH.mu,
+    epsilon: float = _TH.epsilon,
+    max_iter: int = _TH.max_iter,
     seed: Any = 0,
 ) -> TwoStageResult:
     r"""The thesis's two-stage reconfiguration: Algorithm 10, then Theorem 3 or 4.
@@ -889,3 +926,124 @@ def two_stage_reconfiguration(
     h = np.zeros(n) if headings is None else headings
     st2 = theorem4(st1.positions, a, b, h, mu=mu, epsilon=epsilon, max_iter=max_iter)
     return TwoStageResult(st2.positions, st1, st2, "theorem4")
+
+
+# ---------------------------------------------------------------------------
+# the special-formation solver registered as "thesis"
+# ---------------------------------------------------------------------------
+
+def special_formation_thesis(
+    agents: Any,
+    formations: Sequence[Any],
+    probabilities: Any,
+    *,
+    objective: str | None = None,
+    d_safe: float | None = None,
+    seed: Any = 0,
+    params: SpecialThesisParams | None = None,
+    **options: Any,
+) -> SpecialFormationResult:
+    r"""The thesis's two-stage heuristic as a special-formation solver (``method="thesis"``).
+
+    :func:`two_stage_reconfiguration` (Algorithm 10, then Theorem 3 for
+    circles or Theorem 4 for ellipses) from the agents' current positions;
+    the answer is evaluated like the NLP's: the expected cost under
+    ``objective`` with exact assignments (and, in ``info``, under the
+    thesis's own mappings), the exact smallest distance, and whether it meets
+    the gap ``d_safe`` (default :math:`\varepsilon`).
+
+    Parameters
+    ----------
+    agents, formations, probabilities, objective, seed
+        As in :func:`optformation.reconfiguration.special_formation`.  The
+        random mapping draws from the first child of ``seed``'s stream, so
+        the NLP's thesis start (which calls this function through the
+        registry with the same seed) is the same answer.
+    d_safe : float, optional
+        The gap the answer is judged against (``clearance_met``,
+        ``warnings``); default (None): the thesis's :math:`\varepsilon`.
+    params : SpecialThesisParams, optional
+        All parameters at once (not together with keywords).
+    **options
+        ``kappa``, ``eta``, ``mu``, ``epsilon``, ``max_iter`` (fields of
+        :class:`~optformation.params.SpecialThesisParams`, their defaults the
+        thesis's Section 5.5 values).
+
+    Returns
+    -------
+    SpecialFormationResult
+        ``status`` ``"converged"`` or ``"max_iter"``; ``collided`` when two
+        agents overlap by the exact distance (then ``message`` says so too);
+        ``clearance_met`` False and a line in ``warnings`` when the smallest
+        exact distance is below ``d_safe`` (Theorem 4 does not keep
+        :math:`\varepsilon`; Theorem 3 keeps it up to its stopping tolerance
+        :data:`THEOREM3_TOL`, which the verdict allows).
+
+    Notes
+    -----
+    Thesis note: the thesis calls :math:`\varepsilon` the clearance of the
+    reference distance (5.15) for circles and uses the same symbol as an
+    extra moving length (5.44) for ellipses; the answer is judged against it
+    in both cases, which is what the thesis's Section 5.5 claims for its
+    figures ("without overlapping", with :math:`\varepsilon = 0.2`).
+    """
+    t0 = time.perf_counter()
+    p = resolve_params(SpecialThesisParams, params, method="thesis", options=options, objective=objective,
+                       d_safe=d_safe)
+    shapes = agent_shapes(agents)
+    forms, q = formation_data(formations, probabilities, shapes.n)
+    check_scene(shapes, forms, p.epsilon, field="epsilon")
+    gap = p.required_gap
+    if p.d_safe is not None:
+        check_scene_of(SpecialThesisParams, options, shapes, forms, p.d_safe, field="d_safe")
+    rng = as_rng(seed).spawn(2)[0]
+    res = two_stage_reconfiguration(
+        shapes.positions, forms, q, shape=shapes.kind, a=shapes.a, b=shapes.b, headings=shapes.headings,
+        kappa=p.kappa, eta=p.eta, mu=p.mu, epsilon=p.epsilon, max_iter=p.max_iter, seed=rng,
+    )
+    X = np.array(res.positions)
+    obj = p.objective
+    cost, perms, _ = evaluate(X, forms, q, obj)
+    own = evaluate(X, forms, q, obj, res.stage1.mappings)[0]
+    mc = float(min_clearance(shapes, X, shapes.headings))
+    st2 = res.stage2
+    status = "converged" if res.converged else "max_iter"
+    msg = "Algorithm 10 (dot agents)" if st2 is None else st2.message
+    tol = THEOREM3_TOL if res.theorem == "theorem3" else 0.0
+    met, warns = clearance_verdict(shapes, mc, gap, who="the thesis's heuristic", tol=tol)
+    collided = shapes.kind != "point" and shapes.n > 1 and not mc > 0.0
+    if collided and res.converged:
+        # the exact distance is the judge: the loop's own test disagreed with it
+        msg += f"; but the exact distance finds overlapping agents (smallest distance {mc:g})"
+    if not met:
+        msg += f"; {warns[-1]}"
+    info = {
+        "theorem": res.theorem,
+        "stage1_positions": res.stage1.positions.tolist(),
+        "thesis_mappings": [m.tolist() for m in res.stage1.mappings],
+        "expected_cost_thesis_mappings": own,
+        "mapper": res.stage1.info,
+    }
+    if st2 is not None:
+        info.update({"sweeps": st2.iterations, "moves": st2.n_moves, "history": list(st2.history),
+                     "overlapping_pairs": [list(pr) for pr in st2.overlapping_pairs]})
+    return SpecialFormationResult(
+        positions=X,
+        headings=shapes.headings.copy(),
+        assignments=tuple(perms),
+        expected_cost=cost,
+        objective=obj,
+        costs=cost_table({o: evaluate(X, forms, q, o)[0] for o in OBJECTIVES}),
+        min_clearance=mc,
+        d_safe=gap,
+        status=status,
+        converged=res.converged,
+        solve_time=time.perf_counter() - t0,
+        method="thesis",
+        shape=shapes.kind,
+        iterations=0 if st2 is None else st2.iterations,
+        message=msg,
+        clearance_met=met,
+        warnings=warns,
+        info=info,
+    )

@@ -23,6 +23,20 @@ Each mapper takes ``seed`` (an int or a ``numpy.random.Generator``, through
 :func:`optformation._validate.as_rng`) and counts iterations, cost
 evaluations and mapping changes (the thesis's "communication times",
 Figure 2.22) in ``mapper.stats``.
+
+Their defaults (:math:`\eta`, :math:`\kappa`) are read from
+:class:`optformation.params.MappingParams` (and, for the Chapter 5 mapper,
+:class:`~optformation.params.SpecialThesisParams`), the one source of the
+thesis's values; :math:`\eta` and :math:`\kappa` are bounded by
+:data:`~optformation.params.MAPPINGS_LIMIT` (a round holds :math:`\eta`
+mappings of N entries in memory).
+
+References
+----------
+.. [1] The thesis this package is built from: Algorithm 4 and eqs.
+   (2.20)-(2.22) (Section 2.3.3), Section 3.4 and eq. (3.21), Algorithm 8 and
+   eq. (4.30) (Section 4.3.3), Section 5.2 and eqs. (5.6)-(5.12) with
+   Algorithm 10.
 """
 
 from __future__ import annotations
@@ -38,6 +52,12 @@ from scipy.spatial.distance import cdist
 from .._validate import as_choice, as_int, as_permutation
 from .._validate import as_agents_and_slots, as_bool
 from ..assignment import Mapper
+from ..params import MAPPINGS_LIMIT, MappingParams
+
+# the thesis's values, one source: optformation.params (Sections 2.4, 3.5, 5.5)
+_RANDOM = MappingParams(name="random")
+_ADAPTIVE = MappingParams(name="adaptive")
+_CH5 = MappingParams(name="ch5-random")
 
 __all__ = [
     "RandomMapper",
@@ -140,11 +160,12 @@ def _regenerate(rng: np.random.Generator, k: int, base: np.ndarray, fixed: np.nd
 
 
 def _eta(value: Any, low: int = 0) -> int:
-    return as_int("eta", value, low=low)
+    # a round holds eta mappings of N entries: bounded (params.MAPPINGS_LIMIT)
+    return as_int("eta", value, low=low, high=MAPPINGS_LIMIT)
 
 
 def _kappa(value: Any) -> int:
-    return as_int("kappa", value, low=1)
+    return as_int("kappa", value, low=1, high=MAPPINGS_LIMIT)
 
 
 # ---------------------------------------------------------------------------
@@ -173,7 +194,9 @@ class RandomMapper(Mapper):
     Parameters
     ----------
     eta : int
-        Random mappings per iteration, :math:`\eta \ge 0` (Section 2.4: 5).
+        Random mappings per iteration, :math:`0 \le \eta \le`
+        :data:`~optformation.params.MAPPINGS_LIMIT` (Section 2.4: 5, the
+        default of :class:`~optformation.params.MappingParams`).
     seed : int or numpy.random.Generator, optional
         Source of the random mappings.
 
@@ -196,7 +219,7 @@ class RandomMapper(Mapper):
 
     name = "random"
 
-    def __init__(self, eta: int = 5, *, seed: Any = None):
+    def __init__(self, eta: int = _RANDOM.eta, *, seed: Any = None):
         self.eta = _eta(eta)
         super().__init__(seed=seed)
 
@@ -277,7 +300,8 @@ class AdaptiveRandomMapper(Mapper):
 
     name = "adaptive"
 
-    def __init__(self, eta: int = 5, kappa: int = 6, *, keep_previous: bool = True, seed: Any = None):
+    def __init__(self, eta: int = _ADAPTIVE.eta, kappa: int = _ADAPTIVE.kappa, *, keep_previous: bool = True,
+                 seed: Any = None):
         self.eta = _eta(eta, low=1)
         self.kappa = _kappa(kappa)
         self.keep_previous = as_bool("keep_previous", keep_previous)
@@ -489,10 +513,13 @@ class Ch5RandomMapper(Mapper):
     Parameters
     ----------
     eta : int
-        Mappings per random round, :math:`\eta \ge 1` (Section 5.5: 5).
+        Mappings per random round, :math:`1 \le \eta \le`
+        :data:`~optformation.params.MAPPINGS_LIMIT` (Section 5.5: 5).
     kappa : int
-        Initial iterations and rows of :math:`M_{op}`, :math:`\kappa \ge 1`
-        (Section 5.5: 10).
+        Initial iterations and rows of :math:`M_{op}`, :math:`1 \le \kappa
+        \le` :data:`~optformation.params.MAPPINGS_LIMIT` (Section 5.5: 10).
+        The defaults are those of
+        :class:`~optformation.params.SpecialThesisParams`.
     r_min : int, optional
         The explicit form of "if :math:`r \ll n`, :math:`r` can be regarded as
         0": fewer than ``r_min`` common elements count as none.  Default
@@ -519,7 +546,7 @@ class Ch5RandomMapper(Mapper):
 
     name = "ch5-random"
 
-    def __init__(self, eta: int = 5, kappa: int = 10, r_min: int | None = None, *, seed: Any = None):
+    def __init__(self, eta: int = _CH5.eta, kappa: int = _CH5.kappa, r_min: int | None = None, *, seed: Any = None):
         self.eta = _eta(eta, low=1)
         self.kappa = _kappa(kappa)
         self.r_min = None if r_min is None else as_int("r_min", r_min, low=1)
