@@ -47,7 +47,7 @@ def address(cluster):
     return cluster.scheduler_address
 
 
-def _sweep_file(path: Path, *, name="echo", seeds=2, sleep=0.02, fail=(False, True), xs=XS) -> Path:
+def _sweep_file(path: Path, *, name="echo", seeds=2, sleep=0.02, fail=(False, True), xs=XS, plots=False) -> Path:
     fails = ", ".join("true" if f else "false" for f in fail)
     path.write_text(textwrap.dedent(f"""\
         [sweep]
@@ -61,6 +61,9 @@ def _sweep_file(path: Path, *, name="echo", seeds=2, sleep=0.02, fail=(False, Tr
 
         [fixed]
         sleep = {sleep}
+
+        [record]
+        plots = {"true" if plots else "false"}
         """))
     return path
 
@@ -80,7 +83,7 @@ def _expected(x: float, seed: int) -> tuple[float, bool]:
 def finished(cluster, tmp_path_factory):
     """An uninterrupted sweep of 20 tasks (10 of which fail), run through the command line."""
     d = tmp_path_factory.mktemp("finished")
-    f = _sweep_file(d / "echo.toml")
+    f = _sweep_file(d / "echo.toml", plots=True)
     out = d / "out"
     assert _main([f, "--out", out, "--scheduler", cluster.scheduler_address, "--quiet"]) == 0
     return f, out
