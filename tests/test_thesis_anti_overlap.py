@@ -305,3 +305,43 @@ def test_two_stage_is_deterministic_in_the_seed_and_validates():
         two_stage_reconfiguration(pb.agents.positions, pb.formations, [0.5, 0.5, 0.1, 0.1], shape="point")
     with pytest.raises(ValidationError):
         two_stage_reconfiguration(pb.agents.positions, pb.formations, pb.probabilities, shape="square")
+
+
+# ---------------------------------------------------------------------------
+# the registered special-formation solver (issues 10, 11, 14)
+# ---------------------------------------------------------------------------
+
+def test_special_formation_thesis_is_the_two_stage_heuristic_evaluated_exactly():
+    from optformation.params import SpecialThesisParams
+    from optformation.reconfiguration import expected_cost, special_formation
+    from optformation.thesis.anti_overlap import special_formation_thesis
+
+    pb = load_problem(PROBLEMS / "ch5-example3-F4.toml")
+    res = special_formation_thesis(pb.agents, pb.formations, pb.probabilities, seed=3)
+    same = special_formation(pb.agents, pb.formations, pb.probabilities, method="thesis", seed=3)
+    assert np.array_equal(res.positions, same.positions) and res.expected_cost == same.expected_cost
+    # the chain it wraps, with the seed's first child stream
+    a, b = pb.agents.semi_axes
+    ts = two_stage_reconfiguration(pb.agents.positions, pb.formations, pb.probabilities, shape="ellipse", a=a, b=b,
+                                   headings=pb.agents.headings, seed=np.random.default_rng(3).spawn(2)[0])
+    assert np.array_equal(ts.positions, res.positions)
+    assert res.expected_cost == pytest.approx(expected_cost(res.positions, pb.formations, pb.probabilities,
+                                                            objective="sum"), rel=1e-15)
+    D = pairwise_distances(EllipseArray(res.positions, a, b, pb.agents.headings))
+    mc = float(D[np.triu_indices(5, 1)].min())
+    assert res.min_clearance == pytest.approx(mc, rel=1e-12)
+    assert res.d_safe == SpecialThesisParams().epsilon and res.clearance_met == (mc >= res.d_safe)
+    assert bool(res.warnings) == (not res.clearance_met)
+    # d_safe only changes the verdict, never the answer
+    loose = special_formation_thesis(pb.agents, pb.formations, pb.probabilities, seed=3, d_safe=0.0)
+    assert np.array_equal(loose.positions, res.positions) and loose.clearance_met and not loose.warnings
+
+
+def test_theorem4_parameters_are_validated_at_the_boundary():
+    with pytest.raises(ValidationError) as exc:
+        algorithm10(np.zeros((3, 2)) + [[0, 0], [1, 0], [2, 0]], [np.array([[0.0, 0], [1, 0], [2, 0]])], [1.0],
+                    eta=1e20)
+    assert exc.value.field == "eta"
+    with pytest.raises(ValidationError) as exc:
+        theorem3(np.array([[0.0, 0.0], [1.0, 0.0]]), [1.0, 1.0], max_iter=10**8)
+    assert exc.value.field == "max_iter" and "10000000" in str(exc.value)

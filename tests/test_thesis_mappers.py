@@ -459,3 +459,31 @@ def test_default_cost_is_sum_of_distances():
     m.step(MappingContext(P, F))
     assert m.last_cost == pytest.approx(L(P, F, m.current))
     assert sum_of_distances_cost(P, F)(m.current)[0] == pytest.approx(m.last_cost)
+
+
+# ---------------------------------------------------------------------------
+# bounds and defaults (issues 10-11)
+# ---------------------------------------------------------------------------
+
+def test_eta_and_kappa_are_bounded_with_a_named_error():
+    from optformation.params import MAPPINGS_LIMIT, MappingParams, SpecialThesisParams
+
+    for make, field in ((lambda v: Ch5RandomMapper(eta=v), "eta"), (lambda v: Ch5RandomMapper(kappa=v), "kappa"),
+                        (lambda v: RandomMapper(eta=v), "eta"), (lambda v: AdaptiveRandomMapper(kappa=v), "kappa"),
+                        (lambda v: MappingParams(name="ch5-random", eta=v), "eta"),
+                        (lambda v: SpecialThesisParams(eta=v), "eta"), (lambda v: SpecialThesisParams(kappa=v), "kappa")):
+        make(MAPPINGS_LIMIT)  # the bound itself is accepted (nothing is allocated before a round)
+        for bad in (MAPPINGS_LIMIT + 1, 1e20):
+            with pytest.raises(ValidationError) as exc:
+                make(bad)
+            assert exc.value.field == field and f"<= {MAPPINGS_LIMIT}" in str(exc.value)
+
+
+def test_mapper_defaults_are_those_of_the_parameter_dataclasses():
+    from optformation.params import MappingParams, SpecialThesisParams
+
+    th = SpecialThesisParams()
+    assert (Ch5RandomMapper().eta, Ch5RandomMapper().kappa) == (th.eta, th.kappa) == (5, 10)  # Section 5.5
+    ad = MappingParams(name="adaptive")
+    assert (AdaptiveRandomMapper().eta, AdaptiveRandomMapper().kappa) == (ad.eta, ad.kappa)
+    assert RandomMapper().eta == MappingParams(name="random").eta
