@@ -902,6 +902,12 @@ class MappingParams(_Params):
         Initial iterations (1 .. :data:`MAPPINGS_LIMIT`) for ``adaptive``
         (default 6, Section 3.5) and ``ch5-random`` (default 10, Section 5.5,
         :class:`SpecialThesisParams`); ``None`` for the others.
+    every : int
+        Simulations call the mapper at the first state and then every
+        ``every`` (>= 1) states (:class:`optformation.simulation.Simulation`,
+        ``remap_every``).  Default 1 (every state, as the thesis's mappers
+        do); an exact assignment costs :math:`O(N^3)`, so at swarm sizes a
+        larger value (e.g. 10) keeps it a small part of a step.
     """
 
     method_name: ClassVar[str] = "mapping"
@@ -910,9 +916,11 @@ class MappingParams(_Params):
     initial: tuple[int, ...] | None = _p(None)
     eta: int | None = _p(None)
     kappa: int | None = _p(None)
+    every: int = _p(1)
 
     def __post_init__(self):
         _set(self, "name", as_choice("name", self.name, MAPPING_NAMES))
+        _set(self, "every", as_int("every", self.every, low=1))
         eta_d, kappa_d = _MAPPING_DEFAULTS[self.name]
         for fname, default in (("eta", eta_d), ("kappa", kappa_d)):
             value = getattr(self, fname)

@@ -73,7 +73,7 @@ _AGENT_KEYS = ("x", "y", "a", "b", "r", "heading_deg")
 _FORMATION_KEYS = ("points",)
 _GOALS_KEYS = ("points", "mapping", "arrival_tol", "deadlock_time")
 _FORMATIONS_KEYS = ("name", "points", "probability")
-_MAPPING_KEYS = ("name", "initial", "eta", "kappa")
+_MAPPING_KEYS = ("name", "initial", "eta", "kappa", "every")
 _REFERENCE_KEYS = ("source", "note", "positions", "mappings", "rounds", "distance")
 
 
@@ -738,7 +738,7 @@ def _parse_mapping(ctx: _Ctx, t: dict | None, kind: str, n: int, method) -> P.Ma
         if special:
             ctx.fail("mapping.initial", t["initial"], "is not used by kind 'special_formation' (the initial mappings are the identity)")
         values["initial"] = tuple(int(v) for v in ctx.permutation("mapping.initial", t["initial"], n))
-    for key in ("eta", "kappa"):
+    for key in ("eta", "kappa", "every"):
         if key in t:
             values[key] = ctx.integer(f"mapping.{key}", t[key], low=1)
     if mname == "ch5-random" and isinstance(method, P.SpecialThesisParams):
@@ -1005,6 +1005,8 @@ def problem_to_dict(problem: Problem) -> dict:
         mpt["eta"] = int(mp.eta)
     if mp.kappa is not None:
         mpt["kappa"] = int(mp.kappa)
+    if getattr(mp, "every", 1) != 1:
+        mpt["every"] = int(mp.every)
     if getattr(problem, "goals", None) is None:  # a goal problem's mapping is in [goals]
         out["mapping"] = mpt
     out["stop"] = P.to_file_table(problem.stop)

@@ -305,3 +305,36 @@ def test_liveness_parameters_are_validated():
         with pytest.raises(ValidationError) as exc:
             SafetyFilter(SafetyFilterParams(), **{field: value})
         assert exc.value.field == field
+
+
+@pytest.mark.parametrize("u_max, v_max", [(1.0, 0.8), (1.0, 1.2), (5.0, 1.0)])
+def test_v_max_is_respected_exactly_by_the_central_filter(u_max, v_max):
+    # the disc and the box in every relation: inside, crossing, outside
+    E, F = _crossing()
+    prm = SafetyFilterParams(d_safe=0.2, gamma=1.0, u_max=u_max, v_max=v_max, omega_max=math.radians(20.0), dt=0.1)
+    res = _run(E, F, avoidance=SafetyFilter(prm), gain=5.0, max_steps=300)
+    speed = np.hypot(res.controls[..., 0], res.controls[..., 1])
+    assert speed.max() <= v_max  # exactly, not to a tolerance
+    assert np.abs(res.controls).max() <= u_max
+    assert speed.max() > 0.9 * min(v_max, math.sqrt(2) * u_max)  # the bound is reached, not just respected
+    assert np.any(res.info["avoidance.qp"] == 1)
+    assert not res.collided
+    assert np.all(_min_pair_distance_per_state(res) >= 0.2)
+
+
+def test_central_qp_with_v_max_agrees_with_the_agent_kernel_on_one_agent():
+    # one agent against a fixed obstacle row: both solvers answer the same projection
+    E = EllipseArray([[0.0, 0.0], [2.3, 0.0]], 1.0, 1.0, 0.0)
+    prm = SafetyFilterParams(d_safe=0.1, gamma=5.0, u_max=2.0, v_max=1.0, omega_max=0.0, dt=0.1)
+    u = np.array([[3.0, 1.0], [0.0, 0.0]])
+    filt = SafetyFilter(prm)
+    uc, _ = filt.apply(_one_step_context(E), u, np.zeros(2), None)
+    from optformation.control.decentralised import DecentralisedFilter
+
+    ud, _ = DecentralisedFilter(prm, exchange_plans=False).apply(_one_step_context(E), u, np.zeros(2), None)
+    # central: agent 0 may use the whole budget (agent 1 stays); with v_max both answers lie on |u| = 1
+    assert math.hypot(*uc[0]) == pytest.approx(1.0, abs=1e-6)
+    assert math.hypot(*ud[0]) <= 1.0
+    # the decentralised agent takes half of the budget gamma (d - d_safe): n.u <= gamma (d - d_safe) / 2
+    assert ud[0, 0] <= 0.5 * 5.0 * (0.3 - 0.1) + 1e-9
+    assert uc[0, 0] <= 5.0 * (0.3 - 0.1) + 1e-9

@@ -532,3 +532,58 @@ def test_a_collided_run_is_loud_and_exits_3(tmp_path, monkeypatch, capsys):
     assert "WARNING: COLLISION" in err
     summary = json.loads((tmp_path / "out" / "result.json").read_text())
     assert summary["collided"] is True and summary["n_collisions"] >= 1
+
+
+def test_an_uncertified_step_is_not_a_collision():
+    # rotating ellipses passing close: with a bisection depth of 1 the audit cannot certify the step,
+    # and it has no sample in contact: uncertified, not collided
+    from optformation.proximity import sweep_min_distance
+
+    c = np.array([[-1.0, 0.0], [1.0, 1.9]])
+    a, b = np.array([1.0, 1.0]), np.array([0.2, 0.2])
+    u = np.array([[1.0, 0.0], [-1.0, 0.0]])
+    w = np.array([1.0, -1.0])
+    E0 = EllipseArray(c, a, b, [0.0, 0.0])
+    E1 = EllipseArray(c + u, a, b, [1.0, -1.0])
+    d0 = distances(E0[[0]], E0[[1]]).distance
+    d1 = distances(E1[[0]], E1[[1]]).distance
+    shallow = sweep_min_distance(c, np.zeros(2), a, b, u, w, 1.0, np.array([[0, 1]]), d0, d1, max_depth=1)
+    assert not shallow["collided"][0] and shallow["uncertified"][0]
+    # independently: dense sampling finds no contact during the step
+    s = np.linspace(0.0, 1.0, 401)
+    dense = [distances(EllipseArray(c[[0]] + t * u[[0]], a[:1], b[:1], [t]),
+                       EllipseArray(c[[1]] + t * u[[1]], a[1:], b[1:], [-t])).distance[0] for t in s]
+    assert min(dense) > 1e-3
+    deep = sweep_min_distance(c, np.zeros(2), a, b, u, w, 1.0, np.array([[0, 1]]), d0, d1)
+    assert not deep["collided"][0] and not deep["uncertified"][0]
+
+
+def test_a_step_beyond_the_scale_of_the_scene_names_dt():
+    E = EllipseArray([[0.0, 0.0], [4.0, 0.0]], 1.0, 1.0, 0.0)
+    F = np.array([[10.0, 0.0], [14.0, 0.0]])
+    sim = Simulation(E, F, controller=ProportionalController(), dt=1e300, max_steps=3, tol=1e-6)
+    with pytest.raises(ValidationError) as exc:
+        sim.run()
+    assert exc.value.field == "dt"
+
+
+def test_remap_every_calls_the_mapper_every_k_states():
+    from optformation.assignment import ExactMapper
+
+    E = EllipseArray([[0.0, 0.0], [5.0, 0.0], [0.0, 5.0]], 0.5, 0.5, 0.0)
+    F = np.array([[5.0, 5.0], [0.0, 6.0], [6.0, 0.0]])
+
+    class Counting(ExactMapper):
+        calls = 0
+
+        def step(self, ctx):
+            Counting.calls += 1
+            return super().step(ctx)
+
+    res = Simulation(E, F, controller=ProportionalController(), mapper=Counting(), dt=0.1, max_steps=25, tol=1e-9,
+                     remap_every=10).run()
+    assert Counting.calls == len(range(0, res.steps + 1, 10))
+    Counting.calls = 0
+    Simulation(E, F, controller=ProportionalController(), mapper=Counting(), dt=0.1, max_steps=25, tol=1e-9,
+               remap_every=None).run()
+    assert Counting.calls == 1

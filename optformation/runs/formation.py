@@ -127,6 +127,7 @@ def simulate_problem(problem: Any, *, progress: bool = False) -> SimulationResul
             progress=progress,
             displacement=comps["displacement"],
             meta=meta,
+            remap_every=problem.mapping.every,
         )
         return sim.run()
 
