@@ -14,7 +14,7 @@ point farthest in the unit direction :math:`u` is
 
 .. math::  s(u) = c + \frac{A u}{\sqrt{u^T A u}},
 
-the same support point as :meth:`optformation.geometry.Ellipse.support_points`;
+the same support point as :meth:`optformation.geometry.Ellipse.support_point`;
 the number is written a few points beyond :math:`s(u)` along :math:`u`
 (``annotate`` with an offset in points, so it stays beside the boundary when
 the figure is resized).
