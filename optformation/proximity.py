@@ -417,7 +417,7 @@ class ProximityCache:
             other = nn.ravel()
             keep = other != agent
             agent, other = agent[keep], other[keep]
-            d = self.pair_distance(np.stack([agent, other], axis=1))
+            d = self._distances_of(agent, other, cd.ravel()[keep])
             self._scatter_min(dist, idx, agent, other, d)
             if k < N:
                 rho = cd[:, -1]
@@ -436,6 +436,20 @@ class ProximityCache:
         idx.setflags(write=False)
         self._nearest = (dist, idx)
         return self._nearest
+
+    def _distances_of(self, agent: np.ndarray, other: np.ndarray, centre_dist: np.ndarray) -> np.ndarray:
+        """Exact distances of pairs given with their centre distances: circle pairs in closed form
+        (:math:`\max(|c_i - c_j| - r_i - r_j, 0)`, no memo needed), the others from the memo or the kernel."""
+        a = np.asarray(self.ellipses.a)
+        circ = a == np.asarray(self.ellipses.b)
+        cc = circ[agent] & circ[other]
+        if np.all(cc):
+            return np.maximum(centre_dist - a[agent] - a[other], 0.0)
+        d = np.empty(agent.size)
+        d[cc] = np.maximum(centre_dist[cc] - a[agent[cc]] - a[other[cc]], 0.0)
+        g = ~cc
+        d[g] = self.pair_distance(np.stack([agent[g], other[g]], axis=1))
+        return d
 
     @staticmethod
     def _scatter_min(dist, idx, agent, other, d) -> None:
