@@ -134,6 +134,14 @@ any solve (:func:`check_scene`): a ``d_safe`` more than
 the scene (such a gap overflowed ipopt's arithmetic and hung it for minutes
 at 1e160 and beyond).
 
+*Scale*: the solver's tolerances are absolute numbers tuned on scenes whose
+slot spacing is of order 1-100, so a scene whose spacing lies outside
+[1/16, 65536] is solved in units of a power of two (:func:`solve_scale`;
+exact both ways): the answer of a scene scaled by :math:`2^m` is the scaled
+answer, bit for bit (before, a scene scaled by 1e-10 came back verified
+but with 3000 times the optimal cost, and one scaled by 1e10 took 70 times
+longer).
+
 *Large N*: only pairs that can come close are constrained: those whose
 bounding discs are within ``neighbour_margin`` of each other at the start
 (a k-d tree).  After each solve an exact audit of all pairs (bounding discs
@@ -899,6 +907,43 @@ class _NLPModel:
         return _Solve(X, heads, status, status in _OK_STATUS, int(stats.get("iter_count", 0)))
 
 
+def _slot_spacing(forms: Sequence[np.ndarray]) -> float:
+    """The median over the formations of the median distance from a slot to its nearest other slot (0 if none)."""
+    spacing = []
+    for F in forms:
+        if F.shape[0] >= 2:
+            d, _ = cKDTree(F).query(F, k=2)
+            spacing.append(float(np.median(d[:, 1])))
+    return float(np.median(spacing)) if spacing else 0.0
+
+
+#: slot spacings for which the NLP is solved as given (outside: in scaled units, see :func:`solve_scale`)
+_UNSCALED = (2.0 ** -4, 2.0 ** 16)
+
+
+def solve_scale(shapes: AgentShapes, forms: Sequence[np.ndarray]) -> float:
+    r"""The power of two :math:`s` by which the NLP divides the scene before it is solved.
+
+    The solver's tolerances (ipopt's ``tol`` 1e-8 and constraint tolerance
+    1e-9, the box padding, the floor of the relative alternation test) are
+    absolute numbers, tuned on scenes whose slot spacing is of order 1-100.
+    A scene whose median slot spacing lies outside [1/16, 65536] (the
+    spacing of :func:`_slot_spacing`, or the scene's extent when the
+    formations have single slots) is solved in units of :math:`s = 2^{k}`
+    with the scaled spacing in [4, 8): positions, sizes, ``d_safe`` and the
+    starts are divided by :math:`s` and the answer multiplied back.  A
+    power of two makes both steps exact in floating point, so the answer of
+    a scene scaled by :math:`2^m` is the scaled answer, bit for bit; inside
+    the range :math:`s = 1` and nothing changes.
+    """
+    sp = _slot_spacing(forms)
+    if not (sp > 0 and math.isfinite(sp)):
+        sp = scene_extent(shapes, forms)
+    if not (sp > 0 and math.isfinite(sp)) or _UNSCALED[0] <= sp <= _UNSCALED[1]:
+        return 1.0
+    return math.ldexp(1.0, math.floor(math.log2(sp)) - 2)
+
+
 class _Solver:
     """Alternation of the NLP (with the repair loop) and the exact assignment."""
 
@@ -910,12 +955,8 @@ class _Solver:
         self.opts = opts
         n = shapes.n
         allpts = np.vstack(forms + [shapes.positions])
-        spacing = []
-        for F in forms:
-            if n >= 2:
-                d, _ = cKDTree(F).query(F, k=2)
-                spacing.append(float(np.median(d[:, 1])))
-        self.spacing = float(np.median(spacing)) if spacing and np.median(spacing) > 0 else 1.0
+        sp = _slot_spacing(forms)
+        self.spacing = sp if sp > 0 else 1.0
         self.eps = opts["smoothing"] * self.spacing
         self.margin = 1e-6 * max(self.spacing, 1.0)
         R = shapes.radii
@@ -1159,6 +1200,14 @@ def special_formation_nlp(
     forms, q = formation_data(formations, probabilities, shapes.n)
     check_scene_of(SpecialNLPParams, options, shapes, forms, clearance, field="d_safe")
     extra = [] if p.starts is None else [as_points(f"starts[{k}]", s, n=shapes.n) for k, s in enumerate(p.starts)]
+    # the scene in the solver's units (a power of two: exact; 1 for ordinary scenes)
+    scale = solve_scale(shapes, forms)
+    shapes0, forms0, clearance0 = shapes, forms, clearance
+    if scale != 1.0:
+        shapes = AgentShapes(shapes.positions / scale, shapes.a / scale, shapes.b / scale, shapes.headings, shapes.kind)
+        forms = [F / scale for F in forms]
+        clearance = clearance / scale
+        extra = [x / scale for x in extra]
     opts = {
         "max_alternations": p.max_alternations,
         "max_iter": p.ipopt_max_iter,
@@ -1166,7 +1215,7 @@ def special_formation_nlp(
         "tol": p.tol,
         "smoothing": p.smoothing,
         "all_pairs_max": p.all_pairs_max,
-        "neighbour_margin": p.neighbour_margin,
+        "neighbour_margin": None if p.neighbour_margin is None else p.neighbour_margin / scale,
         "max_repairs": p.max_repairs,
         "alternation_tol": (1e-12 if shapes.kind == "point" else (1e-5 if shapes.n <= 50 else 1e-4))
         if p.alternation_tol is None else p.alternation_tol,
@@ -1185,7 +1234,7 @@ def special_formation_nlp(
         from .params import SpecialThesisParams
 
         thesis = registry.get("special_formation", "thesis")
-        thesis_res = thesis(shapes, forms, q, seed=seed, params=SpecialThesisParams(objective=objective))
+        thesis_res = thesis(shapes0, forms0, q, seed=seed, params=SpecialThesisParams(objective=objective))
     rng_random = as_rng(seed).spawn(2)[1]
 
     solver = _Solver(shapes, forms, q, objective, clearance, p.free_headings, opts)
@@ -1193,7 +1242,7 @@ def special_formation_nlp(
     a0 = tuple(_assign(P, F, objective) for F in forms)
     start_list = [("barycenter", special_positions(forms, q, a0), a0, False)]
     if thesis_res is not None:
-        start_list.append(("thesis", thesis_res.positions, None, True))
+        start_list.append(("thesis", thesis_res.positions / scale, None, True))
     for k, s in enumerate(extra):
         start_list.append((f"user{k}", s, None, True))
     n_own = n_starts
@@ -1227,7 +1276,7 @@ def special_formation_nlp(
         cands.extend(c)
         statuses[name] = st
     elapsed = time.perf_counter() - t0
-    info = {"starts": statuses, "log": solver.log, "smoothing_eps": solver.eps, "spacing": solver.spacing,
+    info = {"starts": statuses, "log": solver.log, "smoothing_eps": solver.eps * scale, "spacing": solver.spacing * scale,
             "n_candidates": len(cands)}
     if not cands:
         last = next((e[1] for e in reversed(solver.log) if e[0] == "ipopt"), "not_run")
@@ -1237,7 +1286,7 @@ def special_formation_nlp(
             hint = "; ipopt reached its limit " + " and ".join(
                 f"{k}={getattr(p, k):g}" for k in limits) + " (raise it, or give time)"
         raise SolverError("ipopt", last, "no start gave a special formation that passes the exact non-overlap audit "
-                          f"(d_safe {clearance:g}); starts: {statuses}{hint}")
+                          f"(d_safe {clearance0:g}); starts: {statuses}{hint}")
     best = min(cands, key=lambda c: c["cost"])
     polish = shapes.n <= 50 if p.polish == "auto" else p.polish
     if polish and objective != "sumsq" and "pairs" in best and not solver.out_of_time():
@@ -1245,22 +1294,28 @@ def special_formation_nlp(
         if pol is not None and pol["cost"] < best["cost"]:
             cands.append(pol)
             best = pol
-    # final verification by the exact distance over all pairs
-    mc = _min_clearance(shapes, best["X"], best["headings"])
+    # back to the caller's units (exact), then the final verification by the
+    # exact distance over all pairs and the exact costs, on the given data
+    shapes, forms, clearance = shapes0, forms0, clearance0
+    X = np.array(best["X"]) * scale
+    mc = _min_clearance(shapes, X, best["headings"])
     if shapes.kind != "point" and shapes.n > 1 and not mc >= clearance:
         raise SolverError("ipopt", best.get("ipopt_status", best["status"]),
                           f"the best answer fails the exact audit: min distance {mc!r} < d_safe {clearance!r}")
-    costs = {o: _expected(best["X"], forms, q, o)[0] for o in OBJECTIVES}
+    cost, perms, _ = _expected(X, forms, q, objective)
+    costs = {o: _expected(X, forms, q, o)[0] for o in OBJECTIVES}
     if thesis_res is not None:
         info["thesis_cost"] = thesis_res.expected_cost
     info["best_start"] = best["start"]
     info["ipopt_status"] = best.get("ipopt_status", "")
+    info["scale"] = scale
     met, warns = clearance_verdict(shapes, mc, clearance, who="the NLP")
+    best = {**best, "cost": cost}
     return SpecialFormationResult(
-        positions=np.array(best["X"]),
+        positions=X,
         headings=np.array(best["headings"]),
-        assignments=tuple(np.array(a) for a in best["assignments"]),
-        expected_cost=float(best["cost"]),
+        assignments=tuple(np.array(a) for a in perms),
+        expected_cost=float(cost),
         objective=objective,
         costs=cost_table(costs),
         min_clearance=float(mc),

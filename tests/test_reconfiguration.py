@@ -640,3 +640,27 @@ def test_thesis_summary_flags_a_clearance_it_missed(tmp_path):
 def _load(name):
     pb = load_problem(THESIS / f"{name}.toml")
     return pb.agents, pb.formations, pb.probabilities
+
+
+@pytest.mark.parametrize("m", [-40, 40])
+def test_the_nlp_answer_scales_with_the_scene(m):
+    """Scaling the scene by 2^m scales the answer by 2^m, bit for bit (the NLP is solved in the scene's units)."""
+    agents, F, q = _three_ellipses()
+    unit = special_formation(agents, F, q, d_safe=0.2, seed=1, **FAST)
+    s = math.ldexp(1.0, m)
+    scaled = special_formation([Ellipse(e.center * s, e.a * s, e.b * s, e.heading) for e in agents],
+                               [f * s for f in F], q, d_safe=0.2 * s, seed=1, **FAST)
+    assert np.array_equal(scaled.positions, unit.positions * s)
+    assert scaled.expected_cost == unit.expected_cost * s
+    assert scaled.min_clearance == pytest.approx(unit.min_clearance * s, rel=1e-9) and scaled.min_clearance >= 0.2 * s
+
+
+def test_a_tiny_scene_is_solved_as_well_as_an_ordinary_one():
+    # 1e-10 is no power of two: the same problem up to rounding, the same answer up to ipopt's tolerance
+    agents, F, q = _three_ellipses()
+    unit = special_formation(agents, F, q, d_safe=0.2, seed=1, **FAST)
+    s = 1e-10
+    tiny = special_formation([Ellipse(e.center * s, e.a * s, e.b * s, e.heading) for e in agents],
+                             [f * s for f in F], q, d_safe=0.2 * s, seed=1, **FAST)
+    assert tiny.min_clearance >= 0.2 * s
+    assert tiny.expected_cost / s == pytest.approx(unit.expected_cost, rel=1e-6)
