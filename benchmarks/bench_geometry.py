@@ -78,7 +78,7 @@ def main(argv=None) -> None:
     args = p.parse_args(argv)
     n = max(args.pairs, args.qp_pairs, args.search_pairs, args.ref_pairs)
     A, B = random_pairs(n, args.seed)
-    A.q, B.q  # cache the shape components outside the timing
+    A.q, B.q, A.factors, B.factors  # cache the shape components outside the timing
 
     # -- fast kernel ------------------------------------------------------------
     times, cpu = [], []

@@ -1,11 +1,103 @@
 r"""Exact distance kernels between ellipses: raw arrays in, raw arrays out.
 
 Shared low-level code of the package (public to its modules, private to
-users: import from :mod:`optformation.separation` instead).  Every function
-here takes centres ``(n, 2)`` and shape components ``q = (q11, q12, q22)``
-(each ``(n,)``, the entries of :math:`Q = R\,\mathrm{diag}(a^2, b^2)R^\top`)
-and does no validation.  The mathematics is in the docstring of
-:mod:`optformation.separation`.
+users: import from :mod:`optformation.separation` instead).  Functions here
+do no validation.  An ellipse enters as its centre and its *factors*
+``(a, b, cos phi, sin phi)`` (:attr:`optformation.geometry.EllipseArray.factors`):
+every quantity is computed from the factored form, never from the entries
+:math:`q = (q_{11}, q_{12}, q_{22})` of :math:`Q = R\,\mathrm{diag}(a^2, b^2)R^\top`,
+because :math:`n^\top Q n` loses all accuracy to cancellation on thin
+ellipses (its absolute error is :math:`\epsilon a^2`, so across a 1e6:1
+ellipse the support function :math:`\sqrt{n^\top Q n} \approx b` is garbage).
+Shape triples ``q`` are still accepted (converted by :func:`factors_from_q`,
+with the accuracy that ``q`` carries).
+
+Normalisation
+-------------
+Each pair is translated to the centre of its first ellipse and scaled by the
+power of two :math:`2^{-e}` nearest above its extent
+:math:`L = \max(|r_x|, |r_y|, \max(a_1, b_1), \max(a_2, b_2))`,
+:math:`r = c_2 - c_1`.  Scaling by a power of two is exact, so the solve sees
+the same geometry with every length in :math:`(0, 1]` and the largest near
+1, whatever the input's magnitude (1e-300 or 1e300); lengths are scaled back
+exactly at the end.
+
+The sign and its certificates
+-----------------------------
+Quantities below are in normalised units; :math:`\epsilon = 2^{-52}`,
+:math:`S = |r_x| + |r_y| + R_1 + R_2` with :math:`R_i = \max(a_i, b_i)`.
+
+*Dual.*  :math:`d = \max(0, \max_{|n|=1} g(n))`,
+:math:`g(n) = n\cdot r - h_1(n) - h_2(n)`,
+:math:`h_i(n) = \sqrt{a_i^2 (n\cdot u_i)^2 + b_i^2 (n\cdot v_i)^2}`
+(:math:`u_i, v_i` the axes).  Any unit :math:`n` with computed
+:math:`g(n) > \tau = 16\epsilon S` is a *separating line* whose margin
+survives every rounding of the evaluation and of the data (the rounding of
+:math:`r` and of :math:`\cos\phi, \sin\phi`).  With
+:math:`n = (\cos\theta, \sin\theta)`, :math:`\alpha = n\cdot u`,
+:math:`\beta = n\cdot v`: :math:`h' = \alpha\beta(b^2 - a^2)/h` and
+:math:`h + h'' = \rho = a^2 b^2/h^3` (the radius of curvature at the support
+point), so :math:`g'' = -(g + \rho_1 + \rho_2)`: on the arc where
+:math:`g > 0` the dual is strictly concave, and the Newton step
+:math:`g'/(g + \rho_1 + \rho_2)` is computed without cancellation.
+
+*Contact function* (Perram & Wertheim).  In 2-D, with :math:`\mu = 1-\lambda`,
+
+.. math::
+
+    f(\lambda) = \lambda\mu\,\frac{\mu P_1 + \lambda P_2}
+    {\mu^2 D_1 + \lambda\mu C + \lambda^2 D_2},\quad
+    P_i = r^\top \mathrm{adj}(Q_i) r = b_i^2 (r\cdot u_i)^2 + a_i^2 (r\cdot v_i)^2,\quad
+    D_i = a_i^2 b_i^2,
+
+    C = \mathrm{tr}(\mathrm{adj}(Q_1) Q_2)
+      = b_1^2 (a_2^2 \cos^2\Delta + b_2^2 \sin^2\Delta) + a_1^2 (a_2^2 \sin^2\Delta + b_2^2 \cos^2\Delta),
+
+:math:`\Delta = \phi_2 - \phi_1`: a ratio of sums of non-negative terms, so
+that :math:`F = \max f` is computed to a few :math:`\epsilon` *relative*
+accuracy at every aspect ratio.  :math:`\ln f` is concave; its derivative is
+solved by safeguarded Newton.  The contact point of the scaled ellipses is
+:math:`x = c_1 + \mu Q_1 w`, :math:`w = \mathrm{adj}(M) r/\det M`,
+:math:`M = \mu Q_1 + \lambda Q_2`.  :math:`F < 1` overlap, :math:`F > 1`
+disjoint; and since :math:`\sqrt F E_1` and :math:`\sqrt F E_2` touch,
+:math:`d \le (\sqrt F - 1)(R_1 + R_2)`.
+
+*Common point.*  A point :math:`x` whose computed levels
+:math:`\ell_i(x) = ((x - c_i)\cdot u_i/a_i)^2 + ((x - c_i)\cdot v_i/b_i)^2`
+satisfy :math:`\ell_i \le 1 - 2\delta_i/\min(a_i, b_i)`, with
+:math:`\delta_i` a bound on the position error of the evaluation and of the
+data, lies in both ellipses: it is an *overlap certificate*.
+
+The kernel claims separation only with a separating line, overlap only with
+a common point (or, on the slow path, a contact function below 1 by more than
+the data's round-off); a pair certified neither way is *touching*: its
+distance is at most ``resolution`` (from the contact function's upper
+bound), and it is reported as contact (distance 0, overlap) -- unless the
+pair is beyond double precision (:data:`RATIO_LIMIT`), which raises.
+
+Domain
+------
+Every finite input.  Let :math:`\rho = \max(L, |c|_\infty)/\min(a_1, b_1,
+a_2, b_2)`, the ratio of the pair's extent (or of its coordinates) to its
+thinnest semi-axis.  A pair whose gap exceeds the round-off of the
+computation is answered exactly for any :math:`\rho` (a 1e6 x 1e-6 needle far
+from a circle, unit circles at +-1e154, circles of radius 1e-27).  A pair
+whose gap is within round-off is reported as touching when
+:math:`\rho \le` :data:`RATIO_LIMIT` (then the round-off band is below
+1e-2 of the thinnest semi-axis); beyond that its sign is not determined by
+double precision -- its gap is below the round-off of its coordinates or of
+its sizes -- and the kernel raises
+:class:`~optformation.errors.ValidationError` naming the ratio.  For
+:math:`\rho >` :data:`RATIO_LIMIT` the round-off of the coordinates,
+:math:`8\epsilon |c|_\infty`, is part of every certificate's margin.
+Distances beyond the float range are ``inf``.
+
+The vectorised path (:func:`distance_kernel`) certifies almost every pair
+with a few contact-function Newton steps and the dual ascent; pairs it
+cannot certify (nearly touching, or where the ascent stalls on an extreme
+aspect ratio) and pairs with :math:`L/\min(a, b) > 10^{30}` go to the scalar
+path (:func:`pair_scalar`), which maximises the contact function to machine
+precision, brackets the dual maximum, and tries more certificates.
 
 References
 ----------
@@ -15,479 +107,126 @@ References
 .. [2] S. Boyd and L. Vandenberghe, *Convex Optimization*, Cambridge
    University Press, 2004, Section 8.2 (distance between convex sets and its
    dual by separating hyperplanes).
+.. [3] N. J. Higham, *Accuracy and Stability of Numerical Algorithms*, 2nd
+   ed., SIAM, 2002, Chapter 3 (the rounding-error bounds of the certificates).
 """
 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
+from .errors import SolverError
+
 __all__ = [
     "CHUNK",
+    "EPS",
+    "RATIO_LIMIT",
+    "KernelResult",
+    "Unresolved",
+    "contact_gauge",
+    "dual_scalar",
     "contact_kernel",
-    "dual_terms",
+    "common_point",
+    "describe_unresolved",
+    "inside",
     "distance_kernel",
     "distance_scalar",
+    "dual_terms",
+    "factors_from_q",
+    "normalise",
+    "pair_scalar",
     "shape_components_scalar",
+    "shape_factors_scalar",
 ]
 
+#: unit round-off times two (the spacing of doubles at 1)
+EPS = 2.0**-52
+#: ratio of a pair's extent or coordinates to its thinnest semi-axis beyond
+#: which a gap within round-off is rejected instead of reported as contact
+RATIO_LIMIT = 1e12
 #: pairs per cache-sized chunk of :func:`distance_kernel`
 CHUNK = 16384
-
-# ---------------------------------------------------------------------------
-# Raw vectorised kernels (arrays of equal length, no validation)
-# ---------------------------------------------------------------------------
-
-def contact_coefficients(rx, ry, a11, a12, a22, b11, b12, b22):
-    r"""Polynomial coefficients of the Perram-Wertheim function in 2-D.
-
-    With :math:`M(\lambda) = Q_1 + \lambda (Q_2 - Q_1)`,
-    :math:`\det M = A_0 + A_1\lambda + A_2\lambda^2` and
-    :math:`r^\top \mathrm{adj}(M)\, r = B_0 + B_1\lambda`, so that
-    :math:`f(\lambda) = \lambda(1-\lambda)(B_0 + B_1\lambda)/\det M(\lambda)`.
-    """
-    d11 = b11 - a11
-    d12 = b12 - a12
-    d22 = b22 - a22
-    A0 = a11 * a22 - a12 * a12
-    A1 = a11 * d22 + d11 * a22 - 2.0 * a12 * d12
-    A2 = d11 * d22 - d12 * d12
-    rxx = rx * rx
-    rxy = rx * ry
-    ryy = ry * ry
-    B0 = a22 * rxx - 2.0 * a12 * rxy + a11 * ryy
-    B1 = d22 * rxx - 2.0 * d12 * rxy + d11 * ryy
-    # start: exact for circles, s1 / (s1 + s2) with s_i the support radius along r
-    s1 = np.sqrt(a11 * rxx + 2.0 * a12 * rxy + a22 * ryy)
-    s2 = np.sqrt(b11 * rxx + 2.0 * b12 * rxy + b22 * ryy)
-    tot = s1 + s2
-    lam0 = np.where(tot > 0, s1 / np.where(tot > 0, tot, 1.0), 0.5)
-    return (A0, A1, A2, B0, B1), (d11, d12, d22), lam0
-
-
-def contact_newton(coef, lam, lo, hi, iters: int):
-    r"""Safeguarded Newton on :math:`f'(\lambda)` inside the bracket ``[lo, hi]``.
-
-    :math:`f` is concave on [0, 1] with :math:`f'(0) > 0 > f'(1)` for
-    :math:`r \ne 0`; a Newton step that leaves the bracket (or meets a
-    non-negative curvature) is replaced by bisection.
-    """
-    A0, A1, A2, B0, B1 = coef
-    prev = lam
-    done = np.zeros(lam.shape, dtype=bool)
-    for _ in range(iters):
-        N = lam * (1.0 - lam) * (B0 + B1 * lam)
-        N1 = B0 + 2.0 * (B1 - B0) * lam - 3.0 * B1 * lam * lam
-        N2 = 2.0 * (B1 - B0) - 6.0 * B1 * lam
-        D = A0 + (A1 + A2 * lam) * lam
-        D1 = A1 + 2.0 * A2 * lam
-        num1 = N1 * D - N * D1
-        f2 = (N2 * D - 2.0 * A2 * N) * D - 2.0 * D1 * num1  # f'' * D^3
-        pos = num1 > 0
-        lo = np.where(pos, lam, lo)
-        hi = np.where(pos, hi, lam)
-        step = lam - num1 * D / np.where(f2 < 0, f2, -1.0)
-        ok = (f2 < 0) & (step >= lo) & (step <= hi)
-        lam = np.where(ok, step, 0.5 * (lo + hi))
-        done = np.abs(lam - prev) <= 1e-15
-        if np.all(done):
-            break
-        prev = lam
-    return lam, lo, hi, done
-
-
-def contact_point(rx, ry, a11, a12, a22, dq, lam, coef):
-    """Contact value, normal ``w = M^{-1} r`` and scale factors at ``lam``."""
-    A0, A1, A2, B0, B1 = coef
-    d11, d12, d22 = dq
-    D = A0 + (A1 + A2 * lam) * lam
-    F = lam * (1.0 - lam) * (B0 + B1 * lam) / D
-    m11 = a11 + lam * d11
-    m12 = a12 + lam * d12
-    m22 = a22 + lam * d22
-    wx = (m22 * rx - m12 * ry) / D
-    wy = (-m12 * rx + m11 * ry) / D
-    return F, wx, wy
-
-
-def contact_kernel(rx, ry, a11, a12, a22, b11, b12, b22, iters: int = 60):
-    r"""Maximise the Perram-Wertheim function; returns ``(lam, F, wx, wy)``.
-
-    ``w = M(\lambda^*)^{-1} r`` is normal to both scaled ellipses at the
-    contact point :math:`c_1 + (1-\lambda^*) Q_1 w`.
-    """
-    coef, dq, lam = contact_coefficients(rx, ry, a11, a12, a22, b11, b12, b22)
-    lam, _, _, _ = contact_newton(coef, lam, np.zeros_like(lam), np.ones_like(lam), iters)
-    F, wx, wy = contact_point(rx, ry, a11, a12, a22, dq, lam, coef)
-    return lam, F, wx, wy
-
-
-def dual_terms(nx, ny, rx, ry, a11, a12, a22, b11, b12, b22, ta, tb):
-    r"""Value and first two angular derivatives of the dual function.
-
-    For :math:`n = (\cos\theta, \sin\theta)`, :math:`t = n'`,
-    :math:`q = n^\top Q n`, :math:`p = t^\top Q n`, :math:`h = \sqrt q`:
-    :math:`h' = p/h`, :math:`h'' = (t^\top Q t - q)/h - p^2/h^3` with
-    :math:`t^\top Q t = \mathrm{tr}\,Q - q`, and
-    :math:`g = n\cdot r - h_1 - h_2`, :math:`g' = t\cdot r - h_1' - h_2'`,
-    :math:`g'' = -n\cdot r - h_1'' - h_2''`.
-    """
-    ax = a11 * nx + a12 * ny
-    ay = a12 * nx + a22 * ny
-    qa = nx * ax + ny * ay
-    ha = np.sqrt(qa)
-    pa = nx * ay - ny * ax
-    bx = b11 * nx + b12 * ny
-    by = b12 * nx + b22 * ny
-    qb = nx * bx + ny * by
-    hb = np.sqrt(qb)
-    pb = nx * by - ny * bx
-    nr = nx * rx + ny * ry
-    pa_h = pa / ha
-    pb_h = pb / hb
-    g = nr - ha - hb
-    g1 = (nx * ry - ny * rx) - pa_h - pb_h
-    g2 = (pa_h * pa_h - ta + 2.0 * qa) / ha + (pb_h * pb_h - tb + 2.0 * qb) / hb - nr
-    return g, g1, g2
-
-
-def dual_ascent(nx, ny, rx, ry, a11, a12, a22, b11, b12, b22, max_iter: int = 80, handoff: int = 0):
-    r"""Safeguarded Newton ascent of the dual :math:`g` from unit directions.
-
-    The direction is updated as ``n <- normalise(n + s t)``, which matches a
-    rotation by ``s`` to second order, so the Newton step
-    :math:`s = -g'/g''` keeps quadratic convergence.  A candidate that does
-    not increase :math:`g` is rejected and the step halved (the line search
-    is folded into the iteration, so every iteration costs one evaluation).
-    Entries that have converged are compacted away; once no more than
-    ``handoff`` entries remain active, the iteration stops and flags them
-    (numpy's per-call overhead would dominate their last iterations; the
-    caller finishes them with the scalar kernel).
-
-    Returns the final unit directions, the dual values there and the
-    boolean mask of entries handed off unfinished.
-    """
-    nx = np.array(nx, dtype=float)
-    ny = np.array(ny, dtype=float)
-    ta = a11 + a22
-    tb = b11 + b22
-    scale = np.abs(rx) + np.abs(ry) + np.sqrt(ta) + np.sqrt(tb)
-    g, g1, g2 = dual_terms(nx, ny, rx, ry, a11, a12, a22, b11, b12, b22, ta, tb)
-    out_x, out_y, out_g = nx, ny, g.copy()
-    idx = np.arange(nx.shape[0])
-    shrink = np.ones_like(nx)
-    pending = np.zeros(nx.shape[0], dtype=bool)
-    # current working arrays (compacted as entries converge)
-    w = [rx, ry, a11, a12, a22, b11, b12, b22, ta, tb, scale]
-    for _ in range(max_iter):
-        s = np.where(g2 < 0, -g1 / np.where(g2 < 0, g2, -1.0), np.copysign(0.25, g1))
-        s = np.clip(s, -0.5, 0.5) * shrink
-        # a Newton step below 1e-12 rad leaves an error of order 1e-24 in g;
-        # a step halved twenty times means round-off has been reached
-        active = (np.abs(s) > 1e-12) & (np.abs(g1) > 1e-15 * w[10]) & (shrink > 1e-6)
-        n_act = int(np.count_nonzero(active))
-        if n_act == 0:
-            break
-        if n_act <= handoff:
-            pending[idx[active]] = True
-            break
-        if n_act < 0.5 * active.shape[0]:
-            out_x[idx] = nx
-            out_y[idx] = ny
-            out_g[idx] = g
-            keep = np.nonzero(active)[0]
-            idx = idx[keep]
-            nx, ny, g, g1, g2, s, shrink = (v[keep] for v in (nx, ny, g, g1, g2, s, shrink))
-            w = [v[keep] for v in w]
-            active = np.ones(keep.shape[0], dtype=bool)
-        cx = nx - s * ny
-        cy = ny + s * nx
-        inv = 1.0 / np.sqrt(cx * cx + cy * cy)
-        cx *= inv
-        cy *= inv
-        gc, g1c, g2c = dual_terms(cx, cy, *w[:10])
-        acc = (gc >= g - 4e-16 * w[10]) & active
-        nx = np.where(acc, cx, nx)
-        ny = np.where(acc, cy, ny)
-        g = np.where(acc, gc, g)
-        g1 = np.where(acc, g1c, g1)
-        g2 = np.where(acc, g2c, g2)
-        shrink = np.where(acc, 1.0, 0.5 * shrink)
-    else:
-        if idx.size:
-            pending[idx[active]] = True
-    out_x[idx] = nx
-    out_y[idx] = ny
-    out_g[idx] = g
-    return out_x, out_y, out_g, pending
-
-
-def distance_kernel(c1, q1, c2, q2):
-    """Exact minimum distance for equal-length arrays (no validation).
-
-    Parameters are centres ``(n, 2)`` and shape components ``(q11, q12,
-    q22)`` each ``(n,)``.  Returns ``distance, p1, p2, overlap, normal``.
-    """
-    n = c1.shape[0]
-    dist = np.empty(n)
-    p1 = np.empty((n, 2))
-    p2 = np.empty((n, 2))
-    ov = np.empty(n, dtype=bool)
-    nrm = np.empty((n, 2))
-    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-        for s in range(0, n, CHUNK):
-            e = min(n, s + CHUNK)
-            sl = slice(s, e)
-            out = distance_chunk(c1[sl], [q[sl] for q in q1], c2[sl], [q[sl] for q in q2])
-            dist[sl], p1[sl], p2[sl], ov[sl], nrm[sl] = out
-    return dist, p1, p2, ov, nrm
-
-
-def distance_chunk(c1, q1, c2, q2):
-    r"""One cache-sized chunk of :func:`distance_kernel`.
-
-    1. A few Newton steps on the contact function give :math:`\lambda` and
-       the normal :math:`w = M(\lambda)^{-1} r`.  For *any* :math:`\lambda`,
-       the point :math:`x(\lambda) = c_1 + (1-\lambda) Q_1 w = c_2 - \lambda
-       Q_2 w` lies on :math:`E_1` scaled by
-       :math:`\mu_1 = (1-\lambda)\sqrt{w^\top Q_1 w}` and on :math:`E_2`
-       scaled by :math:`\mu_2 = \lambda\sqrt{w^\top Q_2 w}`, and the line
-       through it with normal :math:`w` is tangent to both and separates
-       them.  So :math:`\min(\mu_1, \mu_2) > 1` certifies that :math:`w`
-       strictly separates :math:`E_1` and :math:`E_2` (it lies in the arc
-       where the dual is positive and unimodal), and
-       :math:`\max(\mu_1, \mu_2) \le 1` certifies overlap
-       (:math:`x(\lambda)` lies in both).
-    2. Pairs certified neither way (nearly touching) get the contact
-       function maximised to machine precision, where
-       :math:`\mu_1 = \mu_2 = \sqrt F`.
-    3. The dual ascent from :math:`w` gives the distance and closest points.
-    """
-    a11, a12, a22 = q1
-    b11, b12, b22 = q2
-    rx = c2[:, 0] - c1[:, 0]
-    ry = c2[:, 1] - c1[:, 1]
-    m = rx.shape[0]
-    if m <= SCALAR_BELOW:
-        return scalar_rows(np.arange(m), c1, q1, c2, q2, (np.zeros(m), np.empty((m, 2)), np.empty((m, 2)),
-                                                          np.zeros(m, dtype=bool), np.empty((m, 2))))
-    coef, dq, lam = contact_coefficients(rx, ry, a11, a12, a22, b11, b12, b22)
-    lo = np.zeros(m)
-    hi = np.ones(m)
-    lam, lo, hi, _ = contact_newton(coef, lam, lo, hi, 3)
-    F, wx, wy = contact_point(rx, ry, a11, a12, a22, dq, lam, coef)
-    mu1 = (1.0 - lam) ** 2 * (a11 * wx * wx + 2.0 * a12 * wx * wy + a22 * wy * wy)
-    mu2 = lam * lam * (b11 * wx * wx + 2.0 * b12 * wx * wy + b22 * wy * wy)
-    sep = (mu1 > 1.0) & (mu2 > 1.0)
-    # both scale factors <= 1: the contact point lies in both ellipses
-    overlap = (mu1 <= 1.0) & (mu2 <= 1.0)
-    unsure = np.nonzero(~(sep | overlap))[0]
-    scalar = np.zeros(m, dtype=bool)
-    if unsure.size:
-        cu = tuple(c[unsure] for c in coef)
-        lu, _, _, conv = contact_newton(cu, lam[unsure], lo[unsure], hi[unsure], 12)
-        # the slow tail of the contact function is finished by the scalar kernel
-        scalar[unsure[~conv]] = True
-        Fu, wxu, wyu = contact_point(
-            rx[unsure], ry[unsure], a11[unsure], a12[unsure], a22[unsure],
-            tuple(d[unsure] for d in dq), lu, cu,
-        )
-        same = (rx[unsure] == 0) & (ry[unsure] == 0)
-        Fu = np.where(same, 0.0, Fu)
-        lam[unsure], F[unsure], wx[unsure], wy[unsure] = lu, Fu, wxu, wyu
-        # borderline contact values (F within 1e-8 of 1) still go through the
-        # dual ascent, which then decides; clear overlaps stop here
-        overlap[unsure] = Fu <= 1.0 - 1e-8
-    overlap &= ~scalar
-    dist = np.zeros(m)
-    p1 = np.empty((m, 2))
-    p2 = np.empty((m, 2))
-    nn = np.sqrt(wx * wx + wy * wy)
-    normal = np.empty((m, 2))
-    normal[:, 0] = np.where(nn > 0, wx / np.where(nn > 0, nn, 1.0), 1.0)
-    normal[:, 1] = np.where(nn > 0, wy / np.where(nn > 0, nn, 1.0), 0.0)
-
-    io = np.nonzero(overlap)[0]
-    if io.size:
-        # the contact point c1 + (1 - lam) Q1 w lies in both ellipses
-        l1 = 1.0 - lam[io]
-        px = c1[io, 0] + l1 * (a11[io] * wx[io] + a12[io] * wy[io])
-        py = c1[io, 1] + l1 * (a12[io] * wx[io] + a22[io] * wy[io])
-        same = (rx[io] == 0) & (ry[io] == 0)
-        px = np.where(same, c1[io, 0], px)
-        py = np.where(same, c1[io, 1], py)
-        p1[io, 0] = p2[io, 0] = px
-        p1[io, 1] = p2[io, 1] = py
-
-    idj = np.nonzero(~overlap & ~scalar)[0]
-    if idj.size:
-        sub1 = (a11[idj], a12[idj], a22[idj])
-        sub2 = (b11[idj], b12[idj], b22[idj])
-        vx, vy, g, pend = dual_ascent(
-            normal[idj, 0], normal[idj, 1], rx[idj], ry[idj], *sub1, *sub2, max_iter=40, handoff=HANDOFF
-        )
-        scalar[idj[pend]] = True
-        qax = sub1[0] * vx + sub1[1] * vy
-        qay = sub1[1] * vx + sub1[2] * vy
-        ha = np.sqrt(vx * qax + vy * qay)
-        qbx = sub2[0] * vx + sub2[1] * vy
-        qby = sub2[1] * vx + sub2[2] * vy
-        hb = np.sqrt(vx * qbx + vy * qby)
-        p1[idj, 0] = c1[idj, 0] + qax / ha
-        p1[idj, 1] = c1[idj, 1] + qay / ha
-        p2[idj, 0] = c2[idj, 0] - qbx / hb
-        p2[idj, 1] = c2[idj, 1] - qby / hb
-        normal[idj, 0] = vx
-        normal[idj, 1] = vy
-        touching = ~(g > 0.0)  # round-off at contact: call it contact
-        dist[idj] = np.where(touching, 0.0, g)
-        if np.any(touching):
-            j = idj[touching]
-            mid = 0.5 * (p1[j] + p2[j])
-            p1[j] = mid
-            p2[j] = mid
-            overlap[j] = True
-    out = (dist, p1, p2, overlap, normal)
-    if np.any(scalar):
-        scalar_rows(np.nonzero(scalar)[0], c1, q1, c2, q2, out)
-    return out
-
-
-#: batches at most this long go through the scalar kernel (numpy's per-call
-#: overhead dominates below it)
-SCALAR_BELOW = 32
+#: batches at most this long go through the scalar kernel
+SCALAR_BELOW = 24
 #: the dual ascent hands its last few unfinished entries to the scalar kernel
 HANDOFF = 4
+#: shape ratios above this go to the scalar kernel (fourth powers of lengths
+#: in the contact function stay far from underflow below it)
+FAST_SHAPE_RATIO = 1e30
+
+_K_DUAL = 16.0  # round-off of the dual value, in units of EPS * S
+_K_LEVEL = 16.0  # round-off of a point's position, in units of EPS * |x|_1
+_K_COORD = 8.0  # round-off of the coordinates, in units of EPS * |c|_inf
+_K_TOUCH = 64.0  # touching band, in units of EPS * S
+_K_F = 32.0  # relative round-off of the contact function
 
 
-def scalar_rows(rows, c1, q1, c2, q2, out):
-    """Fill ``out = (dist, p1, p2, overlap, normal)`` at ``rows`` with :func:`distance_scalar`."""
-    dist, p1, p2, overlap, normal = out
-    for k in rows.tolist():
-        d, a, b, ov, nrm = distance_scalar(
-            (float(c1[k, 0]), float(c1[k, 1])), (float(q1[0][k]), float(q1[1][k]), float(q1[2][k])),
-            (float(c2[k, 0]), float(c2[k, 1])), (float(q2[0][k]), float(q2[1][k]), float(q2[2][k])),
-        )
-        dist[k] = d
-        p1[k] = a
-        p2[k] = b
-        overlap[k] = ov
-        normal[k] = nrm
-    return out
+class Unresolved(ValueError):
+    """Raised by :func:`distance_kernel` for a pair beyond double precision.
 
-
-def distance_scalar(c1, q1, c2, q2):
-    """The kernel of :func:`distance_chunk` for one pair, in Python floats.
-
-    The same algorithm (contact-function start, safeguarded Newton ascent of
-    the dual), written for scalars because numpy's per-call overhead
-    dominates a single pair.  Returns ``(distance, p1, p2, overlap, normal)``.
+    ``index`` is the pair's position, ``ratio`` its :math:`\\rho` and
+    ``band`` the round-off band (in the input's length unit).
     """
-    a11, a12, a22 = q1
-    b11, b12, b22 = q2
-    x1, y1 = c1
-    rx, ry = c2[0] - x1, c2[1] - y1
-    if rx == 0.0 and ry == 0.0:
-        return 0.0, (x1, y1), (x1, y1), True, (1.0, 0.0)
-    d11, d12, d22 = b11 - a11, b12 - a12, b22 - a22
-    A0 = a11 * a22 - a12 * a12
-    A1 = a11 * d22 + d11 * a22 - 2.0 * a12 * d12
-    A2 = d11 * d22 - d12 * d12
-    B0 = a22 * rx * rx - 2.0 * a12 * rx * ry + a11 * ry * ry
-    B1 = d22 * rx * rx - 2.0 * d12 * rx * ry + d11 * ry * ry
-    s1 = math.sqrt(a11 * rx * rx + 2 * a12 * rx * ry + a22 * ry * ry)
-    s2 = math.sqrt(b11 * rx * rx + 2 * b12 * rx * ry + b22 * ry * ry)
-    if not s1 + s2 > 0.0:
-        # centre offset so small that its square underflows: as concentric
-        # (the vectorised kernel also reports these pairs as overlapping)
-        return 0.0, (x1, y1), (x1, y1), True, (1.0, 0.0)
-    lam = s1 / (s1 + s2)
-    lo, hi = 0.0, 1.0
-    for _ in range(40):
-        N = lam * (1.0 - lam) * (B0 + B1 * lam)
-        N1 = B0 + 2.0 * (B1 - B0) * lam - 3.0 * B1 * lam * lam
-        N2 = 2.0 * (B1 - B0) - 6.0 * B1 * lam
-        D = A0 + (A1 + A2 * lam) * lam
-        D1 = A1 + 2.0 * A2 * lam
-        num1 = N1 * D - N * D1
-        f1 = num1 / (D * D)
-        f2 = (N2 * D - N * 2.0 * A2) / (D * D) - 2.0 * D1 * num1 / (D * D * D)
-        if f1 > 0:
-            lo = lam
-        else:
-            hi = lam
-        step = lam - f1 / f2 if f2 < 0 else -1.0
-        new = step if lo <= step <= hi else 0.5 * (lo + hi)
-        if abs(new - lam) <= 1e-15:
-            lam = new
-            break
-        lam = new
-    D = A0 + (A1 + A2 * lam) * lam
-    F = lam * (1.0 - lam) * (B0 + B1 * lam) / D
-    m11, m12, m22 = a11 + lam * d11, a12 + lam * d12, a22 + lam * d22
-    nx, ny = m22 * rx - m12 * ry, -m12 * rx + m11 * ry
-    if F <= 1.0 - 1e-8:
-        wx, wy = nx / D, ny / D
-        px = x1 + (1 - lam) * (a11 * wx + a12 * wy)
-        py = y1 + (1 - lam) * (a12 * wx + a22 * wy)
-        nn = math.hypot(nx, ny)
-        return 0.0, (px, py), (px, py), True, (nx / nn, ny / nn)
-    nn = math.hypot(nx, ny)
-    nx, ny = nx / nn, ny / nn
 
-    def value(nx, ny):
-        return (nx * rx + ny * ry
-                - math.sqrt(a11 * nx * nx + 2.0 * a12 * nx * ny + a22 * ny * ny)
-                - math.sqrt(b11 * nx * nx + 2.0 * b12 * nx * ny + b22 * ny * ny))
+    def __init__(self, index: int, ratio: float, band: float):
+        self.index = int(index)
+        self.ratio = float(ratio)
+        self.band = float(band)
+        super().__init__(describe_unresolved(ratio, band))
 
-    scale = abs(rx) + abs(ry) + math.sqrt(a11 + a22) + math.sqrt(b11 + b22)
-    for _ in range(60):
-        ax, ay = a11 * nx + a12 * ny, a12 * nx + a22 * ny
-        qa = nx * ax + ny * ay
-        ha = math.sqrt(qa)
-        pa = nx * ay - ny * ax
-        bx, by = b11 * nx + b12 * ny, b12 * nx + b22 * ny
-        qb = nx * bx + ny * by
-        hb = math.sqrt(qb)
-        pb = nx * by - ny * bx
-        nr = nx * rx + ny * ry
-        g = nr - ha - hb
-        g1 = nx * ry - ny * rx - pa / ha - pb / hb
-        g2 = (-nr - (a11 + a22 - 2.0 * qa) / ha + pa * pa / (ha * qa)
-              - (b11 + b22 - 2.0 * qb) / hb + pb * pb / (hb * qb))
-        st = -g1 / g2 if g2 < 0 else math.copysign(0.25, g1)
-        st = max(-0.5, min(0.5, st))
-        # the convergence tests of the vectorised ascent (dual_ascent)
-        if abs(st) <= 1e-12 or abs(g1) <= 1e-15 * scale:
-            break
-        tx, ty = -ny, nx
-        accepted = False
-        for _k in range(20):
-            cx, cy = nx + st * tx, ny + st * ty
-            cn = math.hypot(cx, cy)
-            cx, cy = cx / cn, cy / cn
-            if value(cx, cy) >= g - 4e-16 * scale:
-                accepted = True
-                break
-            st *= 0.5
-            if abs(st) <= 1e-12:
-                break
-        if not accepted:
-            break
-        nx, ny = cx, cy
-    ax, ay = a11 * nx + a12 * ny, a12 * nx + a22 * ny
-    ha = math.sqrt(nx * ax + ny * ay)
-    bx, by = b11 * nx + b12 * ny, b12 * nx + b22 * ny
-    hb = math.sqrt(nx * bx + ny * by)
-    g = nx * rx + ny * ry - ha - hb
-    p1 = (x1 + ax / ha, y1 + ay / ha)
-    p2 = (c2[0] - bx / hb, c2[1] - by / hb)
-    if g <= 0.0:
-        mid = (0.5 * (p1[0] + p2[0]), 0.5 * (p1[1] + p2[1]))
-        return 0.0, mid, mid, True, (nx, ny)
-    return g, p1, p2, False, (nx, ny)
 
+def describe_unresolved(ratio: float, band: float) -> str:
+    """The reason text of a pair beyond double precision."""
+    return (
+        f"beyond double precision: the pair's extent or coordinates are {ratio:.3g} times its thinnest "
+        f"semi-axis (limit {RATIO_LIMIT:g}) and its gap lies within the round-off {band:.3g} of its "
+        f"coordinates and sizes, so the sign of the gap is not determined"
+    )
+
+
+class KernelResult(NamedTuple):
+    """Full output of :func:`distance_kernel` with ``details=True``."""
+
+    distance: np.ndarray
+    point1: np.ndarray
+    point2: np.ndarray
+    overlap: np.ndarray
+    normal: np.ndarray
+    touching: np.ndarray
+    resolution: np.ndarray
+    slow: np.ndarray
+
+
+# ---------------------------------------------------------------------------
+# Shapes
+# ---------------------------------------------------------------------------
+
+def factors_from_q(q):
+    r"""Factors ``(a, b, cos phi, sin phi)`` from shape entries ``(q11, q12, q22)``.
+
+    The eigen-decomposition of :math:`Q`; the small eigenvalue
+    :math:`\det Q/\lambda_{\max}` carries the cancellation error of ``q``
+    itself (absolute :math:`\epsilon a^2`), so thin ellipses should be passed
+    as factors.
+    """
+    q11, q12, q22 = (np.asarray(x, dtype=float) for x in q)
+    half = 0.5 * (q11 - q22)
+    d = np.hypot(half, q12)
+    big = 0.5 * (q11 + q22) + d
+    small = np.maximum(q11 * q22 - q12 * q12, 0.0) / np.where(big > 0, big, 1.0)
+    ang = 0.5 * np.arctan2(q12, half)
+    a = np.sqrt(big)
+    b = np.maximum(np.sqrt(small), EPS * a)
+    return a, b, np.cos(ang), np.sin(ang)
+
+
+def _as_factors(s):
+    if len(s) == 4:
+        return tuple(np.asarray(x, dtype=float) for x in s)
+    return factors_from_q(s)
 
 
 def shape_components_scalar(e) -> tuple[float, float, float]:
@@ -495,3 +234,1082 @@ def shape_components_scalar(e) -> tuple[float, float, float]:
     c, sn = math.cos(e.heading), math.sin(e.heading)
     a2, b2 = e.a * e.a, e.b * e.b
     return a2 * c * c + b2 * sn * sn, (a2 - b2) * c * sn, a2 * sn * sn + b2 * c * c
+
+
+def shape_factors_scalar(e) -> tuple[float, float, float, float]:
+    """``(a, b, cos phi, sin phi)`` of one ellipse as Python floats."""
+    return float(e.a), float(e.b), math.cos(e.heading), math.sin(e.heading)
+
+
+# ---------------------------------------------------------------------------
+# Normalisation
+# ---------------------------------------------------------------------------
+
+class Pairs(NamedTuple):
+    """A chunk of pairs in normalised form (see the module docstring)."""
+
+    rx: np.ndarray
+    ry: np.ndarray
+    a1: np.ndarray
+    b1: np.ndarray
+    co1: np.ndarray
+    si1: np.ndarray
+    a2: np.ndarray
+    b2: np.ndarray
+    co2: np.ndarray
+    si2: np.ndarray
+    e: np.ndarray  # int: one normalised unit is 2**e input units
+    bc: np.ndarray  # coordinate round-off budget (0 unless ratio > RATIO_LIMIT)
+    ratio: np.ndarray  # rho of the module docstring
+    shape_ratio: np.ndarray  # L / min semi-axis
+
+
+def _pow2(e):
+    """``2.0**e`` for an int64 array with ``-1022 <= e <= 1023`` (exact, by bits)."""
+    return ((e + 1023) << 52).view(np.float64)
+
+
+def normalise(c1, f1, c2, f2) -> Pairs:
+    """Translate each pair to its first centre and scale it by a power of two (exact)."""
+    a1, b1, co1, si1 = f1
+    a2, b2, co2, si2 = f2
+    c1 = np.asarray(c1, dtype=float)
+    c2 = np.asarray(c2, dtype=float)
+    with np.errstate(over="ignore", invalid="ignore"):
+        rx = c2[:, 0] - c1[:, 0]
+        ry = c2[:, 1] - c1[:, 1]
+    R1 = np.maximum(a1, b1)
+    R2 = np.maximum(a2, b2)
+    L = np.maximum(np.maximum(np.abs(rx), np.abs(ry)), np.maximum(R1, R2))
+    _, e = np.frexp(L)
+    e = e.astype(np.int64)
+    ok = (e > -1000) & (e < 1000) & np.isfinite(L)
+    if np.all(ok):
+        s = _pow2(-e)
+        rx = rx * s
+        ry = ry * s
+        a1 = a1 * s
+        b1 = b1 * s
+        a2 = a2 * s
+        b2 = b2 * s
+        mc = np.maximum(np.maximum(np.abs(c1[:, 0]), np.abs(c1[:, 1])), np.maximum(np.abs(c2[:, 0]), np.abs(c2[:, 1]))) * s
+    else:
+        rx, ry, a1, b1, a2, b2, e, mc = _normalise_exact(c1, a1, b1, c2, a2, b2)
+    smin = np.minimum(np.minimum(a1, b1), np.minimum(a2, b2))
+    Ln = np.maximum(np.maximum(np.abs(rx), np.abs(ry)), np.maximum(np.maximum(a1, b1), np.maximum(a2, b2)))
+    with np.errstate(divide="ignore", over="ignore"):
+        shape_ratio = Ln / smin
+        ratio = np.maximum(Ln, mc) / smin
+    bc = np.where(ratio > RATIO_LIMIT, _K_COORD * EPS * mc, 0.0)
+    return Pairs(rx, ry, a1, b1, co1, si1, a2, b2, co2, si2, e, bc, ratio, shape_ratio)
+
+
+def _normalise_exact(c1, a1, b1, c2, a2, b2):
+    """:func:`normalise` for any finite input (two exact scalings with ``ldexp``)."""
+    big = np.max(np.abs(np.concatenate([c1, c2], axis=1)), axis=1)
+    big = np.maximum(big, np.maximum(np.maximum(a1, b1), np.maximum(a2, b2)))
+    _, e0 = np.frexp(big)
+    e0 = e0.astype(np.int64)
+    rx = np.ldexp(c2[:, 0], -e0) - np.ldexp(c1[:, 0], -e0)  # |.| <= 2: no overflow
+    ry = np.ldexp(c2[:, 1], -e0) - np.ldexp(c1[:, 1], -e0)
+    rmax = np.maximum(np.abs(rx), np.abs(ry))
+    _, er = np.frexp(rmax)
+    er = np.where(rmax > 0, er.astype(np.int64) + e0, np.iinfo(np.int64).min // 4)
+    _, eR1 = np.frexp(np.maximum(a1, b1))
+    _, eR2 = np.frexp(np.maximum(a2, b2))
+    e = np.maximum(er, np.maximum(eR1.astype(np.int64), eR2.astype(np.int64)))
+    k = e0 - e
+    rx = np.ldexp(rx, k)
+    ry = np.ldexp(ry, k)
+    mc = np.ldexp(np.max(np.abs(np.concatenate([c1, c2], axis=1)), axis=1), -e)
+    return rx, ry, np.ldexp(a1, -e), np.ldexp(b1, -e), np.ldexp(a2, -e), np.ldexp(b2, -e), e, mc
+
+
+def normalise_scalar(c1, f1, c2, f2):
+    """:func:`normalise` for one pair in Python floats; returns a tuple of the :class:`Pairs` fields."""
+    a1, b1, co1, si1 = (float(x) for x in f1)
+    a2, b2, co2, si2 = (float(x) for x in f2)
+    x1, y1 = float(c1[0]), float(c1[1])
+    x2, y2 = float(c2[0]), float(c2[1])
+    big = max(abs(x1), abs(y1), abs(x2), abs(y2), a1, b1, a2, b2)
+    e0 = math.frexp(big)[1]
+    rx = math.ldexp(x2, -e0) - math.ldexp(x1, -e0)
+    ry = math.ldexp(y2, -e0) - math.ldexp(y1, -e0)
+    rmax = max(abs(rx), abs(ry))
+    e = max(math.frexp(rmax)[1] + e0 if rmax > 0 else -(10**6), math.frexp(max(a1, b1))[1], math.frexp(max(a2, b2))[1])
+    rx, ry = math.ldexp(rx, e0 - e), math.ldexp(ry, e0 - e)
+    a1, b1, a2, b2 = (math.ldexp(v, -e) for v in (a1, b1, a2, b2))
+    mc = math.ldexp(max(abs(x1), abs(y1), abs(x2), abs(y2)), -e)
+    smin = min(a1, b1, a2, b2)
+    Ln = max(abs(rx), abs(ry), a1, b1, a2, b2)
+    shape_ratio = Ln / smin if smin > 0 else math.inf
+    ratio = max(Ln, mc) / smin if smin > 0 else math.inf
+    bc = _K_COORD * EPS * mc if ratio > RATIO_LIMIT else 0.0
+    return (rx, ry, a1, b1, co1, si1, a2, b2, co2, si2, e, bc, ratio, shape_ratio)
+
+
+# ---------------------------------------------------------------------------
+# The contact function
+# ---------------------------------------------------------------------------
+
+def contact_coefficients(rx, ry, a1, b1, co1, si1, a2, b2, co2, si2):
+    r"""``(P1, P2, D1, D2, C)`` of the module docstring and the start :math:`\lambda_0`.
+
+    :math:`\lambda_0 = h_1(r)/(h_1(r) + h_2(r))` is exact for circles.
+    Works on arrays and on Python floats.
+    """
+    al1 = rx * co1 + ry * si1
+    be1 = ry * co1 - rx * si1
+    al2 = rx * co2 + ry * si2
+    be2 = ry * co2 - rx * si2
+    A1, B1, A2, B2 = a1 * a1, b1 * b1, a2 * a2, b2 * b2
+    u, v = b1 * al1, a1 * be1
+    P1 = u * u + v * v
+    u, v = b2 * al2, a2 * be2
+    P2 = u * u + v * v
+    ab1, ab2 = a1 * b1, a2 * b2
+    cd = co1 * co2 + si1 * si2
+    sd = co1 * si2 - si1 * co2
+    cc, ss = cd * cd, sd * sd
+    C = B1 * (A2 * cc + B2 * ss) + A1 * (A2 * ss + B2 * cc)
+    u, v = a1 * al1, b1 * be1
+    h1 = (u * u + v * v) ** 0.5
+    u, v = a2 * al2, b2 * be2
+    h2 = (u * u + v * v) ** 0.5
+    return (P1, P2, ab1 * ab1, ab2 * ab2, C), (al1, be1, al2, be2), h1 / (h1 + h2)
+
+
+def contact_terms(coef, lam):
+    r"""``f``, :math:`\varphi = (\ln f)'` and :math:`\varphi'` at ``lam`` (arrays or floats)."""
+    P1, P2, D1, D2, C = coef
+    mu = 1.0 - lam
+    N = mu * P1 + lam * P2
+    Den = mu * (mu * D1 + lam * C) + lam * lam * D2
+    N1 = (P2 - P1) / N
+    De1 = (2.0 * (lam * D2 - mu * D1) + (mu - lam) * C) / Den
+    De2 = 2.0 * (D1 + D2 - C) / Den
+    il, im = 1.0 / lam, 1.0 / mu
+    phi = il - im + N1 - De1
+    dphi = -il * il - im * im - N1 * N1 - De2 + De1 * De1
+    return lam * mu * N / Den, phi, dphi, N, Den
+
+
+def contact_newton(coef, lam, lo, hi, iters: int, tol: float = 0.0):
+    r"""Safeguarded Newton on :math:`\varphi(\lambda) = (\ln f)'` inside ``[lo, hi]`` (arrays).
+
+    :math:`\ln f` is concave, :math:`\varphi` decreasing; a step that leaves
+    the bracket is replaced by bisection.  Returns ``lam, lo, hi, done``.
+    """
+    done = np.zeros(lam.shape, dtype=bool)
+    for _ in range(iters):
+        _, phi, dphi, _, _ = contact_terms(coef, lam)
+        pos = phi > 0
+        lo = np.where(pos, lam, lo)
+        hi = np.where(pos, hi, lam)
+        step = lam - phi / dphi
+        ok = (step > lo) & (step < hi)
+        new = np.where(ok, step, 0.5 * (lo + hi))
+        done = np.abs(new - lam) <= tol * np.minimum(new, 1.0 - new)
+        lam = new
+        if tol and np.all(done | ~np.isfinite(lam)):
+            break
+    return lam, lo, hi, done
+
+
+def contact_normal(coef_ab, lam, a1, b1, co1, si1, a2, b2, co2, si2):
+    r"""Unnormalised :math:`\tilde w = \mathrm{adj}(M) r` (so :math:`w = \tilde w/\det M`)."""
+    al1, be1, al2, be2 = coef_ab
+    mu = 1.0 - lam
+    ka, kb = b1 * b1 * al1, a1 * a1 * be1
+    la, lb = b2 * b2 * al2, a2 * a2 * be2
+    wx = mu * (ka * co1 - kb * si1) + lam * (la * co2 - lb * si2)
+    wy = mu * (ka * si1 + kb * co1) + lam * (la * si2 + lb * co2)
+    return wx, wy
+
+
+def contact_point(wx, wy, k, a1, b1, co1, si1):
+    r"""The contact point :math:`x - c_1 = k\,Q_1 \tilde w` (``k`` = :math:`\mu/\det M`)."""
+    wu = wx * co1 + wy * si1
+    wv = wy * co1 - wx * si1
+    A = a1 * a1 * wu * k
+    B = b1 * b1 * wv * k
+    return A * co1 - B * si1, A * si1 + B * co1
+
+
+def levels(x, y, a, b, co, si):
+    """Level ``((p.u)/a)^2 + ((p.v)/b)^2`` of offsets ``(x, y)`` (arrays or floats)."""
+    if not isinstance(a, np.ndarray) and (a == 0.0 or b == 0.0):
+        return 0.0 if x == 0.0 and y == 0.0 else math.inf
+    u = (x * co + y * si) / a
+    v = (y * co - x * si) / b
+    return u * u + v * v
+
+
+def inside(x, y, a, b, co, si, delta):
+    r"""Whether the offset ``(x, y)`` lies in the ellipse even if moved by up to ``delta``.
+
+    With :math:`A = (p\cdot u)/a`, :math:`B = (p\cdot v)/b`, a displacement
+    of length :math:`\delta` changes the level :math:`A^2 + B^2` by at most
+    :math:`2\delta(|A|/a + |B|/b) + \delta^2(1/a^2 + 1/b^2)`; the test
+    also allows :math:`8\epsilon` for the evaluation of the level itself.
+    (Arrays or floats.)
+    """
+    if not isinstance(a, np.ndarray) and (a == 0.0 or b == 0.0):
+        # an axis below the float range of the normalised pair: a segment or a point
+        return x == 0.0 and y == 0.0 and delta == 0.0
+    A = (x * co + y * si) / a
+    B = (y * co - x * si) / b
+    ia, ib = delta / a, delta / b
+    return A * A + B * B + 2.0 * (abs(A) * ia + abs(B) * ib) + ia * ia + ib * ib <= 1.0 - 8.0 * EPS
+
+
+def contact_kernel(P: Pairs, iters: int = 100):
+    r"""Maximise the contact function to machine precision on normalised pairs.
+
+    Returns ``(lam, F, F_low, F_up, nx, ny, x, y)``: the maximiser, the
+    value, rigorous bounds on the maximum (from the bracket and the concavity
+    of :math:`\ln f`: :math:`\ln F \le \ln f(\lambda) + |\varphi(\lambda)|
+    (hi - lo)`, widened by the evaluation's round-off), the unit normal
+    :math:`w/|w|` and the contact point's offset from :math:`c_1`.
+    Concentric pairs give ``F = 0``.
+    """
+    coef, ab, lam = contact_coefficients(P.rx, P.ry, P.a1, P.b1, P.co1, P.si1, P.a2, P.b2, P.co2, P.si2)
+    same = (P.rx == 0) & (P.ry == 0)
+    lam = np.where(same, 0.5, lam)
+    lam, lo, hi, _ = contact_newton(coef, lam, np.zeros_like(lam), np.ones_like(lam), iters, tol=4 * EPS)
+    f, phi, _, _, Den = contact_terms(coef, lam)
+    with np.errstate(over="ignore"):
+        grow = np.exp(np.minimum(np.abs(phi) * (hi - lo), 700.0))
+    F_low = f * (1.0 - _K_F * EPS)
+    F_up = f * grow * (1.0 + _K_F * EPS)
+    wx, wy = contact_normal(ab, lam, P.a1, P.b1, P.co1, P.si1, P.a2, P.b2, P.co2, P.si2)
+    nn = np.sqrt(wx * wx + wy * wy)
+    nx = np.where(nn > 0, wx / np.where(nn > 0, nn, 1.0), 1.0)
+    ny = np.where(nn > 0, wy / np.where(nn > 0, nn, 1.0), 0.0)
+    x, y = contact_point(wx, wy, (1.0 - lam) / Den, P.a1, P.b1, P.co1, P.si1)
+    z = np.zeros_like(f)
+    F = np.where(same, z, f)
+    return (lam, F, np.where(same, z, F_low), np.where(same, z, F_up), np.where(same, 1.0, nx),
+            np.where(same, 0.0, ny), np.where(same, z, x), np.where(same, z, y))
+
+
+#: shape ratios above this use the gauge form of the contact function
+#: (:func:`contact_gauge`): the polynomial's dominant terms, of order
+#: (size/extent)^2, stay far from underflow below it
+GAUGE_SHAPE_RATIO = 1e100
+
+
+def contact_gauge(rx, ry, a1, b1, co1, si1, a2, b2, co2, si2, iters: int = 90):
+    r"""The contact function from its dual form, for one normalised pair (Python floats).
+
+    Scaling both ellipses by :math:`\mu` about their centres makes them touch
+    when :math:`\max_n\, n\cdot r - \mu (h_1(n) + h_2(n)) = 0`, so
+
+    .. math::
+
+        \sqrt F = \max_{|n| = 1,\ n\cdot r > 0} \frac{n\cdot r}{h_1(n) + h_2(n)},
+
+    the gauge of :math:`r` with respect to the Minkowski sum of the centred
+    ellipses.  The ratio is quasi-concave on the half-circle
+    :math:`n\cdot r > 0` (its super-level sets are the arcs where the concave
+    :math:`n\cdot r - c(h_1 + h_2)` is non-negative), so a golden-section
+    search finds it (over :math:`n = \mathrm{normalise}(n_0 + s t_0)`,
+    :math:`|s| \le 1`, around the best of the centre line and the normals of
+    the long sides); it uses only support functions (no fourth powers of
+    lengths), hence works at any shape ratio; its sign is cross-checked by
+    the certified distance kernel (:func:`optformation.separation.contact_function`).  At the maximiser
+    :math:`\lambda^* = h_1/(h_1 + h_2)` and the contact point is
+    :math:`c_1 + \sqrt F\, Q_1 n/h_1(n)`.  Returns ``(F, lam, nx, ny, x, y)``.
+    """
+    d = (rx, ry, a1, b1, co1, si1, a2, b2, co2, si2)
+
+    def q(nx, ny):
+        g = dual_scalar(nx, ny, d)[0]
+        h = nx * rx + ny * ry - g  # h1 + h2
+        return (nx * rx + ny * ry) / h if h > 0 else math.inf
+
+    rn = math.hypot(rx, ry)
+    # starts: the centre line and the normals of both long sides (where a thin
+    # ellipse's support function has its kink; exact in floating point)
+    cands = [(rx / rn, ry / rn)] + [(sg * vx, sg * vy) for vx, vy in ((-si1, co1), (-si2, co2)) for sg in (1.0, -1.0)]
+    n0 = max((c for c in cands if c[0] * rx + c[1] * ry > 0), key=lambda c: q(*c))
+    t0 = (-n0[1], n0[0])
+
+    def along(s):
+        x, y = n0[0] + s * t0[0], n0[1] + s * t0[1]
+        h = math.hypot(x, y)
+        return x / h, y / h
+
+    # golden-section search over n = normalise(n0 + s t0), |s| <= 1 around the best start
+    lo, hi = -1.0, 1.0
+    inv = (math.sqrt(5.0) - 1.0) / 2.0
+    x1, x2 = hi - inv * (hi - lo), lo + inv * (hi - lo)
+    f1, f2 = q(*along(x1)), q(*along(x2))
+    for _ in range(iters):
+        if f1 < f2:
+            lo, x1, f1 = x1, x2, f2
+            x2 = lo + inv * (hi - lo)
+            f2 = q(*along(x2))
+        else:
+            hi, x2, f2 = x2, x1, f1
+            x1 = hi - inv * (hi - lo)
+            f1 = q(*along(x1))
+    best = max((f1, along(x1)), (f2, along(x2)), (q(*n0), n0), key=lambda t: t[0])
+    mu, (nx, ny) = best
+    h1 = math.hypot(a1 * (nx * co1 + ny * si1), b1 * (ny * co1 - nx * si1))
+    h2 = math.hypot(a2 * (nx * co2 + ny * si2), b2 * (ny * co2 - nx * si2))
+    ox, oy = _support_offset_scalar(nx, ny, a1, b1, co1, si1)
+    return mu * mu, (h1 / (h1 + h2) if h1 + h2 > 0 else 0.5), nx, ny, mu * ox, mu * oy
+
+
+# ---------------------------------------------------------------------------
+# The dual
+# ---------------------------------------------------------------------------
+
+def dual_terms(nx, ny, rx, ry, a1, b1, co1, si1, a2, b2, co2, si2):
+    r"""Dual value, slope and curvature at unit directions ``n`` (arrays or floats).
+
+    Returns ``(g, g1, k, h1, h2, al1, be1, al2, be2)`` with :math:`g`,
+    :math:`g' = t\cdot r - h_1' - h_2'` (:math:`t = (-n_y, n_x)`) and
+    :math:`k = -g'' = g + \rho_1 + \rho_2` (module docstring), and the
+    support radii and frame coordinates of ``n``.
+    """
+    al1 = nx * co1 + ny * si1
+    be1 = ny * co1 - nx * si1
+    p, q = a1 * al1, b1 * be1
+    hh1 = p * p + q * q
+    h1 = hh1**0.5
+    al2 = nx * co2 + ny * si2
+    be2 = ny * co2 - nx * si2
+    p, q = a2 * al2, b2 * be2
+    hh2 = p * p + q * q
+    h2 = hh2**0.5
+    g = nx * rx + ny * ry - h1 - h2
+    g1 = nx * ry - ny * rx - al1 * be1 * (b1 - a1) * (b1 + a1) / h1 - al2 * be2 * (b2 - a2) * (b2 + a2) / h2
+    t1 = a1 * b1 / h1
+    t2 = a2 * b2 / h2
+    k = g + t1 * t1 / h1 + t2 * t2 / h2
+    return g, g1, k, h1, h2, al1, be1, al2, be2
+
+
+def _dual_fast(nx, ny, rx, ry, a1, b1, co1, si1, a2, b2, co2, si2, dba1, dba2, ab1, ab2):
+    r""":func:`dual_terms` with precomputed ``b^2 - a^2`` and ``a b``, for the ascent.
+
+    Returns ``g``, ``g1`` :math:`= g'`, ``k`` :math:`= -g''`, ``g3``
+    :math:`= g^{(3)} = 3(\rho_1 q_1 + \rho_2 q_2) - g'` (from
+    :math:`\rho_i' = -3\rho_i q_i`, :math:`q_i = h_i'/h_i`) and ``rate``
+    :math:`= |q_1| + |q_2|`: the curvatures change by the relative amount
+    :math:`3\,\mathrm{rate}\,|s|` over a step :math:`s`, so a step's model
+    is trusted only when that is small.
+    """
+    al = nx * co1 + ny * si1
+    be = ny * co1 - nx * si1
+    p = a1 * al
+    q = b1 * be
+    hh = p * p + q * q
+    h1 = np.sqrt(hh)
+    q1 = al * be * dba1 / hh
+    t1 = ab1 / h1
+    r1 = t1 * t1 / h1
+    al = nx * co2 + ny * si2
+    be = ny * co2 - nx * si2
+    p = a2 * al
+    q = b2 * be
+    hh = p * p + q * q
+    h2 = np.sqrt(hh)
+    q2 = al * be * dba2 / hh
+    t2 = ab2 / h2
+    r2 = t2 * t2 / h2
+    g = nx * rx + ny * ry - h1 - h2
+    g1 = nx * ry - ny * rx - q1 * h1 - q2 * h2
+    k = g + r1 + r2
+    g3 = 3.0 * (r1 * q1 + r2 * q2) - g1
+    return g, g1, k, g3, np.abs(q1) + np.abs(q2)
+
+
+def dual_ascent(nx, ny, g, g1, k, g3, rate, data, tol, max_iter: int = 40, handoff: int = 0):
+    r"""Safeguarded Newton ascent of the dual from unit directions (arrays).
+
+    ``data`` are the 14 arrays of :func:`_dual_fast` after ``n`` (the pair
+    data), ``g, g1, k, g3, rate`` its values at the start and ``tol`` the
+    per-pair round-off of :math:`g` (``EPS * S / 4``).  The step is Halley's,
+    :math:`s = s_N/(1 - s_N g^{(3)}/(2k))` with the Newton step
+    :math:`s_N = g'/k` (:math:`k = -g'' > 0` on the arc where :math:`g > 0`),
+    when its correction factor lies in [0.5, 2] (else :math:`s_N`), clipped
+    to 0.5; the direction moves to
+    :math:`\mathrm{normalise}(n + s t)`.  A candidate that lowers :math:`g`
+    by more than ``tol`` is rejected and the step halved (each iteration
+    costs one evaluation).
+
+    Convergence is judged on the angle, because the closest points slide
+    along a flat side by the radius of curvature times the angle's error
+    (the value of :math:`g` is flat at its maximum and says little): the
+    relative change of the curvature over the step is at most
+    :math:`\kappa = s^2 + 3\,\mathrm{rate}\,|s|` (:func:`_dual_fast`), and
+    the error left after a step is about :math:`\kappa^2 |s|` (Halley) or
+    :math:`\kappa|s|/2` (Newton).  An entry is converged when the model is
+    trusted (:math:`\kappa \le 0.3`; on a thin ellipse the curvature
+    varies by orders of magnitude within a fraction of a radian) and
+    :math:`|s|` is below the noise of :math:`g'` over the curvature,
+    :math:`128\,\mathrm{tol}/k`, or right after an accepted full step whose
+    remaining error is below it.  Converged
+    entries are compacted away; once no more than ``handoff`` remain, or
+    after ``max_iter`` iterations, the rest (and entries whose step was
+    halved thirty times) are flagged ``pending``.
+
+    Returns ``nx, ny, g, pending``.
+    """
+    m = nx.shape[0]
+    out_x, out_y, out_g = nx, ny, g
+    idx = None  # positions of the working arrays in the output (None: all, in order)
+    shrink = None  # step factors, once a step has been rejected
+    fin = None
+    pending = np.zeros(m, dtype=bool)
+    w = list(data)
+    tl = tol
+    left = None
+    for _ in range(max_iter):
+        # g > 0 on the whole ascent, so k = g + rho1 + rho2 > 0
+        s = g1 / k
+        den = 1.0 - 0.5 * s * g3 / k
+        halley = (den >= 0.5) & (den <= 2.0)
+        s = np.where(halley, s / den, s)
+        a = np.abs(s)
+        kappa = a * (a + 3.0 * rate)
+        # the angle is known to the noise of g' over the curvature
+        atol = np.maximum(128.0 * tl / k, 4.0 * EPS)
+        trust = kappa <= 0.3
+        active = ~(trust & (a <= atol))
+        if fin is not None:
+            active &= ~fin
+        if shrink is not None:
+            stuck = shrink <= 1e-9
+            active &= ~stuck
+        n_act = int(np.count_nonzero(active))
+        if n_act <= handoff:
+            left = active if shrink is None else active | stuck
+            break
+        if n_act < 0.5 * nx.shape[0]:
+            if idx is None:
+                out_x, out_y, out_g = nx.copy(), ny.copy(), g.copy()
+                idx = np.arange(m)
+            else:
+                out_x[idx] = nx
+                out_y[idx] = ny
+                out_g[idx] = g
+            if shrink is not None:
+                pending[idx[stuck]] = True
+            keep = np.nonzero(active)[0]
+            idx = idx[keep]
+            nx, ny, g, g1, k, g3, rate, s, a, kappa, atol, halley, trust = (
+                v[keep] for v in (nx, ny, g, g1, k, g3, rate, s, a, kappa, atol, halley, trust))
+            shrink = None if shrink is None else shrink[keep]
+            w = [v[keep] for v in w]
+            tl = tl[keep] if isinstance(tl, np.ndarray) else tl
+            fin = None
+            active = np.ones(keep.shape[0], dtype=bool)
+        # the error left after this step: about kappa^2 |s| (Halley), kappa |s|/2 (Newton)
+        last = trust & (np.where(halley, kappa, 0.5) * kappa * a <= atol)
+        s = np.clip(s, -0.5, 0.5)
+        if shrink is not None:
+            s *= shrink
+            last &= shrink == 1.0
+        cx = nx - s * ny
+        cy = ny + s * nx
+        inv = 1.0 / np.sqrt(cx * cx + cy * cy)
+        cx *= inv
+        cy *= inv
+        gc, g1c, kc, g3c, rc = _dual_fast(cx, cy, *w)
+        rej = np.nonzero(gc < g - 16.0 * tl)[0]  # a drop beyond the noise of g
+        if rej.size:
+            # restore the rejected entries and halve their next step
+            for new, old in ((cx, nx), (cy, ny), (gc, g), (g1c, g1), (kc, k), (g3c, g3), (rc, rate)):
+                new[rej] = old[rej]
+            if shrink is None:
+                shrink = np.ones(nx.shape[0])
+            shrink[rej] *= 0.5
+            acc = np.ones(nx.shape[0], dtype=bool)
+            acc[rej] = False
+            last &= acc
+            good = np.nonzero(acc & active)[0]
+            shrink[good] = 1.0
+        nx, ny, g, g1, k, g3, rate = cx, cy, gc, g1c, kc, g3c, rc
+        fin = last if fin is None else fin | last
+    else:
+        left = ~fin if fin is not None else np.ones(nx.shape[0], dtype=bool)
+    if idx is None:
+        pending[:] = left
+        return nx, ny, g, pending
+    pending[idx[left]] = True
+    out_x[idx] = nx
+    out_y[idx] = ny
+    out_g[idx] = g
+    return out_x, out_y, out_g, pending
+
+
+# ---------------------------------------------------------------------------
+# The vectorised kernel
+# ---------------------------------------------------------------------------
+
+def distance_kernel(c1, s1, c2, s2, *, details: bool = False):
+    r"""Exact minimum distance for equal-length arrays (no validation).
+
+    Parameters
+    ----------
+    c1, c2 : ndarray, shape (n, 2)
+        Centres.
+    s1, s2 : tuple of ndarray
+        Factors ``(a, b, cos phi, sin phi)`` (exact at every aspect ratio) or
+        shape entries ``(q11, q12, q22)`` (accurate to what ``q`` carries).
+    details : bool
+        Return a :class:`KernelResult` (with ``touching``, ``resolution``
+        and the mask of pairs that took the slow path) instead of the tuple
+        ``distance, p1, p2, overlap, normal``.
+
+    Raises
+    ------
+    Unresolved
+        (a ``ValueError``) for the first pair beyond double precision (see
+        the module docstring); ``index`` names it.
+    """
+    f1 = _as_factors(s1)
+    f2 = _as_factors(s2)
+    c1 = np.asarray(c1, dtype=float)
+    c2 = np.asarray(c2, dtype=float)
+    n = c1.shape[0]
+    dist = np.empty(n)
+    p1 = np.empty((n, 2))
+    p2 = np.empty((n, 2))
+    ov = np.empty(n, dtype=bool)
+    nrm = np.empty((n, 2))
+    touch = np.empty(n, dtype=bool)
+    res = np.empty(n)
+    slow = np.empty(n, dtype=bool)
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore", under="ignore"):
+        for s in range(0, n, CHUNK):
+            e = min(n, s + CHUNK)
+            sl = slice(s, e)
+            P = normalise(c1[sl], [x[sl] for x in f1], c2[sl], [x[sl] for x in f2])
+            out = distance_chunk(P, s)
+            d, o1, o2, ovc, nc, tc, rc, sc = out
+            # scale back exactly: one normalised unit is 2**e input units
+            if P.e.min() >= -1022 and P.e.max() <= 1023:
+                up = _pow2(P.e)
+                dist[sl] = d * up
+                res[sl] = rc * up
+                up = up[:, None]
+                p1[sl] = c1[sl] + o1 * up
+                p2[sl] = c2[sl] + o2 * up
+            else:
+                e2 = P.e[:, None]
+                dist[sl] = np.ldexp(d, P.e)
+                res[sl] = np.ldexp(rc, P.e)
+                p1[sl] = c1[sl] + np.ldexp(o1, e2)
+                p2[sl] = c2[sl] + np.ldexp(o2, e2)
+            ov[sl] = ovc
+            nrm[sl] = nc
+            touch[sl] = tc
+            slow[sl] = sc
+    if details:
+        return KernelResult(dist, p1, p2, ov, nrm, touch, res, slow)
+    return dist, p1, p2, ov, nrm
+
+
+def distance_chunk(P: Pairs, offset: int = 0):
+    r"""One cache-sized chunk of :func:`distance_kernel` on normalised pairs.
+
+    1. The centre line :math:`\hat r` (the optimum for circles); pairs with
+       :math:`g(\hat r) > \tau` are certified separated (a separating line).
+    2. The others get the contact function maximised (15 safeguarded Newton
+       steps): those with :math:`F \le 1` are certified overlapping when the
+       contact point passes the common-point test (:func:`inside`), those
+       with :math:`F > 1` separated when its normal :math:`\hat w` passes
+       :math:`g > \tau`.
+    3. The certified separated pairs climb the dual (:func:`dual_ascent`);
+       the closest points are the support points.
+    4. Everything else -- nearly touching pairs, stalled ascents, extreme
+       shape ratios -- goes to :func:`pair_scalar`.
+
+    Returns normalised ``(distance, offset1, offset2, overlap, normal,
+    touching, resolution, slow)`` (offsets from the respective centres).
+    """
+    rx, ry, a1, b1, co1, si1, a2, b2, co2, si2, _, bc, ratio, shape_ratio = P
+    m = rx.shape[0]
+    dist = np.zeros(m)
+    o1 = np.zeros((m, 2))
+    o2 = np.zeros((m, 2))
+    ov = np.zeros(m, dtype=bool)
+    normal = np.zeros((m, 2))
+    touch = np.zeros(m, dtype=bool)
+    res = np.zeros(m)
+    out = (dist, o1, o2, ov, normal, touch, res)
+    if m <= SCALAR_BELOW:
+        _scalar_rows(np.arange(m), P, out, offset)
+        return out + (np.ones(m, dtype=bool),)
+    S = np.abs(rx) + np.abs(ry) + np.maximum(a1, b1) + np.maximum(a2, b2)
+    tau = _K_DUAL * EPS * S + bc
+    fast = shape_ratio <= FAST_SHAPE_RATIO
+    certified = np.zeros(m, dtype=bool)
+
+    # 1. the start: the centre line (exact for circles)
+    rn = np.sqrt(rx * rx + ry * ry)
+    nx = rx / rn
+    ny = ry / rn
+    cols = (rx, ry, a1, b1, co1, si1, a2, b2, co2, si2)
+    data = list(cols) + [(b1 - a1) * (b1 + a1), (b2 - a2) * (b2 + a2), a1 * b1, a2 * b2]
+    g, g1, k, g3, rate = _dual_fast(nx, ny, *data)
+    good = (g > tau) & fast
+
+    # 2. pairs the start does not separate: the contact function maximised
+    # (15 safeguarded Newton steps), then a common point or a separating line
+    iu = np.nonzero(~good & fast)[0]
+    if iu.size:
+        sub = [v[iu] for v in cols]
+        cu, abu, lu = contact_coefficients(*sub)
+        lu, _, _, _ = contact_newton(cu, lu, np.zeros(iu.size), np.ones(iu.size), 15, tol=4 * EPS)
+        fu, _, _, _, Du = contact_terms(cu, lu)
+        wxu, wyu = contact_normal(abu, lu, *sub[2:])
+        iv = 1.0 / np.sqrt(wxu * wxu + wyu * wyu)
+        nxu, nyu = wxu * iv, wyu * iv
+        # a common point: the contact point, in both ellipses with margins
+        o = fu <= 1.0
+        if np.any(o):
+            io = iu[o]
+            so = [v[o] for v in sub]
+            x, y = contact_point(wxu[o], wyu[o], (1.0 - lu[o]) / Du[o], *so[2:6])
+            ux, uy = x - so[0], y - so[1]
+            d1 = _K_LEVEL * EPS * (np.abs(x) + np.abs(y))
+            d2 = _K_LEVEL * EPS * (np.abs(ux) + np.abs(uy) + np.abs(so[0]) + np.abs(so[1])) + bc[io]
+            cert = inside(x, y, *so[2:6], d1) & inside(ux, uy, *so[6:10], d2)
+            ic = io[cert]
+            ov[ic] = True
+            certified[ic] = True
+            o1[ic, 0] = x[cert]
+            o1[ic, 1] = y[cert]
+            o2[ic, 0] = ux[cert]
+            o2[ic, 1] = uy[cert]
+            normal[ic, 0] = nxu[o][cert]
+            normal[ic, 1] = nyu[o][cert]
+        # a separating line at the maximiser's normal
+        sp = ~o
+        if np.any(sp):
+            i2 = iu[sp]
+            gs, g1s, ks, g3s, rs = _dual_fast(nxu[sp], nyu[sp], *(v[i2] for v in data))
+            nx[i2], ny[i2], g[i2], g1[i2], k[i2], g3[i2], rate[i2] = nxu[sp], nyu[sp], gs, g1s, ks, g3s, rs
+            good[i2] = gs > tau[i2]
+
+    # 3. the dual ascent from the certified separating lines
+    isx = np.nonzero(good)[0]
+    if isx.size:
+        full = isx.size == m
+        if full:
+            sd, st, ts, tt = data, (nx, ny, g, g1, k, g3, rate), S, tau
+        else:
+            sd = [v[isx] for v in data]
+            st = (nx[isx], ny[isx], g[isx], g1[isx], k[isx], g3[isx], rate[isx])
+            ts, tt = S[isx], tau[isx]
+        vx, vy, gv, pend = dual_ascent(*st, sd, 0.25 * EPS * ts, max_iter=40, handoff=HANDOFF)
+        done = ~pend & (gv > tt)
+        if not np.all(done):
+            isx = isx[done]
+            vx, vy, gv = vx[done], vy[done], gv[done]
+            sd = [v[done] for v in sd]
+            full = False
+        j = slice(None) if full else isx
+        certified[j] = True
+        dist[j] = gv
+        normal[j, 0] = vx
+        normal[j, 1] = vy
+        o1[j, 0], o1[j, 1] = _support_offset(vx, vy, *sd[2:6])
+        sx, sy = _support_offset(-vx, -vy, *sd[6:10])
+        o2[j, 0] = sx
+        o2[j, 1] = sy
+
+    res[certified] = tau[certified]
+    slow = ~certified
+    iu = np.nonzero(slow)[0]
+    if iu.size:
+        _scalar_rows(iu, P, out, offset)
+    return out + (slow,)
+
+
+def _support_offset(nx, ny, a, b, co, si):
+    r"""Support point offset :math:`Q n/h(n) = a (p/h) u + b (q/h) v`, :math:`p = a\,n\cdot u`, :math:`q = b\,n\cdot v` (arrays)."""
+    p = a * (nx * co + ny * si)
+    q = b * (ny * co - nx * si)
+    ih = 1.0 / np.sqrt(p * p + q * q)
+    A = a * (p * ih)
+    B = b * (q * ih)
+    return A * co - B * si, A * si + B * co
+
+
+def _support_offset_scalar(nx, ny, a, b, co, si):
+    """:func:`_support_offset` for Python floats, safe from under/overflow at any scale."""
+    p = a * (nx * co + ny * si)
+    q = b * (ny * co - nx * si)
+    h = math.hypot(p, q)
+    if h == 0.0:
+        return 0.0, 0.0
+    A = a * (p / h)
+    B = b * (q / h)
+    return A * co - B * si, A * si + B * co
+
+
+def _scalar_rows(rows, P: Pairs, out, offset: int):
+    """Fill ``out`` at ``rows`` with :func:`pair_scalar`; raise :class:`Unresolved` for the first unresolved pair."""
+    dist, o1, o2, ov, normal, touch, res = out
+    fields = [f[rows].tolist() for f in P]
+    for i, k in enumerate(rows.tolist()):
+        args = [f[i] for f in fields]
+        kind, d, x1, y1, x2, y2, nx, ny, r = pair_scalar(*args)
+        if kind == "unresolved":
+            raise Unresolved(offset + k, args[12], math.ldexp(r, args[10]))
+        dist[k] = d
+        o1[k, 0], o1[k, 1] = x1, y1
+        o2[k, 0], o2[k, 1] = x2, y2
+        ov[k] = kind != "sep"
+        normal[k, 0], normal[k, 1] = nx, ny
+        touch[k] = kind == "touch"
+        res[k] = r
+    return out
+
+
+# ---------------------------------------------------------------------------
+# The scalar (slow, exhaustive) kernel
+# ---------------------------------------------------------------------------
+
+def dual_scalar(nx, ny, d):
+    """Value, slope, ``k = -g''`` and curvature ``rate`` of the dual at the unit direction ``n``.
+
+    Python floats, safe at any scale (``hypot``, no squared lengths); an
+    axis that underflowed in the normalised pair (a segment or a point) has
+    support radius ``a |n.u|`` and no curvature.
+    """
+    rx, ry, a1, b1, co1, si1, a2, b2, co2, si2 = d
+    g = nx * rx + ny * ry
+    g1 = nx * ry - ny * rx
+    k = 0.0
+    rate = 0.0
+    for a, b, co, si in ((a1, b1, co1, si1), (a2, b2, co2, si2)):
+        al = nx * co + ny * si
+        be = ny * co - nx * si
+        h = math.hypot(a * al, b * be)
+        g -= h
+        if h > 0.0:
+            q = (al * be) * ((b - a) / h) * ((b + a) / h)  # h'/h
+            g1 -= q * h
+            t = a * (b / h)
+            k += t * (t / h)
+            rate += abs(q)
+    return g, g1, g + k, rate
+
+
+def _local_max(nx, ny, d, tol):
+    r"""Maximise the dual near the unit direction ``n`` (Python floats).
+
+    Newton steps :math:`s = g'/k` while :math:`k > 0` (otherwise half-radian
+    steps up the slope), inside the bracket of directions between a point of
+    positive and one of negative slope once there is one, with bisection
+    when a Newton step leaves it or does not halve the previous step.  Stops
+    when the bracket has collapsed to round-off, or when the Newton model
+    is valid over the step (see :func:`dual_ascent`) and the step is below
+    the noise of :math:`g'` over the curvature (the angle, not the flat
+    value, decides: the closest points depend on it).  A bracket inside the
+    arc :math:`g > 0` gives an upper bound on the maximum by concavity (the
+    intersection of the two end tangents).  Returns the
+    best ``(g, nx, ny)`` seen and an upper bound on the local maximum (the
+    concavity bound, or the best value plus twice the last predicted gain
+    when the Newton model is valid; ``inf`` when neither is available).
+    """
+    g, g1, k, rate = dual_scalar(nx, ny, d)
+    best = (g, nx, ny)
+    upper = math.inf
+    lo = hi = None  # (nx, ny, g, g1): slope > 0 (maximum counter-clockwise) / slope < 0
+    prev = math.inf
+    for _ in range(400):
+        if g1 > 0:
+            lo = (nx, ny, g, g1)
+        elif g1 < 0:
+            hi = (nx, ny, g, g1)
+        else:
+            break
+        bracket = False
+        if lo is not None and hi is not None:
+            cr = lo[0] * hi[1] - lo[1] * hi[0]
+            dt = lo[0] * hi[0] + lo[1] * hi[1]
+            if cr > 0 and dt > 0:
+                bracket = True
+                w = math.atan2(cr, dt)
+                if w <= 4 * EPS:
+                    break
+                if lo[2] > 0 and hi[2] > 0 and lo[3] > hi[3]:
+                    # tangents at both ends bound a concave g from above
+                    x = (hi[2] - lo[2] - hi[3] * w) / (lo[3] - hi[3])
+                    upper = min(upper, lo[2] + lo[3] * min(max(x, 0.0), w))
+        if k > 0:
+            s = g1 / k
+            if abs(s) <= max(128.0 * tol / k, 4.0 * EPS) and abs(s) * (abs(s) + 3.0 * rate) <= 0.3:
+                upper = min(upper, best[0] + g1 * s + tol)
+                break
+        else:
+            s = math.copysign(0.5, g1)
+        s = max(-0.5, min(0.5, s))
+        cx, cy = nx - s * ny, ny + s * nx
+        cn = math.hypot(cx, cy)
+        cx, cy = cx / cn, cy / cn
+        if bracket:
+            inside = (lo[0] * cy - lo[1] * cx > 0) and (cx * hi[1] - cy * hi[0] > 0)
+            if not inside or abs(s) > 0.5 * prev:
+                cx, cy = lo[0] + hi[0], lo[1] + hi[1]
+                cn = math.hypot(cx, cy)
+                cx, cy = cx / cn, cy / cn
+        prev = abs(math.atan2(nx * cy - ny * cx, nx * cx + ny * cy))
+        nx, ny = cx, cy
+        g, g1, k, rate = dual_scalar(nx, ny, d)
+        if g > best[0]:
+            best = (g, nx, ny)
+    # at the maximum g is flat to round-off: prefer the last iterate (whose
+    # angle has converged) unless it is lower by more than the noise
+    if g >= best[0] - 16.0 * tol:
+        best = (max(g, best[0]) if g >= best[0] else g, nx, ny)
+    return best + (upper,)
+
+
+def _pw_scalar(coef, lam):
+    """Maximise the contact function (Python floats); returns ``lam, f, F_low, F_up, Den``."""
+    lo, hi = 0.0, 1.0
+    for _ in range(200):
+        f, phi, dphi, _, _ = contact_terms(coef, lam)
+        if phi > 0:
+            lo = lam
+        else:
+            hi = lam
+        step = lam - phi / dphi if dphi < 0 else -1.0
+        if not lo < step < hi:
+            step = 0.5 * (lo + hi)
+        if abs(step - lam) <= 2 * EPS * min(step, 1.0 - step) or hi - lo <= 2 * EPS * min(lam, 1.0 - lam):
+            lam = step
+            break
+        lam = step
+    f, phi, _, _, Den = contact_terms(coef, lam)
+    grow = math.exp(min(abs(phi) * (hi - lo), 700.0))
+    return lam, f, f * (1.0 - _K_F * EPS), f * grow * (1.0 + _K_F * EPS), Den
+
+
+def pair_scalar(rx, ry, a1, b1, co1, si1, a2, b2, co2, si2, e=0, bc=0.0, ratio=1.0, shape_ratio=1.0):
+    r"""Certified distance of one normalised pair, in Python floats (the slow path).
+
+    Arguments are the fields of :class:`Pairs` for one pair.  Returns
+    ``(kind, distance, o1x, o1y, o2x, o2y, nx, ny, resolution)`` in
+    normalised units, ``kind`` one of ``"sep"`` (a separating line:
+    distance > 0), ``"overlap"`` (a common point, or a contact function
+    below 1 by more than the data's round-off), ``"touch"`` (neither, and
+    the distance is at most ``resolution``) and ``"unresolved"`` (beyond
+    double precision; ``resolution`` is the round-off band).
+
+    Steps: the contact function maximised to machine precision (when the
+    shape ratio allows, :data:`FAST_SHAPE_RATIO`), its normal and the
+    centre line as dual starts, bracketed local maximisation of the dual;
+    common-point candidates (the contact point seen from either centre,
+    their midpoint, either centre); the contact function's bounds; and, when
+    they disagree with the dual, 64 further starts around the circle.
+    """
+    d = (rx, ry, a1, b1, co1, si1, a2, b2, co2, si2)
+    R1, R2 = max(a1, b1), max(a2, b2)
+    S = abs(rx) + abs(ry) + R1 + R2
+    tau = _K_DUAL * EPS * S + bc
+    geo = 4.0 * EPS * S + bc  # data round-off (r, cos, sin) and coordinates, as a length
+    tol = 0.25 * EPS * S
+    if rx == 0.0 and ry == 0.0:
+        return ("overlap", 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, tau)
+    pw = None
+    # the contact function's coefficients are fourth powers of lengths: only
+    # when neither the shapes nor the centre offset are extreme (a nearly
+    # concentric pair is settled by the centre candidates below)
+    if shape_ratio <= FAST_SHAPE_RATIO and max(abs(rx), abs(ry)) >= 1e-60:
+        coef, ab, lam0 = contact_coefficients(rx, ry, a1, b1, co1, si1, a2, b2, co2, si2)
+        lam, f, F_low, F_up, Den = _pw_scalar(coef, lam0)
+        wx, wy = contact_normal(ab, lam, a1, b1, co1, si1, a2, b2, co2, si2)
+        wn = math.hypot(wx, wy)
+        xa, ya = contact_point(wx, wy, (1.0 - lam) / Den, a1, b1, co1, si1)
+        xb, yb = contact_point(-wx, -wy, lam / Den, a2, b2, co2, si2)  # offset from c2
+        pw = (lam, f, F_low, F_up, wx / wn, wy / wn, xa, ya, xb + rx, yb + ry)
+
+    # -- separation: dual from the contact normal and the centre line
+    rn = math.hypot(rx, ry)
+    starts = [(rx / rn, ry / rn)]
+    if pw is not None:
+        starts.insert(0, (pw[4], pw[5]))
+    best = max((dual_scalar(sx, sy, d)[0], sx, sy) for sx, sy in starts)
+    top = _local_max(best[1], best[2], d, tol)
+    if top[0] > tau:
+        return _separated(top, d, tau)
+
+    # -- overlap: common-point candidates
+    cands = [(rx, ry, 1), (0.0, 0.0, 0)]
+    if pw is not None:
+        xa, ya, xb, yb = pw[6:10]
+        cands += [(xa, ya, 2), (xb, yb, 2), (0.5 * (xa + xb), 0.5 * (ya + yb), 2)]
+    for x, y, kind in cands:
+        if common_point(x, y, d, bc, kind):
+            return ("overlap", 0.0, x, y, x - rx, y - ry, top[1], top[2], tau)
+    # chords through the candidates along the four axes: on thin ellipses the
+    # contact point slides along a flat side, but the chords still cross
+    axes = ((co1, si1), (-si1, co1), (co2, si2), (-si2, co2))
+    for x, y, _ in cands:
+        for ux, uy in axes:
+            c = _chord_point(x, y, ux, uy, d, bc)
+            if c is not None:
+                return ("overlap", 0.0, c[0], c[1], c[0] - rx, c[1] - ry, top[1], top[2], tau)
+    if pw is not None:
+        lam, f, F_low, F_up = pw[:4]
+        smin = min(a1, b1, a2, b2)
+        if F_up < 1.0 and (1.0 - math.sqrt(F_up)) * smin > geo:
+            x, y = _best_point(cands, d)
+            return ("overlap", 0.0, x, y, x - rx, y - ry, pw[4], pw[5], tau)
+        # upper bounds on the distance: from the contact function, and from
+        # the dual when its local maximum lies in the arc g > 0 (then it is
+        # the global one and the distance)
+        reach = max(math.sqrt(F_up) - 1.0, 0.0) * (R1 + R2) + geo
+        if top[0] > 0:
+            reach = min(reach, top[3] + geo)
+        if F_low <= 1.0 or (math.sqrt(F_low) - 1.0) * smin <= geo:
+            # the contact function does not certify separation: the pair touches
+            if ratio > RATIO_LIMIT:
+                return ("unresolved", 0.0, 0.0, 0.0, 0.0, 0.0, top[1], top[2], max(tau, reach))
+            if reach <= _K_TOUCH * EPS * S:
+                x, y = _best_point(cands, d)
+                return ("touch", 0.0, x, y, x - rx, y - ry, top[1], top[2], max(tau, reach))
+
+    # -- the two disagree (or no contact function): exhaustive dual starts
+    for j in range(64):
+        t = 2.0 * math.pi * j / 64
+        cand = _local_max(math.cos(t), math.sin(t), d, tol)
+        if cand[0] > top[0]:
+            top = cand
+    if top[0] > tau:
+        return _separated(top, d, tau)
+    if ratio > RATIO_LIMIT:
+        return ("unresolved", 0.0, 0.0, 0.0, 0.0, 0.0, top[1], top[2], tau)
+    if pw is not None and (pw[3] <= 1.0 + _K_TOUCH * EPS or 0 < top[0] and top[3] + geo <= _K_TOUCH * EPS * S):
+        x, y = _best_point(cands, d)
+        return ("touch", 0.0, x, y, x - rx, y - ry, top[1], top[2], _K_TOUCH * EPS * S)
+    raise SolverError(
+        "distance kernel",
+        "uncertified",
+        f"no separating line, common point or contact bound for the normalised pair {d!r} (best dual {top[0]:.3g})",
+    )
+
+
+def _separated(top, d, tau):
+    g, nx, ny = top[:3]
+    rx, ry, a1, b1, co1, si1, a2, b2, co2, si2 = d
+    x1, y1 = _support_offset_scalar(nx, ny, a1, b1, co1, si1)
+    x2, y2 = _support_offset_scalar(-nx, -ny, a2, b2, co2, si2)
+    return ("sep", g, x1, y1, x2, y2, nx, ny, tau)
+
+
+def common_point(x, y, d, bc, kind):
+    r"""Whether the offset ``(x, y)`` from :math:`c_1` lies in both ellipses, with round-off margins.
+
+    ``kind`` says which offsets are exact: 0 ``x`` (the point is
+    :math:`c_1`), 1 ``x - r`` (the point is :math:`c_2`), 2 neither; the
+    rounding of :math:`r` is charged to the other ellipse.
+    """
+    rx, ry, a1, b1, co1, si1, a2, b2, co2, si2 = d
+    ux, uy = x - rx, y - ry
+    # the uncertain relative position of the two ellipses (the rounding of r
+    # and, beyond RATIO_LIMIT, of the coordinates) is one displacement:
+    # charge it to one ellipse only
+    rel = _K_LEVEL * EPS * (abs(rx) + abs(ry)) + bc
+    if kind == 0:  # the point is c1: exact in E1's frame
+        d1, d2 = 0.0, rel
+    elif kind == 1:  # the point is c2: exact in E2's frame
+        d1, d2 = rel, 0.0
+    else:
+        d1 = _K_LEVEL * EPS * (abs(x) + abs(y))
+        d2 = _K_LEVEL * EPS * (abs(ux) + abs(uy)) + rel
+    return inside(x, y, a1, b1, co1, si1, d1) and inside(ux, uy, a2, b2, co2, si2, d2)
+
+
+def _chord_interval(px, py, ux, uy, a, b, co, si, level):
+    """Parameters ``t`` with level ``<= level`` on the line ``p + t u`` (``p`` an offset from the centre), or None."""
+    if a == 0.0 or b == 0.0:
+        return None
+    p = (px * co + py * si) / a
+    q = (py * co - px * si) / b
+    du = (ux * co + uy * si) / a
+    dv = (uy * co - ux * si) / b
+    A = du * du + dv * dv
+    B = p * du + q * dv  # half the linear coefficient
+    C = p * p + q * q - level
+    disc = B * B - A * C
+    if not disc > 0 or not A > 0:
+        return None
+    root = math.sqrt(disc)
+    far = -B - math.copysign(root, B)  # no cancellation
+    t1, t2 = far / A, (C / far if far != 0 else 0.0)
+    return (min(t1, t2), max(t1, t2))
+
+
+def _chord_point(x, y, ux, uy, d, bc):
+    r"""A certified common point on the line through the offset ``(x, y)`` along ``u``, or None.
+
+    Both chords (where each level is at most 1 minus a margin) are solved as
+    quadratics in the line parameter; the midpoint of their intersection is
+    checked by :func:`_common_point`.
+    """
+    rx, ry, a1, b1, co1, si1, a2, b2, co2, si2 = d
+    i1 = _chord_interval(x, y, ux, uy, a1, b1, co1, si1, 1.0)
+    i2 = _chord_interval(x - rx, y - ry, ux, uy, a2, b2, co2, si2, 1.0)
+    if i1 is None or i2 is None:
+        return None
+    lo, hi = max(i1[0], i2[0]), min(i1[1], i2[1])
+    if not lo < hi:
+        return None
+    t = 0.5 * (lo + hi)
+    px, py = x + t * ux, y + t * uy
+    return (px, py) if common_point(px, py, d, bc, 2) else None
+
+
+def _best_point(cands, d):
+    """The candidate offset with the smallest larger level (the nearest to a common point)."""
+    rx, ry, a1, b1, co1, si1, a2, b2, co2, si2 = d
+    best = None
+    for x, y, _ in cands:
+        v = max(levels(x, y, a1, b1, co1, si1), levels(x - rx, y - ry, a2, b2, co2, si2))
+        if best is None or v < best[0]:
+            best = (v, x, y)
+    return best[1], best[2]
+
+
+def distance_scalar(c1, s1, c2, s2):
+    """The certified distance of one pair (Python floats): :func:`pair_scalar` on the normalised pair.
+
+    ``s1, s2`` are factors ``(a, b, cos phi, sin phi)`` or shape entries.
+    Returns ``(distance, p1, p2, overlap, normal, touching, resolution)``.
+
+    Raises
+    ------
+    Unresolved
+        For a pair beyond double precision (``index`` 0).
+    """
+    if len(s1) == 3:
+        s1 = tuple(float(v[0]) for v in factors_from_q([np.array([x]) for x in s1]))
+    if len(s2) == 3:
+        s2 = tuple(float(v[0]) for v in factors_from_q([np.array([x]) for x in s2]))
+    P = normalise_scalar(c1, s1, c2, s2)
+    kind, d, x1, y1, x2, y2, nx, ny, r = pair_scalar(*P)
+    e = P[10]
+    if kind == "unresolved":
+        raise Unresolved(0, P[12], math.ldexp(r, e))
+    p1 = (float(c1[0]) + math.ldexp(x1, e), float(c1[1]) + math.ldexp(y1, e))
+    p2 = (float(c2[0]) + math.ldexp(x2, e), float(c2[1]) + math.ldexp(y2, e))
+    return _ldexp_inf(d, e), p1, p2, kind != "sep", (nx, ny), kind == "touch", _ldexp_inf(r, e)
+
+
+def _ldexp_inf(x: float, e: int) -> float:
+    try:
+        return math.ldexp(x, e)
+    except OverflowError:
+        return math.inf

@@ -25,6 +25,7 @@ problem files and on plots.
 from __future__ import annotations
 
 import math
+import numbers
 from typing import Any, Iterable, Iterator
 
 import numpy as np
@@ -44,6 +45,33 @@ __all__ = [
     "contains",
     "broadcast_pair",
 ]
+
+
+def _real_array(name: str, value: Any, shape=None) -> np.ndarray:
+    """``value`` as a float array of real numbers: strings, booleans, complex
+    numbers and non-finite values are rejected with a ValidationError naming
+    ``name`` (``numpy.asarray`` alone would turn ``"1"`` and ``True`` into 1.0)."""
+    if isinstance(value, np.ndarray):
+        if value.dtype.kind not in "iuf":
+            if value.dtype.kind != "O":
+                raise ValidationError(name, value, f"must contain real numbers, not {value.dtype}")
+            _check_real_items(name, value, value.ravel().tolist())
+    else:
+        _check_real_items(name, value, value)
+    return as_array(name, value, shape=shape)
+
+
+def _check_real_items(name: str, whole: Any, value: Any) -> None:
+    if isinstance(value, (bool, np.bool_, str, bytes)):
+        raise ValidationError(name, whole, f"must contain real numbers, not {type(value).__name__} {value!r}")
+    if isinstance(value, (list, tuple)):
+        for item in value:
+            _check_real_items(name, whole, item)
+    elif isinstance(value, np.ndarray):
+        if value.dtype.kind not in "iuf":
+            _check_real_items(name, whole, value.ravel().tolist())
+    elif isinstance(value, numbers.Number) and not isinstance(value, numbers.Real):
+        raise ValidationError(name, whole, f"must contain real numbers, not {type(value).__name__} {value!r}")
 
 
 def rotation_matrix(angle: float) -> np.ndarray:
@@ -118,8 +146,7 @@ class Ellipse:
     __slots__ = ("_center", "_a", "_b", "_heading")
 
     def __init__(self, center: Any, a: float, b: float, heading: float = 0.0):
-        c = as_array("center", center, shape=(2,))
-        c = c.astype(float, copy=True)
+        c = np.array(_real_array("center", center, shape=(2,)), dtype=float, copy=True)
         c.setflags(write=False)
         object.__setattr__(self, "_center", c)
         object.__setattr__(self, "_a", as_float("a", a, positive=True))
@@ -173,6 +200,13 @@ class Ellipse:
     def heading(self) -> float:
         """Heading angle in radians."""
         return self._heading
+
+    @property
+    def factors(self) -> tuple[float, float, float, float]:
+        r"""``(a, b, cos phi, sin phi)``: the factored shape the exact kernels use
+        (:math:`Q = R\,\mathrm{diag}(a^2, b^2)R^\top` itself loses thin ellipses
+        to cancellation)."""
+        return self._a, self._b, math.cos(self._heading), math.sin(self._heading)
 
     @property
     def is_circle(self) -> bool:
@@ -335,7 +369,7 @@ class Ellipse:
     # -- derived ellipses ---------------------------------------------------
     def moved(self, displacement: Any) -> "Ellipse":
         """A copy translated by ``displacement`` (shape (2,))."""
-        d = as_array("displacement", displacement, shape=(2,))
+        d = _real_array("displacement", displacement, shape=(2,))
         return Ellipse(self._center + d, self._a, self._b, self._heading)
 
     def rotated(self, angle: float) -> "Ellipse":
@@ -382,11 +416,11 @@ class EllipseArray:
     index array a new :class:`EllipseArray`.
     """
 
-    __slots__ = ("_centers", "_a", "_b", "_headings", "_q")
+    __slots__ = ("_centers", "_a", "_b", "_headings", "_q", "_f")
 
     def __init__(self, centers: Any, a: Any, b: Any, headings: Any = 0.0):
         # copy: freezing the caller's array (setflags below) would be a side effect
-        c = np.array(as_array("centers", centers), dtype=float, copy=True)
+        c = np.array(_real_array("centers", centers), dtype=float, copy=True)
         if c.ndim == 1 and c.shape == (2,):
             c = c[None, :]
         if c.ndim != 2 or c.shape[1] != 2:
@@ -406,10 +440,11 @@ class EllipseArray:
         object.__setattr__(self, "_b", bv)
         object.__setattr__(self, "_headings", hv)
         object.__setattr__(self, "_q", None)
+        object.__setattr__(self, "_f", None)
 
     @staticmethod
     def _broadcast(name: str, value: Any, n: int) -> np.ndarray:
-        arr = as_array(name, value)
+        arr = _real_array(name, value)
         if arr.ndim == 0:
             arr = np.full(n, float(arr))
         elif arr.shape != (n,):
@@ -496,6 +531,14 @@ class EllipseArray:
         return self._q
 
     @property
+    def factors(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Factored shapes ``(a, b, cos heading, sin heading)``, each ``(n,)`` (cached):
+        what the exact kernels of :mod:`optformation.separation` use."""
+        if self._f is None:
+            object.__setattr__(self, "_f", (self._a, self._b, np.cos(self._headings), np.sin(self._headings)))
+        return self._f
+
+    @property
     def shape_matrices(self) -> np.ndarray:
         """Shape matrices ``(n, 2, 2)``."""
         q11, q12, q22 = self.q
@@ -521,12 +564,12 @@ class EllipseArray:
 
     def moved(self, displacements: Any) -> "EllipseArray":
         """Translate by ``displacements`` of shape ``(n, 2)`` or ``(2,)``."""
-        d = as_array("displacements", displacements)
+        d = _real_array("displacements", displacements)
         return EllipseArray(self._centers + d, self._a, self._b, self._headings)
 
     def rotated(self, angles: Any) -> "EllipseArray":
         """Rotate each ellipse about its centre by ``angles`` (radians, ``(n,)`` or scalar)."""
-        d = as_array("angles", angles)
+        d = _real_array("angles", angles)
         return EllipseArray(self._centers, self._a, self._b, self._headings + d)
 
     def support(self, n: Any) -> np.ndarray:

@@ -98,7 +98,7 @@ from typing import Any
 import numpy as np
 
 from .errors import OverlapError, SolverError, ValidationError
-from ._kernels import distance_kernel, dual_terms
+from ._kernels import Unresolved, _support_offset, distance_kernel, dual_terms, normalise
 from .geometry import Ellipse, EllipseArray, broadcast_pair
 
 __all__ = [
@@ -249,18 +249,21 @@ def _tangents_from_batch(tb: TangentBatch, k: int, info: dict | None = None) -> 
 # Kernel
 # ---------------------------------------------------------------------------
 
-def _centred_support(nx, ny, q11, q12, q22):
-    r""":math:`h'(\theta) = \sqrt{n^\top Q n}` and :math:`dh'/d\theta = t^\top Q n / h'`."""
-    qx = q11 * nx + q12 * ny
-    qy = q12 * nx + q22 * ny
-    h = np.sqrt(nx * qx + ny * qy)
-    dh = (nx * qy - ny * qx) / h  # t = (-ny, nx)
-    return h, dh
+def _centred_support(nx, ny, a, b, co, si):
+    r""":math:`h(\theta) = \sqrt{a^2\alpha^2 + b^2\beta^2}` and :math:`dh/d\theta = \alpha\beta(b^2 - a^2)/h`,
+    :math:`\alpha = n\cdot u`, :math:`\beta = n\cdot v` (factored: exact on thin ellipses)."""
+    al = nx * co + ny * si
+    be = ny * co - nx * si
+    p = a * al
+    q = b * be
+    h = np.sqrt(p * p + q * q)
+    return h, al * be * ((b - a) * (b + a)) / h
 
 
 def _root_values(theta, rx, ry, a, b, s2):
-    """Value and derivative of ``n.r - h1'(n) + s2 h2'(n)`` at ``theta``: ``g`` for
-    ``s2 = -1`` (inner tangents), ``f`` for ``s2 = +1`` (outer tangents)."""
+    """Value and derivative of ``n.r - h1(n) + s2 h2(n)`` at ``theta``: ``g`` for
+    ``s2 = -1`` (inner tangents), ``f`` for ``s2 = +1`` (outer tangents); ``a``,
+    ``b`` are the factors ``(a, b, cos, sin)`` of the two normalised ellipses."""
     nx = np.cos(theta)
     ny = np.sin(theta)
     h1, d1 = _centred_support(nx, ny, *a)
@@ -291,7 +294,7 @@ def _bracketed_newton(pos, neg, x0, rx, ry, a, b, s2, max_iter: int = 100):
     w = [rx, ry, *a, *b, s2]
     eps2 = 2.0 * np.finfo(float).eps
     for _ in range(max_iter):
-        val, der = _root_values(x, w[0], w[1], tuple(w[2:5]), tuple(w[5:8]), w[8])
+        val, der = _root_values(x, w[0], w[1], tuple(w[2:6]), tuple(w[6:10]), w[10])
         positive = val > 0
         lo = np.where(positive, x, lo)
         hi = np.where(positive, hi, x)
@@ -322,19 +325,21 @@ def _bracketed_newton(pos, neg, x0, rx, ry, a, b, s2, max_iter: int = 100):
 _TAN_CHUNK = 4096
 
 
-def _tangent_chunk(c1, a, c2, b, dist, nrm):
-    """Tangents of disjoint pairs (one cache-sized chunk); returns the four
-    lines' ``(P1, P2, N, offset)`` with shapes ``(m, 4, 2)`` / ``(m, 4)`` in the
-    order inner[0], inner[1], outer[0], outer[1]."""
-    m = c1.shape[0]
-    rx = c2[:, 0] - c1[:, 0]
-    ry = c2[:, 1] - c1[:, 1]
+def _tangent_chunk(P, nrm):
+    """Tangents of disjoint normalised pairs ``P`` (one cache-sized chunk), starting from
+    the kernel's separating normals; returns the four lines' normalised tangent-point
+    offsets (from each ellipse's centre), normals and the directions ``P2 - P1`` with
+    shapes ``(m, 4, 2)``, in the order inner[0], inner[1], outer[0], outer[1]."""
+    m = P.rx.shape[0]
+    rx, ry = P.rx, P.ry
+    a = (P.a1, P.b1, P.co1, P.si1)
+    b = (P.a2, P.b2, P.co2, P.si2)
     nx0, ny0 = nrm[:, 0], nrm[:, 1]
     theta_star = np.arctan2(ny0, nx0)
     # start for the inner zeros from the quadratic model of g at its maximum,
-    # g(theta* + s) ~ g* + g''(theta*) s^2 / 2 (exact in the limit of contact)
-    _, _, g2 = dual_terms(nx0, ny0, rx, ry, *a, *b, a[0] + a[2], b[0] + b[2])
-    s0 = np.sqrt(2.0 * dist / np.where(g2 < 0, -g2, np.inf))
+    # g(theta* + s) ~ g* - k s^2 / 2 with k = -g'' (exact in the limit of contact)
+    g, _, k, *_ = dual_terms(nx0, ny0, rx, ry, *a, *b)
+    s0 = np.sqrt(2.0 * g / np.where(k > 0, k, np.inf))
     s0 = np.where(np.isfinite(s0) & (s0 > 0) & (s0 < 0.5 * np.pi), s0, 0.5 * np.pi)
     # four problems per pair: (inner, ccw), (inner, cw), (outer, ccw), (outer, cw)
     turn = np.repeat([1.0, -1.0, 1.0, -1.0], m)
@@ -347,44 +352,41 @@ def _tangent_chunk(c1, a, c2, b, dist, nrm):
     theta = _bracketed_newton(T, T + turn * np.pi, x0, R4x, R4y, A4, B4, s2)
     val, _ = _root_values(theta, R4x, R4y, A4, B4, s2)
     # verification: residual at round-off level of the pair's length scale
-    scale = np.abs(R4x) + np.abs(R4y) + np.sqrt(A4[0] + A4[2]) + np.sqrt(B4[0] + B4[2])
+    scale = np.abs(R4x) + np.abs(R4y) + np.maximum(A4[0], A4[1]) + np.maximum(B4[0], B4[1])
     bad = ~(np.abs(val) <= _VERIFY_RTOL * scale)
     if np.any(bad):
-        k = int(np.nonzero(bad)[0][0])
+        j = int(np.nonzero(bad)[0][0])
         raise SolverError(
             "tangents",
             "unverified",
-            f"common tangent residual {abs(val[k]):.3g} exceeds {_VERIFY_RTOL:g} x scale {scale[k]:.3g}",
+            f"common tangent residual {abs(val[j]):.3g} exceeds {_VERIFY_RTOL:g} x scale {scale[j]:.3g} (normalised)",
         )
     nx = np.cos(theta)
     ny = np.sin(theta)
-
-    def spt(c, q, sx, sy):
-        # support point s(n) = c + Q n / sqrt(n^T Q n)
-        qx = q[0] * sx + q[1] * sy
-        qy = q[1] * sx + q[2] * sy
-        h = np.sqrt(sx * qx + sy * qy)
-        return np.stack([c[:, 0] + qx / h, c[:, 1] + qy / h], -1)
-
-    P1 = spt(np.tile(c1, (4, 1)), A4, nx, ny)
-    P2 = spt(np.tile(c2, (4, 1)), B4, s2 * nx, s2 * ny)  # inner: s2(-n); outer: s2(n)
+    # support points s(n) - c = Q n / h(n), factored
+    o1 = np.stack(_support_offset(nx, ny, *A4), -1)
+    o2 = np.stack(_support_offset(s2 * nx, s2 * ny, *B4), -1)  # inner: s2(-n); outer: s2(n)
     N = np.stack([nx, ny], -1)
-    off = 0.5 * (nx * (P1[:, 0] + P2[:, 0]) + ny * (P1[:, 1] + P2[:, 1]))
+    U = np.stack([R4x, R4y], -1) + o2 - o1  # P2 - P1, normalised
 
     def per_pair(x):  # (4 m, ...) -> (m, 4, ...)
         return np.moveaxis(x.reshape((4, m) + x.shape[1:]), 0, 1)
 
-    return per_pair(P1), per_pair(P2), per_pair(N), per_pair(off)
+    return per_pair(o1), per_pair(o2), per_pair(N), per_pair(U)
 
 
-def _tangent_kernel(c1, q1, c2, q2):
-    """All four tangents of equal-length arrays of pairs (no validation).
+def _tangent_kernel(c1, f1, c2, f2, pair=None):
+    """All four tangents of equal-length arrays of pairs (factors ``(a, b, cos, sin)``, no validation).
 
-    Returns a dict of the arrays of :class:`TangentBatch`.
+    Returns a dict of the arrays of :class:`TangentBatch`.  A pair beyond
+    double precision raises :class:`ValidationError` (``pair(k)`` names it).
     """
     n = c1.shape[0]
-    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-        dist, _, _, ov, nrm = distance_kernel(c1, q1, c2, q2)
+    try:
+        kr = distance_kernel(c1, f1, c2, f2, details=True)
+    except Unresolved as err:
+        raise ValidationError("e1, e2", pair(err.index) if pair else err.index, str(err)) from None
+    dist, ov, nrm = kr.distance, kr.overlap, kr.normal
     valid = (~ov) & (dist > 0)
     out = {
         name: np.full(shape, np.nan)
@@ -399,19 +401,22 @@ def _tangent_kernel(c1, q1, c2, q2):
     out["valid"] = valid
     out["distance"] = np.where(valid, dist, 0.0)
     iv = np.nonzero(valid)[0]
-    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore", under="ignore"):
         for s in range(0, iv.size, _TAN_CHUNK):
             k = iv[s : s + _TAN_CHUNK]
-            P1, P2, N, off = _tangent_chunk(
-                c1[k], tuple(q[k] for q in q1), c2[k], tuple(q[k] for q in q2), dist[k], nrm[k]
-            )
+            P = normalise(c1[k], tuple(q[k] for q in f1), c2[k], tuple(q[k] for q in f2))
+            o1, o2, N, U = _tangent_chunk(P, nrm[k])
+            e = P.e[:, None, None]
+            P1 = c1[k][:, None, :] + np.ldexp(o1, e)
+            P2 = c2[k][:, None, :] + np.ldexp(o2, e)
+            # n . x on the line: the mean over its two tangent points
+            off = 0.5 * ((P1 * N).sum(-1) + (P2 * N).sum(-1))
             for kind, sl in (("inner", slice(0, 2)), ("outer", slice(2, 4))):
                 out[f"{kind}_point1"][k] = P1[:, sl]
                 out[f"{kind}_point2"][k] = P2[:, sl]
                 out[f"{kind}_normal"][k] = N[:, sl]
                 out[f"{kind}_offset"][k] = off[:, sl]
-            u = P2[:, :2] - P1[:, :2]
-            u = u / np.sqrt((u * u).sum(-1))[..., None]
+            u = U[:, :2] / np.sqrt((U[:, :2] ** 2).sum(-1))[..., None]
             u2, u3 = u[:, 0], u[:, 1]
             cross = u2[:, 0] * u3[:, 1] - u2[:, 1] * u3[:, 0]
             dot = u2[:, 0] * u3[:, 0] + u2[:, 1] * u3[:, 1]
@@ -470,7 +475,7 @@ def tangents(e1: Ellipse, e2: Ellipse) -> Tangents:
             raise ValidationError(name, e, "must be an Ellipse")
     A = EllipseArray.from_ellipses([e1])
     B = EllipseArray.from_ellipses([e2])
-    out = _tangent_kernel(A.centers, A.q, B.centers, B.q)
+    out = _tangent_kernel(A.centers, A.factors, B.centers, B.factors, lambda k: (e1, e2))
     if not out["valid"][0]:
         raise OverlapError(e1, e2, float(out["distance"][0]))
     tb = TangentBatch(**out)
@@ -499,5 +504,5 @@ def tangents_batch(e1s, e2s) -> TangentBatch:
         If a computed tangent fails verification.
     """
     A, B = broadcast_pair(e1s, e2s)
-    out = _tangent_kernel(A.centers, A.q, B.centers, B.q)
+    out = _tangent_kernel(A.centers, A.factors, B.centers, B.factors, lambda k: (A[k], B[k]))
     return TangentBatch(**out)

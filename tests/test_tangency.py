@@ -197,7 +197,9 @@ def test_batch_matches_single_and_flags_overlap():
         for line, other in zip(t.lines, bk.lines):
             assert np.allclose(line.point1, other.point1, atol=1e-12)
             assert np.allclose(line.normal, other.normal, atol=1e-12)
-        assert bk.psi == t.psi
+        # the single pair takes the scalar distance path, the batch the
+        # vectorised one: the same angle up to rounding
+        assert abs(bk.psi - t.psi) <= 8 * np.finfo(float).eps * math.pi
 
 
 def test_overlapping_pairs_raise_a_clear_error():
