@@ -274,24 +274,19 @@ def _ring(n: int, spacing: float, r: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _scatter(rng: np.random.Generator, n: int, side: float, clearance: float) -> np.ndarray:
-    """``n`` points in a square of side ``side`` at least ``clearance`` apart (dart throwing on a jittered grid)."""
-    from scipy.spatial import cKDTree
+    """``n`` points in a square of side ``side`` at least ``clearance`` apart (a jittered grid).
 
-    pts = np.zeros((0, 2))
-    while pts.shape[0] < n:
-        cand = rng.uniform(-side / 2, side / 2, (4 * n, 2))
-        keep = []
-        tree = cKDTree(pts) if len(pts) else None
-        for c in cand:
-            if tree is not None and tree.query_ball_point(c, clearance):
-                continue
-            if keep and np.min(np.hypot(*(np.array(keep) - c).T)) < clearance:
-                continue
-            keep.append(c)
-            if pts.shape[0] + len(keep) >= n:
-                break
-        pts = np.vstack([pts, np.array(keep).reshape(-1, 2)])
-    return pts[:n]
+    Cells of size :math:`2c` (``c = clearance``) are drawn without replacement
+    and each gets one point within :math:`c/2` of its centre, so two points
+    are at least :math:`2c - c = c` apart.
+    """
+    cell = 2.0 * clearance
+    m = max(1, int(side // cell))
+    if m * m < n:
+        raise ValueError(f"a square of side {side:g} holds at most {m * m} points {clearance:g} apart on the grid")
+    k = rng.choice(m * m, size=n, replace=False)
+    centre = (np.column_stack([k % m, k // m]) + 0.5) * cell - 0.5 * m * cell
+    return centre + rng.uniform(-0.5 * clearance, 0.5 * clearance, (n, 2))
 
 
 def navigation_instances(quick: bool = False, seed: int = 0, *, sizes: tuple[int, ...] | None = None,
