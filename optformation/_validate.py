@@ -22,6 +22,7 @@ __all__ = [
     "as_rng",
     "as_permutation",
     "as_choice",
+    "did_you_mean",
     "as_bool",
     "as_agents_and_slots",
 ]
@@ -177,10 +178,23 @@ def as_permutation(name: str, value: Any, n: int, *, m: int | None = None, one_b
     return perm
 
 
+def did_you_mean(value: Any, choices: Sequence[str]) -> str:
+    """``" (did you mean 'x'?)"`` for the closest of ``choices`` to ``value`` (:func:`difflib.get_close_matches`), else ``""``."""
+    import difflib
+
+    if not isinstance(value, str) or not choices:
+        return ""
+    # case-insensitive first (r_sen -> R_sen), then by similarity
+    folded = [c for c in choices if c.lower() == value.lower()]
+    best = folded or difflib.get_close_matches(value, list(choices), n=1, cutoff=0.6)
+    return f" (did you mean {best[0]!r}?)" if best else ""
+
+
 def as_choice(name: str, value: Any, choices: Sequence[str]) -> str:
-    """Return ``value`` if it is one of ``choices``."""
+    """Return ``value`` if it is one of ``choices`` (the error suggests the closest one)."""
     if not isinstance(value, str) or value not in choices:
-        raise ValidationError(name, value, "must be one of " + ", ".join(repr(c) for c in choices))
+        raise ValidationError(name, value, "must be one of " + ", ".join(repr(c) for c in choices)
+                              + did_you_mean(value, choices))
     return value
 
 

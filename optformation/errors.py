@@ -18,6 +18,7 @@ __all__ = [
     "InitialOverlapError",
     "OverlapError",
     "MissingDependencyError",
+    "OutputError",
     "CollisionWarning",
 ]
 
@@ -61,9 +62,14 @@ class ProblemFileError(ValidationError):
         self.field = key
         self.value = value
         self.reason = reason
-        OptformationError.__init__(
-            self, f"{self.path}: [{key}] = {_short_repr(value)}: {reason}"
-        )
+        # the path once; "[key] = value" only for a key inside the file and a value that is there
+        if key in ("file", None):
+            text = f"{self.path}: {reason}"
+        elif value is None:
+            text = f"{self.path}: [{key}]: {reason}"
+        else:
+            text = f"{self.path}: [{key}] = {_short_repr(value)}: {reason}"
+        OptformationError.__init__(self, text)
 
     def __reduce__(self):
         return (type(self), (self.path, self.key, self.value, self.reason))
@@ -160,6 +166,32 @@ class OverlapError(ValidationError):
 
     def __str__(self) -> str:
         return self.args[0]
+
+
+class OutputError(OptformationError, OSError):
+    """An output file could not be written (disk full, permissions, ...).
+
+    Raised by the drivers of :mod:`optformation.runs` after the run, so that
+    the caller still has the run's outcome.
+
+    Attributes
+    ----------
+    path : str
+        The file that could not be written.
+    reason : str
+        The operating system's message (``"No space left on device"``).
+    summary : dict or None
+        The run's summary (what ``result.json`` would have held).
+    """
+
+    def __init__(self, path: Any, reason: str, summary: dict | None = None):
+        self.path = str(path)
+        self.reason = str(reason)
+        self.summary = summary
+        OptformationError.__init__(self, f"cannot write {self.path}: {self.reason}")
+
+    def __reduce__(self):
+        return (type(self), (self.path, self.reason, self.summary))
 
 
 class MissingDependencyError(OptformationError, ImportError):

@@ -22,7 +22,6 @@ Public functions: :func:`load_problem`, :func:`loads_problem`,
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import numbers
 import re
@@ -34,7 +33,7 @@ from typing import Any, Iterable, Sequence
 import numpy as np
 
 from . import params as P
-from ._validate import as_choice, as_float, as_int, as_permutation, as_rng
+from ._validate import as_choice, as_float, as_int, as_permutation, as_rng, did_you_mean
 from .errors import ProblemFileError, ValidationError
 from ._deprecated import warn_renamed
 from .geometry import EllipseArray
@@ -57,6 +56,12 @@ __all__ = [
     "apply_overrides",
     "check_initial_separation",
     "CONTACT_TOL",
+    "MAX_FILE_BYTES",
+    "MAX_DEPTH",
+    "examples_dir",
+    "list_examples",
+    "find_example",
+    "resolve_problem",
 ]
 
 KINDS: tuple[str, ...] = ("formation", "event_triggered", "special_formation")
@@ -65,6 +70,13 @@ SHAPES: tuple[str, ...] = ("ellipse", "circle", "point")
 
 #: Probabilities must sum to 1 within this tolerance.
 PROBABILITY_TOL = 1e-9
+
+#: Problem files larger than this are refused (read without loading more).
+MAX_FILE_BYTES = 64 * 1024 * 1024
+
+#: Deepest nesting of arrays and tables accepted in a problem file (the deepest
+#: legitimate one, ``[[formations]] points``, has depth 4).
+MAX_DEPTH = 32
 
 _NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")
 
@@ -349,7 +361,7 @@ class _Ctx:
     def keys(self, table: dict, where: str, allowed: Sequence[str]):
         for k, v in table.items():
             if k not in allowed:
-                self.fail(f"{where}.{k}", v, "unknown key; allowed keys: " + ", ".join(allowed))
+                self.fail(f"{where}.{k}", v, "unknown key" + did_you_mean(k, allowed) + "; allowed keys: " + ", ".join(allowed))
 
     # -- scalars ----------------------------------------------------------
     def string(self, table: dict, where: str, key: str, *, default: str | None = None, required: bool = False) -> str:
@@ -430,17 +442,21 @@ class _Ctx:
 # parsing
 # ---------------------------------------------------------------------------
 
-def load_problem(path: str | Path, *, method: str | None = None, overrides: Iterable[str] = ()) -> Problem:
+def load_problem(path: str | Path, *, method: str | None = None, overrides: Iterable[str] = (),
+                 notes: list | None = None) -> Problem:
     """Read and validate a problem file.
 
     Parameters
     ----------
     path : str or Path
-        A TOML problem file.
+        A TOML problem file (at most :data:`MAX_FILE_BYTES`; more is never
+        read, so ``/dev/zero`` or a huge file is refused at once).
     method : str, optional
         Replace the file's method by this one (see :func:`apply_overrides`).
     overrides : iterable of str
         ``"KEY=VALUE"`` overrides (see :func:`apply_overrides`).
+    notes : list, optional
+        Receives one line per key that ``method`` / ``overrides`` dropped.
 
     Returns
     -------
@@ -449,21 +465,61 @@ def load_problem(path: str | Path, *, method: str | None = None, overrides: Iter
     Raises
     ------
     ProblemFileError
-        For an unreadable file, a TOML syntax error (with the line) or any
-        invalid content; the message names the file and the key.
+        For an unreadable, too large or too deeply nested file, a TOML
+        syntax error (with the line) or any invalid content; the message
+        names the file (once) and the key.
     """
+    from ._io import read_limited
+
     path_s = str(path)
     try:
-        text = Path(path).read_text(encoding="utf-8")
+        data = read_limited(path, MAX_FILE_BYTES)
     except FileNotFoundError:
         raise ProblemFileError(path_s, "file", path_s, "no such file") from None
     except IsADirectoryError:
         raise ProblemFileError(path_s, "file", path_s, "is a directory, not a problem file") from None
-    except UnicodeDecodeError as exc:
-        raise ProblemFileError(path_s, "file", path_s, f"is not UTF-8 text ({exc.reason})") from None
     except OSError as exc:
-        raise ProblemFileError(path_s, "file", path_s, f"cannot be read ({exc.strerror})") from None
-    return loads_problem(text, path=path_s, method=method, overrides=overrides)
+        raise ProblemFileError(path_s, "file", path_s, f"cannot be read ({exc.strerror or exc})") from None
+    if data is None:
+        raise ProblemFileError(path_s, "file", path_s,
+                               f"is larger than {MAX_FILE_BYTES // (1024 * 1024)} MB, the limit for problem files")
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ProblemFileError(path_s, "file", path_s, f"is not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+    return loads_problem(text, path=path_s, method=method, overrides=overrides, notes=notes)
+
+
+def _depth(data: Any) -> int:
+    """Nesting depth of a parsed document (iterative: no recursion on hostile input)."""
+    deepest = 0
+    stack = [(data, 1)]
+    while stack:
+        node, d = stack.pop()
+        if isinstance(node, dict):
+            items = node.values()
+        elif isinstance(node, list):
+            items = node
+        else:
+            continue
+        deepest = max(deepest, d)
+        if deepest > MAX_DEPTH:
+            return deepest
+        stack.extend((v, d + 1) for v in items if isinstance(v, (dict, list)))
+    return deepest
+
+
+def _toml_loads(text: str, path: str) -> dict:
+    """``tomllib.loads`` with one-line errors for syntax, excessive nesting and recursion."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise _syntax_error(path, exc) from None
+    except RecursionError:
+        raise ProblemFileError(path, "file", path, f"nests arrays or tables too deeply (the limit is {MAX_DEPTH} levels)") from None
+    if _depth(data) > MAX_DEPTH:
+        raise ProblemFileError(path, "file", path, f"nests arrays or tables too deeply (the limit is {MAX_DEPTH} levels)")
+    return data
 
 
 def _syntax_error(path: str, exc: tomllib.TOMLDecodeError) -> ProblemFileError:
@@ -474,13 +530,13 @@ def _syntax_error(path: str, exc: tomllib.TOMLDecodeError) -> ProblemFileError:
     return err
 
 
-def loads_problem(text: str, path: str = "<string>", *, method: str | None = None, overrides: Iterable[str] = ()) -> Problem:
-    """Parse and validate the text of a problem file (``path`` names it in errors)."""
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise _syntax_error(path, exc) from None
-    data = apply_overrides(data, method=method, overrides=overrides, path=path)
+def loads_problem(text: str, path: str = "<string>", *, method: str | None = None, overrides: Iterable[str] = (),
+                  notes: list | None = None) -> Problem:
+    """Parse and validate the text of a problem file (``path`` names it in errors; see :func:`load_problem`)."""
+    if len(text) > MAX_FILE_BYTES:
+        raise ProblemFileError(path, "file", path, f"is larger than {MAX_FILE_BYTES // (1024 * 1024)} MB, the limit for problem files")
+    data = _toml_loads(text, path)
+    data = apply_overrides(data, method=method, overrides=overrides, path=path, notes=notes)
     return problem_from_dict(data, path=path)
 
 
@@ -489,6 +545,8 @@ def problem_from_dict(data: dict, path: str = "<dict>") -> Problem:
     ctx = _Ctx(path)
     if not isinstance(data, dict):
         ctx.fail("file", data, "must be a TOML document")
+    if _depth(data) > MAX_DEPTH:
+        ctx.fail("file", None, f"nests arrays or tables too deeply (the limit is {MAX_DEPTH} levels)")
 
     # -- [problem] ------------------------------------------------------------
     prob = ctx.table(data, "problem", required=True)
@@ -500,7 +558,7 @@ def problem_from_dict(data: dict, path: str = "<dict>") -> Problem:
         ctx.fail("problem.kind", None, "missing required key; one of " + ", ".join(map(repr, KINDS)))
     kind = prob["kind"]
     if kind not in KINDS:
-        ctx.fail("problem.kind", kind, "must be one of " + ", ".join(map(repr, KINDS)))
+        ctx.fail("problem.kind", kind, "must be one of " + ", ".join(map(repr, KINDS)) + did_you_mean(kind, KINDS))
     title = ctx.string(prob, "problem", "title", default="")
     source = ctx.string(prob, "problem", "source", default="")
     description = ctx.string(prob, "problem", "description", default="")
@@ -518,6 +576,8 @@ def problem_from_dict(data: dict, path: str = "<dict>") -> Problem:
                 hint = " (kind 'special_formation' uses [[formations]] tables)"
             elif key == "formations" and not special:
                 hint = f" (kind {kind!r} uses one [formation] table)"
+            else:
+                hint = did_you_mean(key, allowed_tables)
             ctx.fail(key, value if not isinstance(value, (dict, list)) else None,
                      f"unknown table for kind {kind!r}{hint}; allowed: " + ", ".join(allowed_tables))
 
@@ -703,7 +763,7 @@ def _parse_method(ctx: _Ctx, t: dict, kind: str, n: int, seed: int):
     mname = t["name"]
     if mname not in allowed:
         other = [k for k, v in P.KIND_METHODS.items() if mname in v]
-        hint = f" (method {mname!r} is for kind {other[0]!r})" if other else ""
+        hint = f" (method {mname!r} is for kind {other[0]!r})" if other else did_you_mean(mname, allowed)
         ctx.fail("method.name", mname, f"must be one of {', '.join(map(repr, allowed))} for kind {kind!r}{hint}")
     rest = {k: v for k, v in t.items() if k != "name"}
     cls = P.METHODS[mname]
@@ -728,7 +788,8 @@ def _parse_mapping(ctx: _Ctx, t: dict | None, kind: str, n: int, method) -> P.Ma
     if "name" in t:
         mname = t["name"]
         if mname not in allowed:
-            ctx.fail("mapping.name", mname, f"must be one of {', '.join(map(repr, allowed))} for kind {kind!r}")
+            ctx.fail("mapping.name", mname, f"must be one of {', '.join(map(repr, allowed))} for kind {kind!r}"
+                     + did_you_mean(mname, allowed))
     elif special:
         mname = "ch5-random" if isinstance(method, P.SpecialThesisParams) else "exact"
     else:
@@ -839,15 +900,76 @@ def check_initial_separation(agents: Agents, *, path: str = "<agents>", method: 
 
 _SEG_RE = re.compile(r"^([A-Za-z_][A-Za-z0-9_\-]*)((?:\[\d+\])*)$")
 
+#: the mapping a special-formation method implies (Algorithm 10's own random
+#: mapping of Section 5.2 for the thesis, exact assignments for the NLP)
+_SPECIAL_MAPPING = {"thesis": "ch5-random", "nlp": "exact"}
 
-def _parse_value(text: str) -> Any:
+
+def _parse_value(text: str, path: str, key: str) -> Any:
+    if len(text) > MAX_FILE_BYTES:
+        raise ProblemFileError(path, key, None, "the value is too long")
     try:
-        return tomllib.loads("v = " + text)["v"]
+        value = tomllib.loads("v = " + text)["v"]
     except tomllib.TOMLDecodeError:
         return text
+    except RecursionError:
+        raise ProblemFileError(path, key, None, f"the value nests arrays too deeply (the limit is {MAX_DEPTH} levels)") from None
+    if _depth(value) > MAX_DEPTH:
+        raise ProblemFileError(path, key, None, f"the value nests arrays too deeply (the limit is {MAX_DEPTH} levels)")
+    return value
 
 
-def apply_overrides(data: dict, *, method: str | None = None, overrides: Iterable[str] = (), path: str = "<string>") -> dict:
+def _fmt_value(v: Any) -> str:
+    text = repr(v)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def _switch_method(data: dict, method: str, overrides: Iterable[str], path: str, notes: list | None) -> None:
+    """Replace ``[method]`` by ``method``, keeping the keys it takes with the same meaning (see :func:`apply_overrides`)."""
+    if method not in P.METHODS:
+        raise ProblemFileError(path, "--method", method,
+                               "must be one of " + ", ".join(map(repr, P.METHODS)) + did_you_mean(method, list(P.METHODS)))
+    old = data.get("method") if isinstance(data.get("method"), dict) else {}
+    old_name = old.get("name") if isinstance(old.get("name"), str) else None
+    old_cls = P.METHODS.get(old_name)
+    renamed = dict(getattr(old_cls, "renamed", {}) or {}) if old_cls is not None else {}
+    carried = P.carried_keys(old_name, method) if old_name is not None else set()
+    new: dict[str, Any] = {"name": method}
+    dropped = []
+    for k, v in old.items():
+        if k == "name":
+            continue
+        key = k
+        if key not in carried and key in renamed:
+            # a deprecated key of the old method: judge it by its current name
+            fk = P.file_keys(old_cls).get(renamed[key], renamed[key])
+            if fk in carried:
+                key = fk
+        if key in carried:
+            new[key] = v
+        else:
+            dropped.append(f"method.{k} = {_fmt_value(v)}")
+    data["method"] = new
+    if notes is not None and dropped and old_name != method:
+        notes.append(f"--method {method}: dropped {', '.join(dropped)} (not taken by {method!r}"
+                     f"{' with the same meaning' if old_cls is not None else ''}; its defaults apply)")
+    # special formations: the mapping follows the method
+    prob = data.get("problem") if isinstance(data.get("problem"), dict) else {}
+    keys = {str(item).partition("=")[0].strip() for item in overrides}
+    mapping = data.get("mapping")
+    if (prob.get("kind") == "special_formation" and method in _SPECIAL_MAPPING and old_name != method
+            and isinstance(mapping, dict) and not any(k.startswith("mapping.") for k in keys)):
+        want = _SPECIAL_MAPPING[method]
+        if mapping.get("name", want) != want or set(mapping) - {"name"}:
+            del data["mapping"]
+            if notes is not None:
+                shown = ", ".join(f"{k} = {_fmt_value(v)}" for k, v in mapping.items())
+                notes.append(f"--method {method}: dropped [mapping] {shown} ({method!r} uses "
+                             f"{'exact assignments' if want == 'exact' else 'the random mapping of Section 5.2'})")
+
+
+def apply_overrides(data: dict, *, method: str | None = None, overrides: Iterable[str] = (), path: str = "<string>",
+                    notes: list | None = None) -> dict:
     """Return a copy of a parsed problem file with command-line overrides applied.
 
     Parameters
@@ -855,9 +977,16 @@ def apply_overrides(data: dict, *, method: str | None = None, overrides: Iterabl
     data : dict
         The parsed TOML document.
     method : str, optional
-        Replace ``[method]`` by this method: its ``name`` becomes ``method``,
-        the keys the new method also accepts (``R_sen``, ``dt``, ...) are kept
-        and the others dropped (the new method's defaults apply).
+        Replace ``[method]`` by this method: its ``name`` becomes ``method``;
+        the keys that the new method takes *with the same meaning*
+        (``R_sen``, ``dt``, ``d_safe``, ...; :func:`optformation.params.carried_keys`)
+        are kept, the others dropped (the new method's defaults apply).  The
+        thesis's loop cap ``max_iter`` of Algorithm 10 is never carried to
+        the NLP, for example.  For special formations, whose mapping follows
+        the method (Algorithm 10's random mapping of Section 5.2 for
+        ``thesis``, exact assignments for ``nlp``), a ``[mapping]`` that is
+        not the new method's is dropped too, unless ``overrides`` set
+        ``mapping.*``.
     overrides : iterable of str
         ``KEY=VALUE`` items: ``KEY`` a dotted path into the file
         (``method.alpha``, ``stop.max_steps``, ``agents.x[2]``,
@@ -867,20 +996,20 @@ def apply_overrides(data: dict, *, method: str | None = None, overrides: Iterabl
         Missing tables are created; the result is validated as a file would be.
         Setting ``mapping.name`` drops the file's ``eta``/``kappa`` when the
         new mapping does not use them.
+    path : str
+        Names the file in errors.
+    notes : list, optional
+        Receives one line for each group of dropped keys (the command line
+        prints them).
     """
     import copy
 
+    if _depth(data) > MAX_DEPTH:
+        raise ProblemFileError(path, "file", path, f"nests arrays or tables too deeply (the limit is {MAX_DEPTH} levels)")
     data = copy.deepcopy(data)
+    overrides = list(overrides)
     if method is not None:
-        if method not in P.METHODS:
-            raise ProblemFileError(path, "--method", method, "must be one of " + ", ".join(map(repr, P.METHODS)))
-        old = data.get("method") if isinstance(data.get("method"), dict) else {}
-        accepted = set(P.file_keys(P.METHODS[method]).values())
-        new = {"name": method}
-        for k, v in old.items():
-            if k != "name" and k in accepted:
-                new[k] = v
-        data["method"] = new
+        _switch_method(data, method, overrides, path, notes)
     for item in overrides:
         if not isinstance(item, str) or "=" not in item:
             raise ProblemFileError(path, "--set", item, "must be KEY=VALUE, e.g. method.alpha=0.7")
@@ -901,7 +1030,7 @@ def apply_overrides(data: dict, *, method: str | None = None, overrides: Iterabl
             if not isinstance(node, dict):
                 raise ProblemFileError(path, key, text, f"{name!r} is not inside a table")
             if last and not idxs:
-                node[name] = _parse_value(text)
+                node[name] = _parse_value(text, path, key)
                 break
             if name not in node:
                 if idxs:
@@ -912,18 +1041,18 @@ def apply_overrides(data: dict, *, method: str | None = None, overrides: Iterabl
                 if not isinstance(child, list) or k >= len(child):
                     raise ProblemFileError(path, key, text, f"index [{k}] is out of range")
                 if last and m_ == len(idxs) - 1:
-                    child[k] = _parse_value(text)
+                    child[k] = _parse_value(text, path, key)
                     child = None
                     break
                 child = child[k]
             if child is None:
                 break
             node = child
-    _drop_unused_mapping_keys(data, overrides)
+    _drop_unused_mapping_keys(data, overrides, notes)
     return data
 
 
-def _drop_unused_mapping_keys(data: dict, overrides: Iterable[str]) -> None:
+def _drop_unused_mapping_keys(data: dict, overrides: Iterable[str], notes: list | None = None) -> None:
     """After ``--set mapping.name=...``, drop the file's ``eta``/``kappa`` the new mapping does not use.
 
     Keys set explicitly on the command line are kept (and validated).
@@ -935,9 +1064,14 @@ def _drop_unused_mapping_keys(data: dict, overrides: Iterable[str]) -> None:
     defaults = P._MAPPING_DEFAULTS.get(mapping.get("name"))
     if defaults is None:
         return  # unknown name: validation reports it
+    dropped = []
     for fname, default in zip(("eta", "kappa"), defaults):
         if default is None and fname in mapping and f"mapping.{fname}" not in keys:
+            dropped.append(f"mapping.{fname} = {_fmt_value(mapping[fname])}")
             del mapping[fname]
+    if dropped and notes is not None:
+        notes.append(f"--set mapping.name={mapping.get('name')}: dropped {', '.join(dropped)} "
+                     f"(not used by mapping {mapping.get('name')!r})")
 
 
 # ---------------------------------------------------------------------------
@@ -1029,77 +1163,136 @@ def problem_to_dict(problem: Problem) -> dict:
     return out
 
 
-def _toml_scalar(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, numbers.Integral):
-        return str(int(v))
-    if isinstance(v, numbers.Real):
-        x = float(v)
-        if not math.isfinite(x):
-            raise ValidationError("value", v, "TOML problem files hold finite numbers only")
-        return repr(x)
-    if isinstance(v, str):
-        return json.dumps(v, ensure_ascii=False).replace("\x7f", "\\u007f")
-    raise ValidationError("value", v, "cannot be written to TOML")
+def _check_finite(v: Any, where: str = "value") -> None:
+    """Problem files hold finite numbers only (TOML's ``nan``/``inf`` would not load back as a valid problem)."""
+    stack = [(v, where)]
+    while stack:
+        x, w = stack.pop()
+        if isinstance(x, dict):
+            stack.extend((y, f"{w}.{k}") for k, y in x.items())
+        elif isinstance(x, (list, tuple)):
+            stack.extend((y, f"{w}[{k}]") for k, y in enumerate(x))
+        elif isinstance(x, float) and not math.isfinite(x):
+            raise ValidationError(w, x, "TOML problem files hold finite numbers only")
 
 
-def _toml_value(v: Any, indent: str = "") -> str:
-    if isinstance(v, (list, tuple)):
-        items = [_toml_value(x) for x in v]
-        inline = "[" + ", ".join(items) + "]"
-        if len(inline) <= 96 or not items:
-            return inline
-        lines, cur = [], ""
-        for it in items:
-            piece = it + ", "
-            if cur and len(cur) + len(piece) > 88:
-                lines.append(cur.rstrip())
-                cur = ""
-            cur += piece
-        if cur:
-            lines.append(cur.rstrip())
-        return "[\n" + "".join(f"{indent}    {ln}\n" for ln in lines) + f"{indent}]"
-    return _toml_scalar(v)
+#: comments written before each table by ``dumps_problem(..., comments=True)``
+_TABLE_COMMENTS = {
+    "problem": "The problem: its name (letters, digits, _ . + -), kind and seed (every random choice follows it).",
+    "agents": "The agents: centres x, y; semi-axes a, b (ellipses) or radii r (circles); heading_deg in degrees.",
+    "formation": "The formation: one [x, y] point per agent.",
+    "formations": "A predefined formation F^s of Chapter 5: one [x, y] point per agent and its probability q^s.",
+    "method": "The method and every one of its parameters (the defaults written out); see optformation.params.",
+    "mapping": "How agents are assigned to formation slots (fixed, random, adaptive, nearest, exact, ch5-random).",
+    "stop": "When a simulation stops: max_steps, tol (formation error), max_time (optional).",
+    "reference": "Numbers the thesis printed, for comparison only.",
+}
 
 
-_BARE_KEY = re.compile(r"^[A-Za-z0-9_-]+$")
+def dumps_problem(problem: Problem, *, comments: bool = False, header: str | None = None) -> str:
+    """The problem as the text of a TOML problem file (``loads_problem`` reads it back).
 
+    Written by ``tomli_w`` after a header comment.
 
-def _toml_key(k: str) -> str:
-    return k if _BARE_KEY.match(k) else json.dumps(k)
+    Parameters
+    ----------
+    problem : Problem
+    comments : bool
+        Also write a comment before each table saying what it holds
+        (``optformation new``).
+    header : str, optional
+        The header comment (lines without ``#``); default
+        ``"optformation problem file: <name>"``.
+    """
+    import tomli_w
 
-
-def _toml_table(lines: list[str], header: str, table: dict, *, array: bool = False):
-    scalars = {k: v for k, v in table.items() if not isinstance(v, dict)}
-    subs = {k: v for k, v in table.items() if isinstance(v, dict)}
-    lines.append(f"[[{header}]]" if array else f"[{header}]")
-    for k, v in scalars.items():
-        lines.append(f"{_toml_key(k)} = {_toml_value(v)}")
-    lines.append("")
-    for k, v in subs.items():
-        _toml_table(lines, f"{header}.{_toml_key(k)}", v)
-
-
-def dumps_problem(problem: Problem) -> str:
-    """The problem as the text of a TOML problem file (``loads_problem`` reads it back)."""
     d = problem_to_dict(problem)
-    lines = [f"# optformation problem file: {problem.name}", ""]
-    for header, table in d.items():
-        if header == "formations":
-            for f in table:
-                _toml_table(lines, "formations", f, array=True)
-        else:
-            _toml_table(lines, header, table)
-    return "\n".join(lines).rstrip() + "\n"
+    _check_finite(d, "problem")
+    text = tomli_w.dumps(d)
+    head = (header if header is not None else f"optformation problem file: {problem.name}").splitlines()
+    lines = [("# " + h).rstrip() for h in head] + [""]
+    if comments:
+        body = []
+        seen_formations = False
+        for line in text.splitlines():
+            m = re.match(r"^\[\[?([A-Za-z_]+)[\].]", line)
+            if m and m.group(1) in _TABLE_COMMENTS and not line.startswith(f"[{m.group(1)}."):
+                name = m.group(1)
+                if name != "formations" or not seen_formations:
+                    body.append(f"# {_TABLE_COMMENTS[name]}")
+                seen_formations = seen_formations or name == "formations"
+            body.append(line)
+        text = "\n".join(body) + "\n"
+    return "\n".join(lines) + "\n" + text.rstrip() + "\n"
 
 
-def dump_problem(problem: Problem, path: str | Path) -> Path:
-    """Write ``problem`` to ``path`` as a TOML problem file; return the path."""
+def dump_problem(problem: Problem, path: str | Path, *, comments: bool = False) -> Path:
+    """Write ``problem`` to ``path`` as a TOML problem file, atomically; return the path."""
+    from ._io import write_text
+
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(dumps_problem(problem), encoding="utf-8")
-    return path
+    return write_text(path, dumps_problem(problem, comments=comments))
+
+
+# ---------------------------------------------------------------------------
+# shipped examples (package data: the checkout's problems/)
+# ---------------------------------------------------------------------------
+
+#: the folders of shipped problem files, in listing order
+EXAMPLE_GROUPS: tuple[str, ...] = ("thesis", "generated")
+
+
+def examples_dir() -> Path:
+    """The shipped problem files: ``optformation/data/problems`` of the installed package.
+
+    In a checkout this is a symbolic link to the top-level ``problems/``
+    (the source of truth); a wheel holds copies of the same files.
+    """
+    from importlib.resources import files
+
+    return Path(str(files("optformation").joinpath("data", "problems")))
+
+
+def list_examples() -> list[Path]:
+    """The shipped problem files (``thesis/`` then ``generated/``), sorted by name within each group."""
+    root = examples_dir()
+    out: list[Path] = []
+    for group in EXAMPLE_GROUPS:
+        out.extend(sorted((root / group).glob("*.toml")))
+    return out
+
+
+def find_example(name: str) -> Path | None:
+    """The shipped problem file named ``name`` (file stem, with or without ``.toml``), or None."""
+    if not isinstance(name, str) or not name or "/" in name or "\\" in name:
+        return None
+    stem = name[:-5] if name.endswith(".toml") else name
+    for p in list_examples():
+        if p.stem == stem:
+            return p
+    return None
+
+
+def resolve_problem(arg: str | Path) -> Path:
+    """A problem argument of the command line as a path: an existing file, else a shipped example's name.
+
+    Raises
+    ------
+    ProblemFileError
+        Neither a file nor a shipped example; the message suggests the
+        closest example name.
+    """
+    p = Path(arg)
+    if p.exists() or p.is_symlink():
+        return p
+    found = find_example(str(arg))
+    if found is not None:
+        return found
+    names = [q.stem for q in list_examples()]
+    hint = did_you_mean(Path(str(arg)).stem, names) if names else ""
+    raise ProblemFileError(str(arg), "file", str(arg),
+                           "no such file, nor a shipped example" + hint + " (optformation examples lists them)")
 
 
 # ---------------------------------------------------------------------------

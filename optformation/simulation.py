@@ -436,9 +436,13 @@ class SimulationResult:
         return _jsonable(out)
 
     # -- persistence ---------------------------------------------------------
-    def save(self, out_dir: str | Path, *, extra: dict | None = None) -> dict[str, Path]:
-        """Write ``trajectory.npz`` (every array) and ``result.json`` (:meth:`summary`
-        plus ``extra``) into ``out_dir`` (created); return their paths."""
+    def save(self, out_dir: str | Path, *, extra: dict | None = None, trajectory: bool = True) -> dict[str, Path]:
+        """Write ``result.json`` (:meth:`summary` plus ``extra``), then ``trajectory.npz`` (every array),
+        each atomically (:mod:`optformation._io`: a temporary file, ``fsync``, a rename), into
+        ``out_dir`` (created); return their paths.  ``trajectory=False`` writes ``result.json`` only
+        (to update it after the figures)."""
+        from ._io import savez, write_text
+
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         arrays = {name: getattr(self, name) for name in _STATE_ARRAYS + _STEP_ARRAYS}
@@ -450,7 +454,6 @@ class SimulationResult:
         for k, v in self.info.items():
             arrays["info__" + k] = v
         npz = out / "trajectory.npz"
-        np.savez_compressed(npz, **arrays)
         summary = self.summary()
         summary["_result"] = _jsonable({"dt": self.dt, "tol": self.tol, "displacement": self.displacement,
                                         "converged": self.converged, "stalled": self.stalled,
@@ -460,7 +463,10 @@ class SimulationResult:
         if extra:
             summary.update(_jsonable(extra))
         js = out / "result.json"
-        js.write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n", encoding="utf-8")
+        write_text(js, json.dumps(summary, indent=2, allow_nan=False) + "\n")
+        if not trajectory:
+            return {"result": js}
+        savez(npz, **arrays)
         return {"trajectory": npz, "result": js}
 
 
@@ -761,7 +767,8 @@ class Simulation:
 
         from .progress import progress as _progress
 
-        bar = _progress(total=self.max_steps, enabled=self.progress, desc="simulating", unit="step")
+        # the number of steps is not known in advance (a run stops when it converges): a spinner, not a bar to max_steps
+        bar = _progress(total=None, limit=self.max_steps, enabled=self.progress, desc="simulating", unit="step")
         try:
             for k in range(self.max_steps + 1):
                 t = k * dt

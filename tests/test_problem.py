@@ -35,7 +35,8 @@ from optformation.problem import (
 ROOT = Path(__file__).resolve().parents[1]
 PROBLEMS = ROOT / "problems"
 THESIS_DIR = PROBLEMS / "thesis"
-ALL_FILES = sorted(PROBLEMS.rglob("*.toml"))
+# the problem files (problems/sweeps/ holds sweep files, another format: tests/test_sweep_spec.py)
+ALL_FILES = sorted(p for group in ("thesis", "generated") for p in (PROBLEMS / group).glob("*.toml"))
 THESIS_TEXT = Path(os.environ.get("OPTFORMATION_THESIS", "/work/shared/seed/000_8dbaa42999852e9d.txt"))
 
 

@@ -130,7 +130,8 @@ def test_quiet_and_method_switch(fake_runner, tmp_path, capsys):
     (call,) = fake_runner.CALLS
     assert call["progress"] is False and call["animate"] is False
     assert call["problem"].method_name == "nlp"
-    assert call["problem"].mapping.name == "ch5-random"  # the file's [mapping] is kept
+    # the thesis's mapping (Algorithm 10's random mapping) does not follow the switch to the NLP
+    assert call["problem"].mapping.name == "exact"
     assert capsys.readouterr().out == ""
 
 

@@ -288,7 +288,7 @@ def bench_special_formation(contenders, quick, progress, problems_dir):
             try:
                 (pos, head), dt = _timed(c.solve, prob)
                 pos = np.asarray(pos, dtype=float)
-                cost = float(expected_cost(pos, prob.formations, prob.probabilities, "sum"))
+                cost = float(expected_cost(pos, prob.formations, prob.probabilities, objective="sum"))
                 if prob.agents.shape == "point":
                     clear, overl = float("nan"), 0
                 else:

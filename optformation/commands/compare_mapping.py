@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import os
 
+from .._io import OutputDir, figures_or_warn, write_text
 from ..assignment import COSTS
 from ..mapping_compare import (
     DEFAULT_MAX_ROUNDS,
@@ -49,12 +50,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="Chapter 5 'r << n' threshold (default: ceil(n/4))")
     parser.add_argument("--out", "--out-dir", dest="out", default=DEFAULT_OUT, metavar="DIR",
                         help="output directory (default: %(default)s)")
+    parser.add_argument("--force", action="store_true",
+                        help="replace the outputs of an earlier run in DIR (only the files its outputs.json lists)")
     parser.add_argument("--quiet", action="store_true",
                         help="no progress bar and no printed table (the files are still written)")
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the comparison, print the Markdown table, write .md, .csv and .png."""
+    """Run the comparison, print the Markdown table, write .md, .csv and .png (the directory is checked first)."""
+    out = os.fspath(args.out)
+    odir = OutputDir(out, command="compare-mapping").prepare(force=bool(args.force))
     result = compare_mapping(
         ns=args.ns,
         etas=args.etas,
@@ -68,16 +73,14 @@ def run(args: argparse.Namespace) -> int:
         r_min=args.r_min,
         progress=not args.quiet,
     )
-    out = os.fspath(args.out)
-    os.makedirs(out, exist_ok=True)
     md = result.to_markdown()
     base = os.path.join(out, "compare-mapping")
-    with open(base + ".md", "w") as fh:
-        fh.write(md)
-    result.to_csv(base + ".csv")
-    result.to_csv(base + "-runs.csv", raw=True)
-    plot_comparison(result, base + ".png")
+    with odir:
+        write_text(base + ".md", md)
+        result.to_csv(base + ".csv")
+        result.to_csv(base + "-runs.csv", raw=True)
+        figures_or_warn(lambda: [plot_comparison(result, base + ".png")], what=base + ".png")
     if not args.quiet:
         print(md)
-        print(f"wrote {base}.md, {base}.csv, {base}-runs.csv, {base}.png")
+        print("wrote " + ", ".join(str(p) for p in odir.files))
     return 0

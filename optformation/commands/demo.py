@@ -10,8 +10,8 @@ Runs, with no arguments and no files:
    side with the positions the thesis printed (P_1(e));
 3. the thesis's random mappers against exact assignment at a few sizes.
 
-Prints short tables and writes figures to ``./optformation-out/`` (or
-``--out``).
+Prints short tables and writes figures to ``./optformation-out/demo/`` (or
+``--out``; a directory holding an earlier run's files needs ``--force``).
 """
 
 from __future__ import annotations
@@ -27,8 +27,13 @@ from ..geometry import Ellipse
 __all__ = ["add_arguments", "run", "separation_demo", "special_formation_demo", "mapping_demo"]
 
 
+DEFAULT_OUT = "optformation-out/demo"
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--out", default="optformation-out", help="output directory (default: ./optformation-out)")
+    parser.add_argument("--out", default=DEFAULT_OUT, help=f"output directory (default: ./{DEFAULT_OUT})")
+    parser.add_argument("--force", action="store_true",
+                        help="replace the outputs of an earlier demo in DIR (only the files its outputs.json lists)")
     parser.add_argument("--quiet", action="store_true", help="print only the tables")
     parser.add_argument("--seed", type=int, default=0, help="seed of the thesis's randomised baselines (default 0)")
 
@@ -189,11 +194,15 @@ def mapping_demo(out_dir: Path, *, verbose: bool = True):
 
 
 def run(args: argparse.Namespace) -> int:
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    """Run the three parts; the output directory is checked first and listed in ``outputs.json``."""
+    from .._io import OutputDir
+
+    odir = OutputDir(args.out, command="demo").prepare(force=bool(args.force))
+    out = odir.path
     t0 = time.perf_counter()
-    separation_demo(out, seed=args.seed, verbose=not args.quiet)
-    special_formation_demo(out, seed=args.seed, verbose=not args.quiet)
-    mapping_demo(out, verbose=not args.quiet)
-    print(f"\ndone in {time.perf_counter() - t0:.1f} s; outputs in {out}/")
+    with odir:
+        separation_demo(out, seed=args.seed, verbose=not args.quiet)
+        special_formation_demo(out, seed=args.seed, verbose=not args.quiet)
+        mapping_demo(out, verbose=not args.quiet)
+    print(f"\ndone in {time.perf_counter() - t0:.1f} s; outputs in {out}/ (listed in {out / 'outputs.json'})")
     return 0

@@ -286,30 +286,42 @@ def run_problem(problem: Any, out_dir: str | Path, *, progress: bool = True, ani
         ev["time_triggered"] = {k: base[k] for k in ("steps", "converged", "collided", "events_per_agent",
                                                       "events_total", "events_mean", "distance_end", "min_clearance")}
         ev["communication_saved"] = (1.0 - ev["events_total"] / base["events_total"]) if base["events_total"] else None
-    save_event_log(ctrl, out / "events.npz")
-    from ..plotting.event_triggered import save_figures
+    from .._io import figures_or_warn, writing_results
 
-    ref = getattr(getattr(problem, "reference", None), "distance", None)
-    figures = save_figures(result, ctrl, out, title=getattr(problem, "title", "") or problem.name,
-                           reference_distance=ref, baseline=(bres, bctrl) if baseline else None, animate=animate)
-    extra = {"figures": [p.name for p in figures], "event_triggered": ev}
-    result.save(out, extra=extra)
     summary = result.summary()
     summary.update({k: v for k, v in ev.items() if k in ("events_total", "events_mean", "distance_start",
                                                            "distance_end", "communication_saved", "stuck_events",
                                                            "gamma_bound_min", "events_gamma_above_bound")})
     summary["events_per_agent"] = ev["events_per_agent"]
     summary["event_triggered"] = ev
-    summary["figures"] = extra["figures"]
+    summary["figures"] = []
+    # the outcome first (before any write can fail), then the results, then the figures
     if result.collided:
         s, i, j, d = result.collisions[0]
         print(f"WARNING: COLLISION in {problem.name}: {len(result.collisions)} collision(s); first: agents "
               f"{i + 1} and {j + 1} during step {s} (distance {d:.3g})", file=sys.stderr)
+    extra = {"figures": [], "event_triggered": ev}
+    with writing_results(summary):
+        result.save(out, extra=extra)
+        save_event_log(ctrl, out / "events.npz")
+
+    def _figures():
+        from ..plotting.event_triggered import save_figures
+
+        ref = getattr(getattr(problem, "reference", None), "distance", None)
+        return save_figures(result, ctrl, out, title=getattr(problem, "title", "") or problem.name,
+                            reference_distance=ref, baseline=(bres, bctrl) if baseline else None, animate=animate)
+
+    figures = figures_or_warn(_figures)
+    if figures:
+        summary["figures"] = extra["figures"] = [p.name for p in figures]
+        figures_or_warn(lambda: [result.save(out, extra=extra, trajectory=False)],
+                        what="the figure list of result.json")
     return summary
 
 
 def save_event_log(controller: EventTriggeredController, path: str | Path) -> Path:
-    """Write the controller's :class:`EventLog` to ``path`` (``.npz``)."""
+    """Write the controller's :class:`EventLog` to ``path`` (``.npz``, atomically)."""
     log = controller.log
     recs = log.records
     keys = ("step", "agent", "theta", "stuck", "tau_col", "collision_distance", "partner", "t_dev", "timer", "q",
@@ -323,9 +335,9 @@ def save_event_log(controller: EventTriggeredController, path: str | Path) -> Pa
     }
     for k in keys:
         arrays["record_" + k] = np.asarray([r[k] for r in recs], dtype=float)
-    path = Path(path)
-    np.savez_compressed(path, **arrays)
-    return path
+    from .._io import savez
+
+    return savez(Path(path), **arrays)
 
 
 def solve(problem: Any, *, progress: bool = False) -> dict:

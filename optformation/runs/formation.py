@@ -155,16 +155,13 @@ def run_problem(problem: Any, out_dir: str | Path, *, progress: bool = True, ani
         ``"collided": True``; a warning line is printed on standard error and
         ``optformation run`` exits with status 3.
     """
-    from ..plotting.formation import save_figures
+    from .._io import figures_or_warn, writing_results
 
     result = simulate_problem(problem, progress=progress)
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    figures = save_figures(result, out, animate=animate, title=getattr(problem, "title", "") or problem.name)
-    extra = {"figures": [p.name for p in figures]}
-    result.save(out, extra=extra)
     summary = result.summary()
-    summary.update(extra)
+    summary["figures"] = []
+    # the outcome first (before any write can fail), then the results, then the figures
     if result.collided:
         s, i, j, d = result.collisions[0]
         print(
@@ -173,4 +170,18 @@ def run_problem(problem: Any, out_dir: str | Path, *, progress: bool = True, ani
             f"(distance {d:.3g})",
             file=sys.stderr,
         )
+    with writing_results(summary):
+        out.mkdir(parents=True, exist_ok=True)
+        result.save(out, extra={"figures": []})
+
+    def _figures():
+        from ..plotting.formation import save_figures
+
+        return save_figures(result, out, animate=animate, title=getattr(problem, "title", "") or problem.name)
+
+    figures = figures_or_warn(_figures)
+    if figures:
+        summary["figures"] = [p.name for p in figures]
+        figures_or_warn(lambda: [result.save(out, extra={"figures": summary["figures"]}, trajectory=False)],
+                        what="the figure list of result.json")
     return summary

@@ -9,8 +9,8 @@ positions and the NLP, and tabulates them.
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence
@@ -18,7 +18,6 @@ from typing import Any, Sequence
 import numpy as np
 
 from .._deprecated import warn_renamed
-from .._json import jsonable as _jsonable
 from ..errors import ProblemFileError, ValidationError
 from ..params import SpecialThesisParams, as_objective
 from ..problem import load_problem
@@ -108,17 +107,30 @@ def run_problem(problem, out_dir, *, progress: bool = True, animate: bool = Fals
                       for o in OBJECTIVES},
             "min_clearance": min_clearance(problem.agents, refX),
         }
-    point = problem.agents.shape == "point"
-    a, b = problem.agents.semi_axes
-    fig = plot_special_formation(
-        problem.formations, problem.agents.positions, res.positions,
-        a=None if point else a, b=None if point else b,
-        headings=res.headings, names=problem.formation_names,
-        title=(problem.title or problem.name) + f"\n{res.method} ({res.objective}): expected cost {res.expected_cost:.4g}",
-    )
-    save(fig, out / "special_formation.png")
-    summary["figures"] = ["special_formation.png"]
-    (out / "result.json").write_text(json.dumps(_jsonable(summary), indent=2) + "\n", encoding="utf-8")
+    from .._io import figures_or_warn, write_json, writing_results
+
+    summary["figures"] = []
+    # the outcome first (before any write can fail), then the result, then the figure
+    if summary["collided"]:
+        print(f"WARNING: OVERLAP in {problem.name}: the {res.method} method's special formation has overlapping "
+              f"agents (minimum clearance {res.min_clearance:.3g})", file=sys.stderr)
+    with writing_results(summary):
+        write_json(out / "result.json", summary)
+
+    def _figure():
+        point = problem.agents.shape == "point"
+        a, b = problem.agents.semi_axes
+        fig = plot_special_formation(
+            problem.formations, problem.agents.positions, res.positions,
+            a=None if point else a, b=None if point else b,
+            headings=res.headings, names=problem.formation_names,
+            title=(problem.title or problem.name) + f"\n{res.method} ({res.objective}): expected cost {res.expected_cost:.4g}",
+        )
+        return [save(fig, out / "special_formation.png")]
+
+    if figures_or_warn(_figure, what="special_formation.png"):
+        summary["figures"] = ["special_formation.png"]
+        figures_or_warn(lambda: [write_json(out / "result.json", summary)], what="the figure list of result.json")
     return summary
 
 
