@@ -223,7 +223,9 @@ def _check_motion(p) -> None:
     """Validate the rotation step gamma, rotation, dt and the distance routine (Chapters 2-3)."""
     _set(p, "gamma", _angle("gamma", p.gamma, low=0.0, high=math.pi, low_open=True, high_open=True))
     _set(p, "rotation", as_bool("rotation", p.rotation))
-    _set(p, "dt", as_float("dt", p.dt, positive=True))
+    # dt = 1 is the thesis's own step p <- p + u; with u = g - p (2.19) a larger dt
+    # overshoots the desired position and dt >= 2 diverges (|1 - dt| >= 1)
+    _set(p, "dt", as_float("dt", p.dt, low=0.0, high=1.0, low_open=True))
     _set(p, "distance", as_choice("distance", p.distance, ("search", "fast", "qp")))
 
 
@@ -954,8 +956,8 @@ class StopParams(_Params):
     Parameters
     ----------
     max_steps : int
-        Maximum number of iterations / time steps (>= 1).  Default 5000 (the
-        thesis's listings loop "for t = 1:100000000").
+        Maximum number of iterations / time steps, 1 .. 10**9.  Default 5000
+        (the thesis's listings loop "for t = 1:100000000").
     tol : float
         Stop when the formation error (the sum of distances between the agents
         and their desired positions, eqs. 2.22, 3.21, 4.30) is <= ``tol``
@@ -975,7 +977,7 @@ class StopParams(_Params):
     max_wall_s: float | None = _p(None)
 
     def __post_init__(self):
-        _set(self, "max_steps", as_int("max_steps", self.max_steps, low=1))
+        _set(self, "max_steps", as_int("max_steps", self.max_steps, low=1, high=10**9))
         _set(self, "tol", as_float("tol", self.tol, positive=True))
         if self.max_time is not None:
             _set(self, "max_time", as_float("max_time", self.max_time, positive=True))
