@@ -19,36 +19,21 @@ from typing import Any, Iterable
 
 import numpy as np
 
+from ._backend import plt
+from .style import AGENT_COLORS, DPI, RC, agent_color
+
 __all__ = ["plt", "draw_ellipses", "new_axes", "save", "agent_color", "AGENT_COLORS"]
-
-
-def _pyplot():
-    import matplotlib
-
-    if matplotlib.get_backend().lower() not in ("agg", "module://matplotlib_inline.backend_inline"):
-        try:
-            import matplotlib.pyplot as _p  # noqa: F401
-        except Exception:  # pragma: no cover - no display
-            matplotlib.use("Agg")
-    import matplotlib.pyplot as p
-
-    return p
-
-
-plt = _pyplot()
-
-from .style import AGENT_COLORS, DPI, RC, agent_color  # noqa: E402  (needs plt)
 
 
 def new_axes(title: str = "", *, equal: bool = True, figsize=(6.4, 5.2)):
     """A new figure (constrained layout) and axes with the house style (grid, equal aspect)."""
     with plt.rc_context(RC):
         fig, ax = plt.subplots(figsize=figsize, layout="constrained")
-    if equal:
-        ax.set_aspect("equal", adjustable="datalim")
-    ax.grid(True, alpha=0.3)
-    if title:
-        ax.set_title(title)
+        if equal:
+            ax.set_aspect("equal", adjustable="datalim")
+        ax.grid(True, alpha=0.3)
+        if title:
+            ax.set_title(title)
     return fig, ax
 
 

@@ -40,7 +40,7 @@ import functools
 import re
 from typing import Any, Sequence
 
-from . import plt
+from ._backend import plt
 
 __all__ = [
     "SINGLE_COLUMN",
