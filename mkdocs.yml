@@ -52,8 +52,8 @@ nav:
   - Problem files: problem-files.md
   - Commands: commands.md
   - Sweeps: sweeps.md
-#  - Goal navigation: navigation.md
-  - Gallery: gallery.md
+  - Goal navigation: navigation.md
+  - Gallery: figures.md
   - Notebooks:
       - notebooks/index.md
       - notebooks/ch2_ch3_formation.ipynb
