@@ -699,8 +699,8 @@ class SpecialNLPParams(_Params):
         Extra starting positions (feasible ones are candidates too).
     thesis_start : bool or "auto"
         Also start from the thesis heuristic's answer (reached through
-        :mod:`optformation.registry`); ``"auto"`` (default): for shaped agents
-        with N <= 20.
+        :mod:`optformation.registry`, with its :math:`\varepsilon` =
+        ``d_safe``); ``"auto"`` (default): for shaped agents with N <= 20.
     max_alternations : int
         Cap on the assignment / NLP alternations per start (1..10000).
         Default 30.

@@ -117,8 +117,8 @@ barycenter algorithm (Cuturi and Doucet 2014; POT's
 current positions (the first step of that algorithm), the "sumsq" answer
 (for "sum" and "bottleneck"), random perturbations of the first; plus the
 thesis's heuristic answer when cheap (``thesis_start``, by default for
-shaped agents with N <= 20; reached through the registry) and any user
-``starts``.  Feasible starts are candidates themselves, so the answer is
+shaped agents with N <= 20; reached through the registry, with its
+:math:`\varepsilon` = ``d_safe``) and any user ``starts``.  Feasible starts are candidates themselves, so the answer is
 never worse than them.
 
 *Limits*: every ipopt call is bounded by ``ipopt_max_iter`` iterations
@@ -1228,13 +1228,21 @@ def special_formation_nlp(
     use_thesis = (shapes.kind != "point" and shapes.n <= 20) if p.thesis_start == "auto" else bool(p.thesis_start)
 
     thesis_res = None
+    thesis_skipped = ""
     if use_thesis:
-        # the registered thesis solver with this seed: the same answer as
-        # method="thesis" (its stream is the first child of the seed's)
+        # the registered thesis solver with this seed and its epsilon = d_safe
+        # (its clearance; the defaults agree): the same answer as
+        # method="thesis" (its stream is the first child of the seed's).  A
+        # start, not a requirement: when its parameters do not fit the scene it
+        # is skipped, and said so in info["starts"].
         from .params import SpecialThesisParams
 
         thesis = registry.get("special_formation", "thesis")
-        thesis_res = thesis(shapes0, forms0, q, seed=seed, params=SpecialThesisParams(objective=objective))
+        tp = SpecialThesisParams(objective=objective, **({"epsilon": clearance0} if clearance0 > 0 else {}))
+        try:
+            thesis_res = thesis(shapes0, forms0, q, seed=seed, params=tp)
+        except ValidationError as exc:
+            thesis_skipped = f"skipped ({exc})"
     rng_random = as_rng(seed).spawn(2)[1]
 
     solver = _Solver(shapes, forms, q, objective, clearance, p.free_headings, opts)
@@ -1260,7 +1268,7 @@ def special_formation_nlp(
         start_list.append((f"random{k}", start_list[0][1] + noise, None, False))
 
     cands = []
-    statuses = {}
+    statuses = {"thesis": thesis_skipped} if thesis_skipped else {}
     for name, X0, assign0, feasible_flag in start_list:
         if cands and solver.out_of_time():
             statuses[name] = "skipped (time_limit)"

@@ -664,3 +664,17 @@ def test_a_tiny_scene_is_solved_as_well_as_an_ordinary_one():
                              [f * s for f in F], q, d_safe=0.2 * s, seed=1, **FAST)
     assert tiny.min_clearance >= 0.2 * s
     assert tiny.expected_cost / s == pytest.approx(unit.expected_cost, rel=1e-6)
+
+
+def test_the_thesis_start_follows_d_safe_and_never_fails_the_nlp():
+    agents, F, q = _three_ellipses()
+    s = math.ldexp(1.0, -40)
+    tiny = [Ellipse(e.center * s, e.a * s, e.b * s, e.heading) for e in agents]
+    Fs = [f * s for f in F]
+    res = special_formation(tiny, Fs, q, d_safe=0.2 * s, n_starts=1, thesis_start=True)
+    assert not res.info["starts"]["thesis"].startswith("skipped")
+    th = special_formation(tiny, Fs, q, method="thesis", epsilon=0.2 * s)
+    assert res.info["thesis_cost"] == th.expected_cost  # the thesis with epsilon = d_safe
+    # d_safe = 0: the thesis's default epsilon (0.2) does not fit a scene of size 1e-11: that start is skipped
+    res0 = special_formation(tiny, Fs, q, d_safe=0.0, n_starts=1, thesis_start=True)
+    assert res0.info["starts"]["thesis"].startswith("skipped") and res0.min_clearance >= 0.0
