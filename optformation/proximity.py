@@ -529,7 +529,10 @@ def sweep_min_distance(
     none of its points, so it counts as zero.  Three certificates, from the
     cheapest:
 
-    1. *Lipschitz* (every pair; module docstring of
+    0. *Two circles*: :math:`d(s) = |\Delta c + s\,\Delta u| - r_i - r_j` is
+       minimised in closed form at the clipped stationary point (exact, no
+       bisection).
+    1. *Lipschitz* (every other pair; module docstring of
        :mod:`optformation.simulation`): :math:`\min d \ge \tfrac12 (d_a + d_b
        - V h)` on an interval of length :math:`h` with end-point distances
        :math:`d_a, d_b`, :math:`V = |u_i| + |u_j| + r_i|u_{\phi_i}| +
@@ -591,8 +594,28 @@ def sweep_min_distance(
     V = speed[i] + speed[j]
     still = (w_eff[i] == 0.0) & (w_eff[j] == 0.0)  # translation only: convex in s
     wrel = u[j] - u[i]
+    # two circles: the minimum over the step is closed form, |dc + s dw| - r_i - r_j at the
+    # clipped stationary point (exact; no bound needed)
+    circ = (a == b)
+    cp = np.flatnonzero(circ[i] & circ[j] & ~collided)
+    if cp.size:
+        dc = centers[j[cp]] - centers[i[cp]]
+        dw = wrel[cp]
+        ww = np.einsum("pk,pk->p", dw, dw)
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+            s_star = np.where(ww > 0, -np.einsum("pk,pk->p", dc, dw) / np.where(ww > 0, ww, 1.0), 0.0)
+        s_star = np.clip(np.nan_to_num(s_star, nan=0.0), 0.0, dt)
+        rel = dc + s_star[:, None] * dw
+        dm = np.hypot(rel[:, 0], rel[:, 1]) - a[i[cp]] - a[j[cp]]
+        dm = np.where(np.isfinite(dm), dm, np.minimum(d_start[cp], d_end[cp]))
+        better = dm < dmin[cp]
+        dmin[cp[better]] = np.maximum(dm[better], 0.0)
+        smin[cp[better]] = s_star[better]
+        collided[cp[dm <= tol]] = True
     # 1. Lipschitz on the whole step
-    k = np.flatnonzero(~collided & ~(0.5 * (d_start + d_end - V * dt) > tol))
+    done = np.zeros(P, dtype=bool)
+    done[cp] = True
+    k = np.flatnonzero(~collided & ~done & ~(0.5 * (d_start + d_end - V * dt) > tol))
     if not k.size:
         return {"collided": collided, "uncertified": uncertified, "distance": dmin, "s": smin, "evaluations": 0}
     # end-point slopes of the translation-only pairs (for the tangent bound)

@@ -587,3 +587,26 @@ def test_remap_every_calls_the_mapper_every_k_states():
     Simulation(E, F, controller=ProportionalController(), mapper=Counting(), dt=0.1, max_steps=25, tol=1e-9,
                remap_every=None).run()
     assert Counting.calls == 1
+
+
+def test_the_swept_distance_of_two_circles_is_exact():
+    # closed form against dense sampling of |dc + s dw| - r_i - r_j (and a contact found as such)
+    rng = np.random.default_rng(11)
+    P = 200
+    c = rng.uniform(-5, 5, (2 * P, 2))
+    r = rng.uniform(0.2, 1.0, 2 * P)
+    u = rng.uniform(-20, 20, (2 * P, 2))
+    pairs = np.stack([np.arange(P), np.arange(P, 2 * P)], axis=1)
+    i, j = pairs[:, 0], pairs[:, 1]
+    d0 = np.hypot(*(c[j] - c[i]).T) - r[i] - r[j]
+    d1 = np.hypot(*(c[j] + u[j] - c[i] - u[i]).T) - r[i] - r[j]
+    keep = (d0 > 1e-3) & (d1 > 1e-3)
+    pairs, i, j, d0, d1 = pairs[keep], i[keep], j[keep], d0[keep], d1[keep]
+    res = sweep_min_distance(c, np.zeros(2 * P), r, r, u, rng.normal(size=2 * P), 1.0, pairs, d0, d1)
+    s = np.linspace(0.0, 1.0, 20001)
+    rel = (c[j] - c[i])[:, None, :] + s[None, :, None] * (u[j] - u[i])[:, None, :]
+    dense = np.hypot(rel[..., 0], rel[..., 1]).min(axis=1) - r[i] - r[j]
+    np.testing.assert_allclose(np.maximum(res["distance"], 0.0), np.maximum(dense, 0.0), atol=2e-3)
+    assert np.all(res["distance"] <= np.maximum(dense, 0.0) + 1e-12)  # the exact minimum is below every sample
+    np.testing.assert_array_equal(res["collided"], dense <= 0.0)
+    assert not res["uncertified"].any()
