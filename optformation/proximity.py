@@ -615,7 +615,10 @@ def sweep_min_distance(
     # 1. Lipschitz on the whole step
     done = np.zeros(P, dtype=bool)
     done[cp] = True
-    k = np.flatnonzero(~collided & ~done & ~(0.5 * (d_start + d_end - V * dt) > tol))
+    # (a bound counts only beyond its own round-off, 4 eps of the magnitudes it is made of)
+    eps4 = 4.0 * np.finfo(float).eps
+    k = np.flatnonzero(~collided & ~done
+                       & ~(0.5 * (d_start + d_end - V * dt) > tol + eps4 * (d_start + d_end + V * dt)))
     if not k.size:
         return {"collided": collided, "uncertified": uncertified, "distance": dmin, "s": smin, "evaluations": 0}
     # end-point slopes of the translation-only pairs (for the tangent bound)
@@ -638,6 +641,7 @@ def sweep_min_distance(
     while k.size:
         h = s1 - s0
         bound = 0.5 * (da + db - V[k] * h)
+        slack = eps4 * (np.abs(da) + np.abs(db) + V[k] * h + (np.abs(ka) + np.abs(kb)) * (np.abs(s0) + np.abs(s1)))
         cvx = still[k]
         if np.any(cvx):
             # meeting value of the tangents at the ends of the interval
@@ -648,7 +652,7 @@ def sweep_min_distance(
                 tb = np.where(ka >= 0, da, np.where(kb <= 0, db, da + ka * (sx - s0)))
             tb = np.where(np.isfinite(tb), tb, -np.inf)
             bound = np.where(cvx, np.maximum(bound, tb), bound)
-        ok = bound > tol
+        ok = bound > tol + slack
         keep = ~ok & ~collided[k]
         k, s0, s1, da, db, h, ka, kb = k[keep], s0[keep], s1[keep], da[keep], db[keep], h[keep], ka[keep], kb[keep]
         if not k.size:
