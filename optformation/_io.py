@@ -379,6 +379,8 @@ class OutputDir:
         self._complete = False
         self.removed: list[Path] = []
         self.kept_foreign: int = 0
+        self._created = False
+        self._discarded = False
 
     # -- preparing ---------------------------------------------------------------
     def prepare(self, *, force: bool = False, allow_existing: bool = False) -> "OutputDir":
@@ -425,6 +427,7 @@ class OutputDir:
                             "is not empty and was not written by optformation (it has no outputs.json); "
                             "choose an empty or new directory, or give --force to write into it (its files are kept)")
                     self.kept_foreign = len(others)
+        self._created = not p.exists()
         try:
             p.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
@@ -546,6 +549,25 @@ class OutputDir:
         with contextlib.suppress(OSError):  # a full disk must not hide the run's own error
             self._write_manifest()
 
+    def discard(self) -> None:
+        """Remove what this run wrote, the manifest, and the directory if :meth:`prepare` created it and it is empty.
+
+        For a run refused by a late check (a :class:`ValidationError` of the
+        solver, after ``problem.toml`` was written): the directory is left as
+        it was found, so that the corrected command needs no ``--force``.
+        """
+        self._sweep_new_files()
+        for p in self.files:
+            with contextlib.suppress(OSError):
+                p.unlink()
+        self._files = []
+        self._discarded = True
+        with contextlib.suppress(OSError):
+            (self.path / MANIFEST).unlink()
+        if self._created:
+            with contextlib.suppress(OSError):
+                self.path.rmdir()
+
     def __enter__(self) -> "OutputDir":
         if self._started is None:
             raise ValidationError("OutputDir", str(self.path), "call prepare() before entering")
@@ -555,7 +577,8 @@ class OutputDir:
     def __exit__(self, exc_type, exc, tb) -> None:
         _CURRENT.reset(self._token)
         self._token = None
-        self.finish(complete=exc_type is None)
+        if not self._discarded:
+            self.finish(complete=exc_type is None)
 
     @property
     def files(self) -> list[Path]:

@@ -44,10 +44,14 @@ def test_no_command_prints_help_and_fails(capsys):
 
 
 def test_demo_writes_its_figures_and_its_numbers_hold(tmp_path, capsys):
+    import json
+
     assert main(["demo", "--out", str(tmp_path), "--quiet"]) == 0
     out = capsys.readouterr().out
     for name in ("separations.png", "special_formation.png", "mapping.png"):
         assert (tmp_path / name).stat().st_size > 10_000
+    assert {"separations.png", "special_formation.png", "mapping.png"} <= set(
+        json.loads((tmp_path / "outputs.json").read_text())["files"])
     assert "Ellipse separations" in out and "Special formation" in out and "Mapping" in out
 
 
@@ -141,3 +145,44 @@ def test_a_contender_must_declare_its_task(tmp_path):
         bench.discover_solvers(d)
     with pytest.raises(ValidationError):
         bench.run_bench("cooking", solvers_dir=d, out_dir=tmp_path)
+
+
+def test_a_bench_task_without_problems_is_an_error_not_an_empty_table(tmp_path):
+    # issue 14: "--task avoidance" wrote a table "(no rows)", "--task special_formation" ended in IndexError
+    probs = tmp_path / "problems" / "thesis"
+    probs.mkdir(parents=True)
+    shutil.copy(ROOT / "problems" / "thesis" / "ch5-example3-F2.toml", probs)  # no formation problem
+    with pytest.raises(ValidationError) as info:
+        bench.run_bench("avoidance", problems_dir=tmp_path / "problems", out_dir=tmp_path / "o", quick=True, verbose=False)
+    assert info.value.field == "--problems" and "'formation'" in str(info.value)
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    with pytest.raises(ValidationError):
+        bench.run_bench("special_formation", problems_dir=empty, out_dir=tmp_path / "o", quick=True, verbose=False)
+    assert not list((tmp_path / "o").glob("bench-*")) if (tmp_path / "o").exists() else True
+
+
+def test_bench_runs_the_shipped_contenders_and_adds_the_users(tmp_path):
+    d = _solvers(tmp_path, ["mapping_exact.py"])  # identical to a shipped file: not run twice
+    (d / "other_exact.py").write_text(  # another file with a shipped NAME: labelled with its file
+        'from optformation.assignment import assign\nTASK = "mapping"\nNAME = "exact assignment"\n'
+        'def solve(p, f, seed):\n    return assign(p, f).permutation\n')
+    names = [c.name for c in bench.discover_solvers(d, "mapping")]
+    shipped = [c.name for c in bench.discover_solvers(None, "mapping")]
+    assert names == shipped + ["exact assignment [other_exact.py]"]
+    assert [c.name for c in bench.discover_solvers(d, "mapping", shipped=False)] == [
+        "exact assignment", "exact assignment [other_exact.py]"]
+
+
+@pytest.mark.parametrize("command", [["demo"], ["bench", "--task", "mapping", "--quick"], ["compare-mapping", "--n", "5"]])
+def test_every_command_refuses_an_earlier_runs_directory(tmp_path, capsys, command):
+    from optformation._io import MANIFEST
+
+    d = tmp_path / "out"
+    d.mkdir()
+    (d / "result.json").write_text("{}")
+    (d / MANIFEST).write_text('{"command": "run", "problem": "x", "files": ["result.json"]}')
+    assert main([*command, "--out", str(d), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--force" in err[0] and "earlier run" in err[0]
+    assert (d / "result.json").read_text() == "{}"

@@ -147,7 +147,9 @@ def _load_folder(folder: Path, task: str | None, what: str, seen: dict[str, byte
             name = str(mod.NAME)
             if name in names:
                 name = f"{name} [{path.name}]"
-            out.append(Contender(name, mod.TASK, getattr(mod, "ROLE", "optimisation"), mod.solve, path))
+            c = Contender(name, mod.TASK, getattr(mod, "ROLE", "optimisation"), mod.solve, path)
+            names[name] = c
+            out.append(c)
     return out
 
 

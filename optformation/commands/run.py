@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 
 from .._io import OutputDir, sha256_text, write_json, write_text
-from ..errors import OutputError
+from ..errors import OptformationError, OutputError
 from ..problem import Problem, dumps_problem, load_problem, resolve_problem
 from ..runs import run_problem
 
@@ -162,6 +162,10 @@ def run(args: argparse.Namespace) -> int:
         except OutputError as exc:
             write_failure = exc
             summary = exc.summary if isinstance(exc.summary, dict) else {}
+        except OptformationError:
+            # refused by a check of the solver (bad input found late): leave the directory as it was
+            odir.discard()
+            raise
         if summary is None:
             summary = {}
         result = out / "result.json"
