@@ -866,7 +866,7 @@ def distance_chunk(P: Pairs, offset: int = 0):
     if iu.size:
         sub = [v[iu] for v in cols]
         cu, abu, lu = contact_coefficients(*sub)
-        lu, _, _, _ = contact_newton(cu, lu, np.zeros(iu.size), np.ones(iu.size), 15, tol=4 * EPS)
+        lu, _, _, _ = contact_newton(cu, lu, np.zeros(iu.size), np.ones(iu.size), 15, tol=1e-11)
         fu, _, _, _, Du = contact_terms(cu, lu)
         wxu, wyu = contact_normal(abu, lu, *sub[2:])
         iv = 1.0 / np.sqrt(wxu * wxu + wyu * wyu)
@@ -1161,43 +1161,52 @@ def pair_scalar(rx, ry, a1, b1, co1, si1, a2, b2, co2, si2, e=0, bc=0.0, ratio=1
             c = _chord_point(x, y, ux, uy, d, bc)
             if c is not None:
                 return ("overlap", 0.0, c[0], c[1], c[0] - rx, c[1] - ry, top[1], top[2], tau)
-    if pw is not None:
-        lam, f, F_low, F_up = pw[:4]
-        smin = min(a1, b1, a2, b2)
-        if F_up < 1.0 and (1.0 - math.sqrt(F_up)) * smin > geo:
-            x, y = _best_point(cands, d)
-            return ("overlap", 0.0, x, y, x - rx, y - ry, pw[4], pw[5], tau)
-        # upper bounds on the distance: from the contact function, and from
-        # the dual when its local maximum lies in the arc g > 0 (then it is
-        # the global one and the distance)
-        reach = max(math.sqrt(F_up) - 1.0, 0.0) * (R1 + R2) + geo
-        if top[0] > 0:
-            reach = min(reach, top[3] + geo)
-        if F_low <= 1.0 or (math.sqrt(F_low) - 1.0) * smin <= geo:
-            # the contact function does not certify separation: the pair touches
-            if ratio > RATIO_LIMIT:
-                return ("unresolved", 0.0, 0.0, 0.0, 0.0, 0.0, top[1], top[2], max(tau, reach))
-            if reach <= _K_TOUCH * EPS * S:
-                x, y = _best_point(cands, d)
-                return ("touch", 0.0, x, y, x - rx, y - ry, top[1], top[2], max(tau, reach))
+    # -- overlap from the contact function: the ellipses shrunk by sqrt(F) < 1
+    # touch at a point lying (1 - sqrt(F)) min(a, b) deep in both
+    if pw is not None and pw[3] < 1.0 and (1.0 - math.sqrt(pw[3])) * min(a1, b1, a2, b2) > geo:
+        x, y = _best_point(cands, d)
+        return ("overlap", 0.0, x, y, x - rx, y - ry, pw[4], pw[5], tau)
 
-    # -- the two disagree (or no contact function): exhaustive dual starts
+    def verdict(top):
+        """Touching (or unresolved) when the distance is proven to lie within the band."""
+        reach = math.inf  # a proven upper bound on the distance
+        if pw is not None:
+            reach = max(math.sqrt(pw[3]) - 1.0, 0.0) * (R1 + R2) + geo
+        if top[0] > 0:
+            # a local maximum in the arc g > 0 is the global one: the distance
+            reach = min(reach, top[3] + geo)
+        if reach > _K_TOUCH * EPS * S:
+            return None
+        if ratio > RATIO_LIMIT:
+            return ("unresolved", 0.0, 0.0, 0.0, 0.0, 0.0, top[1], top[2], max(tau, reach))
+        x, y = _best_point(cands, d)
+        return ("touch", 0.0, x, y, x - rx, y - ry, top[1], top[2], max(tau, reach))
+
+    out = verdict(top)
+    if out is not None:
+        return out
+    # -- no certificate and no bound yet: exhaustive dual starts (every local
+    # maximum with g > 0 is the one maximum, so their bounds combine)
+    upper = top[3] if top[0] > 0 else math.inf
     for j in range(64):
         t = 2.0 * math.pi * j / 64
         cand = _local_max(math.cos(t), math.sin(t), d, tol)
+        if cand[0] > 0:
+            upper = min(upper, cand[3])
         if cand[0] > top[0]:
             top = cand
+    top = top[:3] + (upper,)
     if top[0] > tau:
         return _separated(top, d, tau)
+    out = verdict(top)
+    if out is not None:
+        return out
     if ratio > RATIO_LIMIT:
         return ("unresolved", 0.0, 0.0, 0.0, 0.0, 0.0, top[1], top[2], tau)
-    if pw is not None and (pw[3] <= 1.0 + _K_TOUCH * EPS or 0 < top[0] and top[3] + geo <= _K_TOUCH * EPS * S):
-        x, y = _best_point(cands, d)
-        return ("touch", 0.0, x, y, x - rx, y - ry, top[1], top[2], _K_TOUCH * EPS * S)
     raise SolverError(
         "distance kernel",
         "uncertified",
-        f"no separating line, common point or contact bound for the normalised pair {d!r} (best dual {top[0]:.3g})",
+        f"no separating line, common point or distance bound for the normalised pair {d!r} (best dual {top[0]:.3g})",
     )
 
 
