@@ -15,6 +15,11 @@ exclude_docs: |
   /_ext/
   __pycache__/
 
+# pages the hooks add to the nav themselves (docs/_ext/hooks.py: on_nav)
+not_in_nav: |
+  /notebooks/*.ipynb
+  /api/optformation*.md
+
 validation:
   nav:
     omitted_files: warn
@@ -54,14 +59,9 @@ nav:
   - Sweeps: sweeps.md
   - Goal navigation: navigation.md
   - Gallery: figures.md
-  - Notebooks:
-      - notebooks/index.md
-      - notebooks/ch2_ch3_formation.ipynb
-      - notebooks/ch2_mapping.ipynb
-      - notebooks/ch4_event_triggered.ipynb
-      - notebooks/ch5_reconfiguration.ipynb
+  - Notebooks: notebooks/index.md     # the hook adds every notebooks/*.ipynb of the checkout
   - Thesis notes: thesis-notes.md
-  - API reference: api/index.md
+  - API reference: api/index.md      # the hook adds one page per public module, by layer
 
 markdown_extensions:
   - admonition

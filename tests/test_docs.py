@@ -115,6 +115,9 @@ def test_every_public_module_has_an_api_page(site):
             parts = parts[:-1]
         if any(p.startswith("_") for p in parts):
             continue
+        rel = path.relative_to(ROOT).parts
+        if any(not (ROOT.joinpath(*rel[:k]) / "__init__.py").is_file() for k in range(1, len(rel))):
+            continue  # package data, not a module
         source = path.read_text(encoding="utf-8")
         doc = re.match(r'\s*[rR]?("""|\'\'\')(.*?)\1', source, re.S)
         if doc and doc.group(2).lstrip().startswith("Deprecated"):
@@ -166,7 +169,7 @@ def test_problem_files_page_lists_every_method_key(site):
 def test_gallery_images_are_copied(site):
     images = sorted((ROOT / "docs" / "gallery").glob("*.png"))
     assert images
-    page = _page(site, "gallery").read_text(encoding="utf-8")
+    page = _page(site, "figures").read_text(encoding="utf-8")
     for image in images:
         assert (site / "gallery" / image.name).read_bytes() == image.read_bytes()
         assert f"gallery/{image.name}" in page, image.name

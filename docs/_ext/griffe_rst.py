@@ -121,6 +121,48 @@ def _module_parameters(text: str) -> str:
     return text[: m.start()] + "\n".join(out) + "\n" + "\n".join(lines[i:])
 
 
+#: NumPy sections whose body is a list of ``name : type`` items (parsed by griffe, left alone here)
+_ITEM_SECTIONS = {"parameters", "other parameters", "returns", "yields", "receives", "raises", "warns",
+                  "attributes", "methods", "functions", "classes", "modules", "args", "arguments"}
+_LIST_ITEM = re.compile(r"^([-*+]|\d+[.)]|#\.)\s")
+
+
+def _definition_lists(text: str) -> str:
+    """RST definition lists (a term line, its definition indented below) -> Markdown ``def_list``.
+
+    Only unindented terms outside the NumPy item sections (whose ``name : type`` entries
+    griffe parses); the definition's lines are re-indented by four spaces after ``:   ``.
+    """
+    lines = text.split("\n")
+    out: list[str] = []
+    section = ""
+    i = 0
+    while i < len(lines):
+        line = lines[i]
+        nxt = lines[i + 1] if i + 1 < len(lines) else ""
+        if line.strip() and re.fullmatch(r"-{3,}\s*", nxt):
+            section = line.strip().lower()
+            out += [line, nxt]
+            i += 2
+            continue
+        is_term = (
+            section not in _ITEM_SECTIONS
+            and line.strip() and _indent(line) == 0
+            and (i == 0 or not lines[i - 1].strip())
+            and nxt.strip() and _indent(nxt) > 0
+            and not line.rstrip().endswith("::") and not line.startswith((".. ", ">>>"))
+            and not _LIST_ITEM.match(line)
+        )
+        if not is_term:
+            out.append(line)
+            i += 1
+            continue
+        body, i = _block(lines, i + 1, 0)
+        body = _dedent(body)
+        out += [line, ":   " + body[0]] + [("    " + b) if b else "" for b in body[1:]]
+    return "\n".join(out)
+
+
 def _convert_blocks(text: str) -> str:
     """Directives, literal blocks and doctest blocks (line by line)."""
     lines = text.splitlines()
@@ -430,7 +472,7 @@ class RstToMarkdown(griffe.Extension):
     def convert(self, text: str, scope: Any) -> str:
         if scope.is_module:
             text = _module_parameters(text)
-        text = _convert_blocks(text)
+        text = _convert_blocks(_definition_lists(text))
         text = _CITE_REF.sub(lambda m: f"[{m.group(1)}]", text)
         where = scope.path
         return _XREF.sub(lambda m: self._xref(m.group(1), m.group(2), scope, where), text)

@@ -87,6 +87,8 @@ def public_modules() -> tuple[tuple[str, str], ...]:
             parts = parts[:-1]
         if any(p.startswith("_") for p in parts) or "__pycache__" in rel.parts:
             continue
+        if any(not (ROOT / Path(*rel.parts[:k]) / "__init__.py").is_file() for k in range(1, len(rel.parts))):
+            continue  # not inside a package (package data such as optformation/data/)
         doc = _module_doc(path)
         if doc.startswith("Deprecated"):
             continue
