@@ -77,9 +77,34 @@ without a safe control and no unverified control is returned.
 
 Liveness
 --------
-The right-hand-traffic detour of the central filter (a blocked agent's
-nominal turned to its right around its main blocker) is applied the same
-way, agent by agent, from the half rows its clipped nominal violates.
+*Plan exchange.*  Each agent also solves its QP with the rows
+:math:`G_i\cdot x_i \ge -\gamma h_{ij} - G_j\cdot\hat x_j`: the pair's whole
+budget less the contribution of the neighbour's announced (bounded) nominal
+:math:`\hat x_j`, as robots that broadcast their intentions would.  An
+agent that follows a neighbour moving away may then close up, and one that
+a neighbour approaches makes room early (the anticipation keeps slack, as
+ORCA's time horizon does).  These answers are kept only where the pair
+condition holds jointly at first order (a pair that fails sends both its
+agents back to their conservative answers, until no pair fails) and then
+under the exact verification (a failing pair with an exchanged answer sends
+its agents back before any other fallback), so the guarantee is the one of
+the conservative split.
+
+*Detour.*  As in the central filter, an agent blocked for
+``deadlock_window`` (its filtered speed at most ``deadlock_ratio`` of its
+nominal's, pushing into a neighbour) goes round; here its nominal is turned
+to its right by :math:`\beta \times 90^\circ` (:math:`\beta` =
+``deadlock_bias``, at most 2; 0: off), for as long as it is blocked.  A
+rim agent of a jam then circles the jam (right-hand traffic: all of them the
+same way) until its goal lies away from it, and leaves.
+
+Design note: the central filter's sidestep (:math:`\hat u_i + \beta
+s_{ib} J^\top n_{ib}`, right of the main blocker) points out of a
+symmetric jam (its blockers are its neighbours on the rim): with the split
+budget, which forbids approaching a neighbour at :math:`d_{safe}` whatever
+the neighbour does, such a jam never dissolves (the 128-agent circle swap
+stalled with 44 agents in the centre); the turned nominal makes the rim
+circulate.
 
 Thesis note: the thesis has no decentralised optimisation-based filter; its
 avoidance (Algorithm 5, eqs. 2.23-2.31) is per agent and heuristic.  This
@@ -250,10 +275,11 @@ class DecentralisedFilter(SafetyFilter):
         blocked = blocker >= 0
         go_round = detour & blocked
         if self.deadlock_bias > 0.0 and np.any(go_round):
-            # go round: the nominal turned to the right (right-hand traffic), by deadlock_bias
+            # go round: the nominal turned to the right (right-hand traffic) by deadlock_bias x 90 degrees
             k = np.flatnonzero(go_round)
             right = np.column_stack([xhat[k, 1], -xhat[k, 0]])
-            xhat[k, :2] += self.deadlock_bias * right
+            ang = 0.5 * math.pi * min(self.deadlock_bias, 2.0)
+            xhat[k, :2] = math.cos(ang) * xhat[k, :2] + math.sin(ang) * right
             x0 = self._bound(xhat)
             viol_rows = row_values(x0) < c
             info["detour"] = int(k.size)
