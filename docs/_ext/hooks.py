@@ -201,7 +201,7 @@ def gen_commands(page) -> str:
 
     out = []
     old = os.environ.get("COLUMNS")
-    os.environ["COLUMNS"] = "100"
+    os.environ["COLUMNS"] = "88"  # fits the code block of the page
     try:
         for name, (_module, help_text) in cli.COMMANDS.items():
             parser = cli.build_parser(name)
