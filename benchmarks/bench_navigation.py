@@ -160,10 +160,18 @@ def main(argv=None) -> int:
         _agent_qp.solve_agent_qps(*args_)
     t_fast = (time.process_time() - t0) / 20
     if _agent_qp.HAVE_NUMBA:
+        # the same kernel interpreted: both functions' Python originals
         out_, st_ = np.zeros((N, 3)), np.zeros(N, dtype=np.int8)
-        t0 = time.process_time()
-        _agent_qp._solve_many.py_func(np.arange(N), ptr, G, c, zh, np.ones(N), 1.0, 1.0, out_, st_)
-        t_py = time.process_time() - t0
+        compiled_one = _agent_qp._solve_one
+        _agent_qp._solve_one = compiled_one.py_func
+        try:
+            t0 = time.process_time()
+            _agent_qp._solve_many.py_func(np.arange(N), ptr, G, c, zh, np.ones(N), 1.0, 1.0, out_, st_)
+            t_py = time.process_time() - t0
+        finally:
+            _agent_qp._solve_one = compiled_one
+        z_fast, _ = _agent_qp.solve_agent_qps(*args_)
+        assert np.allclose(out_, z_fast, atol=1e-8), "interpreted and compiled kernels disagree"
         print(f"## per-agent QP kernel, 1000 agents with up to 7 rows: numba {1e3 * t_fast:.3f} ms, "
               f"interpreted {1e3 * t_py:.1f} ms ({t_py / t_fast:.0f} x)\n")
     del inst

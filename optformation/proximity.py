@@ -329,6 +329,8 @@ class ProximityCache:
         self._memo = PairDistances.empty()
         self._keys = np.zeros(0, dtype=np.int64)
         self._nearest: tuple[np.ndarray, np.ndarray] | None = None
+        #: every agent a circle: pair distances are closed form, cheaper than a memo look-up
+        self.all_circles = bool(np.all(np.asarray(self.ellipses.a) == np.asarray(self.ellipses.b)))
         #: number of exact pair distances evaluated for this state
         self.evaluations = 0
 
@@ -347,8 +349,8 @@ class ProximityCache:
 
     # -- exact distances, memoised --------------------------------------------
     def remember(self, pd: PairDistances) -> None:
-        """Add exact results for pairs of this state (``pd.i < pd.j``) to the memory."""
-        if len(pd) == 0:
+        """Add exact results for pairs of this state (``pd.i < pd.j``) to the memory (circles: not needed)."""
+        if len(pd) == 0 or self.all_circles:
             return
         keys = np.concatenate([self._keys, pd.i * self.n + pd.j])
         both = PairDistances(*(np.concatenate([getattr(self._memo, f), getattr(pd, f)]) for f in _PD_FIELDS))
@@ -363,6 +365,10 @@ class ProximityCache:
             return PairDistances.empty()
         lo = np.minimum(pairs[:, 0], pairs[:, 1])
         hi = np.maximum(pairs[:, 0], pairs[:, 1])
+        if self.all_circles:
+            E = self.ellipses
+            self.evaluations += lo.size
+            return exact_pair_distances(self.centers, E.a, E.b, E.headings, lo, hi)
         keys = lo * self.n + hi
         if len(self._keys):
             pos = np.minimum(np.searchsorted(self._keys, keys), len(self._keys) - 1)
