@@ -48,11 +48,11 @@ GENERATED = ROOT / "problems" / "generated"
 THESIS = ROOT / "problems" / "thesis"
 
 
-def simulate(problem, *, max_steps: int | None = None):
+def simulate(problem, *, max_steps: int | None = None, remap_every: int | None = 1):
     """Run a formation problem; return ``(result, wall seconds)``."""
     parts = build_components(problem)
     sim = Simulation(
-        problem.agents.ellipses(), problem.formation,
+        problem.agents.ellipses(), problem.formation, remap_every=remap_every,
         controller=parts["controller"], mapper=parts["mapper"], avoidance=parts["avoidance"],
         rotation=parts["rotation"], dt=parts["dt"],
         max_steps=max_steps or problem.stop.max_steps, tol=problem.stop.tol, max_time=problem.stop.max_time,
@@ -73,24 +73,33 @@ def _fmt(x, spec=".3g"):
 def scale(sizes, steps_500: int, full: bool) -> None:
     print("## scale: generated random feasible problems, safety filter (proportional nominal, exact mapping)")
     print()
-    print("| N | steps | formation reached | total (s) | per step (ms) | mapper (ms/step) | filter (ms/step) "
-          "| audit (ms/step) | min clearance | collisions | target |")
-    print("| ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- |")
-    for n in sizes:
+    print("Variants, side by side: the central filter re-solving the exact mapping at every state (as before), "
+          "and the decentralised filter with the mapping re-solved every 10 states (mapping.every = 10).")
+    print()
+    print("| N | variant | steps | formation reached | total (s) | per step (ms) | mapper (ms/step) | mapping share "
+          "| filter (ms/step) | audit (ms/step) | min clearance | collisions | target |")
+    print("| ---: | --- | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- |")
+    import dataclasses
+
+    for n, (label, filt, every) in ((n, v) for n in sizes for v in (("central, every state", "central", 1),
+                                                                      ("decentralised, every 10", "decentralised", 10))):
         path = GENERATED / f"formation-n{n}.toml"
         if not path.is_file():
-            print(f"| {n} | - | (no file {path.name}) | | | | | | | | |")
+            print(f"| {n} | {label} | - | (no file {path.name}) | | | | | | | | | |")
             continue
         p = load_problem(path)
+        if hasattr(p.method, "filter"):
+            p = dataclasses.replace(p, method=dataclasses.replace(p.method, filter=filt))
         cap = steps_500 if (n >= 500 and not full) else None
-        res, wall = simulate(p, max_steps=cap)
+        res, wall = simulate(p, max_steps=cap, remap_every=every)
         s = res.summary()
         S = max(res.steps, 1)
         tm = res.timing
         target = "<= 60 s, 0 collisions" if n == 100 else ""
         reached = "yes" if res.converged else ("stalled" if res.stalled else f"no (capped at {res.steps})")
-        print(f"| {n} | {res.steps} | {reached} | {wall:.2f} | {1e3 * wall / S:.1f} | {1e3 * tm['mapper'] / S:.1f} "
-              f"| {1e3 * tm['avoidance'] / S:.1f} | {1e3 * tm['audit'] / S:.1f} | {_fmt(s['min_clearance'], '.4g')} "
+        share = 100.0 * tm["mapper"] / max(wall, 1e-12)
+        print(f"| {n} | {label} | {res.steps} | {reached} | {wall:.2f} | {1e3 * wall / S:.1f} | {1e3 * tm['mapper'] / S:.1f} "
+              f"| {share:.1f} % | {1e3 * tm['avoidance'] / S:.1f} | {1e3 * tm['audit'] / S:.1f} | {_fmt(s['min_clearance'], '.4g')} "
               f"| {s['n_collisions']} | {target} |")
     print()
 
