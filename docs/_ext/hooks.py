@@ -314,7 +314,8 @@ def gen_thesis_notes(page) -> str:
 
 def gen_api_modules(page) -> str:
     rows = []
-    for module, line in public_modules():
+    order = {t: k for k, (t, _) in enumerate(API_GROUPS)}
+    for module, line in sorted(public_modules(), key=lambda m: (order.get(_group_of(m[0]), len(order)), m[0])):
         rows.append(f"| [`{module}`]({module}.md) | {_group_of(module)} | {_one_line(_md_line(module, line))} |")
     return "| module | layer | what it holds |\n| --- | --- | --- |\n" + "\n".join(rows) + "\n"
 
