@@ -338,3 +338,29 @@ def test_central_qp_with_v_max_agrees_with_the_agent_kernel_on_one_agent():
     # the decentralised agent takes half of the budget gamma (d - d_safe): n.u <= gamma (d - d_safe) / 2
     assert ud[0, 0] <= 0.5 * 5.0 * (0.3 - 0.1) + 1e-9
     assert uc[0, 0] <= 5.0 * (0.3 - 0.1) + 1e-9
+
+
+@pytest.mark.parametrize("name", ["ch2-example1", "ch2-example2"])
+def test_thesis_examples_with_the_decentralised_filter_never_collide(name):
+    from optformation.problem import load_problem
+    from optformation.runs.formation import simulate_problem
+
+    path = ROOT / "problems" / "thesis" / f"{name}.toml"
+    p = load_problem(path, method="safety-filter", overrides=['method.filter="decentralised"'])
+    res = simulate_problem(p)
+    assert res.meta["avoidance"] == "decentralised-filter"
+    assert not res.collided and res.converged
+    assert np.all(_min_pair_distance_per_state(res) >= p.method.d_safe)
+
+
+def test_backends_agree_with_v_max():
+    # the second-order cones in the dense (cvxpy) and the direct clarabel assemblies: the same answer
+    E = EllipseArray([[0.0, 0.0], [2.6, 0.4], [1.0, 2.7]], 1.0, 1.0, 0.0)
+    prm = SafetyFilterParams(d_safe=0.3, gamma=5.0, u_max=2.0, v_max=1.5, omega_max=0.0, dt=0.1)
+    u = -2.0 * (E.centers - E.centers.mean(axis=0))
+    outs = [SafetyFilter(prm, backend=be).apply(_one_step_context(E), u, np.zeros(3), None)[0]
+            for be in ("cvxpy", "clarabel")]
+    np.testing.assert_allclose(outs[0], outs[1], atol=1e-5)
+    for o in outs:
+        assert np.all(np.hypot(o[:, 0], o[:, 1]) <= 1.5)
+    assert np.any(np.hypot(outs[1][:, 0], outs[1][:, 1]) > 1.5 - 1e-6)  # the cone binds
