@@ -121,8 +121,24 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     renamed onto ``path`` (:func:`os.replace`) and recorded in the active
     :class:`OutputDir`; on an exception it is removed and the exception
     propagates.  The parent directory must exist.
+
+    Only a regular file is ever replaced: a symbolic link is followed (the
+    file it points to is replaced, the link stays), and an existing target
+    that is not a regular file (``/dev/null``, ``/dev/stdout``, a FIFO) is
+    written through directly -- a rename onto a device would replace the
+    device itself.
     """
     path = Path(path)
+    if path.exists() and not path.is_file():  # (both follow symbolic links)
+        if path.is_dir():
+            raise IsADirectoryError(errno.EISDIR, os.strerror(errno.EISDIR), str(path))
+        yield path  # a device or a FIFO: no temporary name, no rename
+        return
+    if path.is_symlink():
+        if not path.exists():
+            yield path  # a dangling link: writing through it creates its target
+            return
+        path = path.resolve()  # a link to a regular file: replace that file, keep the link
     fd, tmp = _temp_beside(path)
     os.close(fd)
     try:
@@ -153,8 +169,7 @@ def atomic_open(path: str | Path, mode: str = "w", *, encoding: str | None = "ut
             fh = open(tmp, "w", encoding=encoding, newline=newline)
         with fh:
             yield fh
-            fh.flush()
-            os.fsync(fh.fileno())
+        # atomic_path fsyncs the temporary file before the rename
 
 
 def write_text(path: str | Path, text: str) -> Path:

@@ -1061,7 +1061,8 @@ def _drop_unused_mapping_keys(data: dict, overrides: Iterable[str], notes: list 
     mapping = data.get("mapping")
     if "mapping.name" not in keys or not isinstance(mapping, dict):
         return
-    defaults = P._MAPPING_DEFAULTS.get(mapping.get("name"))
+    name = mapping.get("name")
+    defaults = P._MAPPING_DEFAULTS.get(name) if isinstance(name, str) else None
     if defaults is None:
         return  # unknown name: validation reports it
     dropped = []

@@ -75,6 +75,30 @@ def test_temporary_files_get_the_mode_of_ordinary_files(tmp_path):
     assert (tmp_path / "a.txt").stat().st_mode & 0o777 == 0o666 & ~umask
 
 
+def test_an_atomic_write_never_replaces_a_device_or_a_link(tmp_path):
+    # a rename onto /dev/null would replace the device itself (a FIFO stands in for it here)
+    import stat
+    import threading
+
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)
+    got = []
+    reader = threading.Thread(target=lambda: got.append(open(fifo, "rb").read()))
+    reader.start()
+    write_text(fifo, "through the pipe")
+    reader.join(timeout=30)
+    assert got == [b"through the pipe"] and stat.S_ISFIFO(os.lstat(fifo).st_mode)
+    target = tmp_path / "real.toml"
+    target.write_text("old")
+    link = tmp_path / "link.toml"
+    link.symlink_to(target.name)
+    write_text(link, "new")
+    assert link.is_symlink() and target.read_text() == "new"
+    with pytest.raises(IsADirectoryError):
+        write_text(tmp_path, "x")
+    assert _tmp_files(tmp_path) == []
+
+
 def test_read_limited_never_reads_past_its_limit(tmp_path):
     assert _io.read_limited("/dev/zero", 1000) is None  # an endless device: refused after 1001 bytes
     f = tmp_path / "f"

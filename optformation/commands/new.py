@@ -87,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.is_dir():
         raise ValidationError("--out", str(out), "is a directory; give a file name")
-    if out.exists() and not args.force:
+    if out.is_file() and not args.force:  # a device or a FIFO (/dev/stdout) is written through
         raise ValidationError("--out", str(out), "exists; give --force to replace it")
     if not out.parent.is_dir():
         raise ValidationError("--out", str(out), f"cannot be written: {out.parent} is not a directory")
