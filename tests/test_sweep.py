@@ -33,7 +33,9 @@ pytestmark = pytest.mark.slow
 
 @pytest.fixture(scope="module")
 def cluster():
-    with local_cluster(2, retries=3) as c:
+    # one re-run per task after a worker death: enough to test recovery, and a task that kills its
+    # workers costs two restarts only
+    with local_cluster(2, retries=1) as c:
         yield c
 
 
@@ -43,7 +45,7 @@ def address(cluster):
     from distributed import Client
 
     with Client(cluster.scheduler_address) as client:
-        client.wait_for_workers(2, timeout=60)
+        client.wait_for_workers(2, timeout=180)
     return cluster.scheduler_address
 
 
@@ -148,14 +150,14 @@ def test_summary_matches_an_independent_computation(finished):
         m = statistics.fmean(values)
         sd = statistics.stdev(values)
         lo, hi = stats.t.interval(0.95, len(values) - 1, loc=m, scale=sd / len(values) ** 0.5)
-        assert int(line["n"]) == 2 and int(line["runs"]) == 2 and int(line["failed"]) == 0
+        assert int(line["values"]) == 2 and int(line["runs"]) == 2 and int(line["failed"]) == 0
         assert float(line["mean"]) == pytest.approx(m, rel=1e-12)
         assert float(line["std"]) == pytest.approx(sd, rel=1e-12)
         assert float(line["ci_low"]) == pytest.approx(lo, rel=1e-12)
         assert float(line["ci_high"]) == pytest.approx(hi, rel=1e-12)
         assert int(line["flag_count"]) == sum(_expected(x, s)[1] for s in (0, 1))
         bad = next(s for s in summary if float(s["x"]) == x and s["fail"] == "true")
-        assert int(bad["failed"]) == 2 and int(bad["n"]) == 0
+        assert int(bad["failed"]) == 2 and int(bad["values"]) == 0
     assert (out / "plots" / "value.png").stat().st_size > 0
     assert (out / "plots" / "counts.png").stat().st_size > 0
 
@@ -301,3 +303,32 @@ def test_ctrl_c_on_the_command_line_keeps_finished_rows(address, tmp_path):
     res = run_sweep(load_sweep(f), out, scheduler=address, resume=True, quiet=True)
     assert res.skipped == len(rows) and res.submitted == 20 - len(rows)
     assert sorted(r["task"] for r in res.table.to_pylist()) == sorted(hashes)
+
+
+def test_task_that_keeps_killing_its_workers_ends_as_a_failed_row(address, tmp_path):
+    # last in the module: it kills both worker processes, which the other tests need alive
+    f = tmp_path / "crash.toml"
+    f.write_text(textwrap.dedent("""\
+        [sweep]
+        name = "crash"
+        kind = "echo"
+        [[axes]]
+        crash = [false]
+        x = [1.0, 2.0]
+        [[axes]]
+        crash = [true]
+        sleep = [0.5]  # the quick tasks are done before it kills a worker (a task queued behind it would die too)
+        [record]
+        plots = false
+        """))
+    sweep = load_sweep(f)
+    tasks = expand(sweep)
+    res = run_sweep(sweep, tmp_path / "out", scheduler=address, quiet=True)
+    rows = res.table.to_pylist()
+    assert [r["task"] for r in rows] == [t.hash for t in tasks] and len(rows) == 3
+    for r in rows:
+        if r["crash"]:
+            # the scheduler gave up after allowed_failures + 1 deaths: a failed row, not a lost task
+            assert r["status"] == "failed" and r["error"].startswith("not run: KilledWorker"), r["error"]
+        else:
+            assert r["status"] == "ok" and r["value"] == _expected(r["x"], r["seed"])[0], r["error"]

@@ -49,7 +49,7 @@ def test_order_is_seeds_slowest_then_axes_in_file_order():
     assert list(tasks[0].labels) == ["x", "fail"]
     # labels of one axis have one type (ints and floats mixed -> floats)
     assert all(type(t.labels["x"]) is float for t in tasks)
-    assert tasks[0].payload == {"x": 1.0, "sleep": 0.0, "fail": False}
+    assert tasks[0].payload == {"x": 1.0, "sleep": 0.0, "fail": False, "crash": False}
     assert type(tasks[0].payload["x"]) is float  # 1 and 1.0 are one input
 
 
@@ -80,8 +80,8 @@ def test_axes_blocks_are_a_union_of_products():
         want += [(seed, {"x": None, "sleep": None, "fail": True})]
     assert [(t.seed, dict(t.labels)) for t in tasks] == want
     # a block that does not vary a parameter uses its default (x = 0, sleep = 0, fail = false)
-    assert tasks[4].payload == {"x": 0.0, "sleep": 0.0, "fail": True}
-    assert tasks[0].payload == {"x": 1.0, "sleep": 0.0, "fail": False}
+    assert tasks[4].payload == {"x": 0.0, "sleep": 0.0, "fail": True, "crash": False}
+    assert tasks[0].payload == {"x": 1.0, "sleep": 0.0, "fail": False, "crash": False}
     # two blocks giving the same task are an error naming both
     dup = BLOCKS.replace("x = 7.0", "").replace("fail = [true]", "x = [2.0]\nsleep = [0.5]")
     with pytest.raises(ProblemFileError, match=r"\[axes\].*same task inputs"):
@@ -214,7 +214,7 @@ def test_assemble_takes_one_row_per_task_and_ignores_others(tmp_path):
 
 
 def test_execute_turns_errors_into_failed_results(monkeypatch):
-    ok = execute("echo", {"x": 2.0, "sleep": 0.0, "fail": False}, 5, ("value", "flag"))
+    ok = execute("echo", {"x": 2.0, "sleep": 0.0, "fail": False, "crash": False}, 5, ("value", "flag"))
     z = np.random.default_rng(5).standard_normal()
     assert ok["status"] == "ok" and ok["metrics"] == {"value": 2.0 + z, "flag": bool(z > 0)}
     assert ok["version"] == optformation.__version__
@@ -246,6 +246,8 @@ def test_kinds_table_resolves_and_kinds_reject_clashing_names():
         get_kind("nope")
     with pytest.raises(optformation.ValidationError, match="reserved"):
         K.TaskKind(name="t", run=print, params=(K.Param("status", K.number()),), metrics=())
+    with pytest.raises(optformation.ValidationError, match="reserved"):
+        K.TaskKind(name="t", run=print, params=(K.Param("mean", K.number()),), metrics=())
     with pytest.raises(optformation.ValidationError, match="clash"):
         K.TaskKind(name="t", run=print, params=(K.Param("a", K.number()),), metrics=("a",))
 

@@ -3,7 +3,8 @@
 - ``echo``: returns ``value = x + z`` with ``z`` a standard normal draw of
   ``as_rng(seed)``, ``flag = z > 0``; optionally sleeps first and fails on
   request.  Its metrics are deterministic in ``(x, seed)``, so a resumed
-  sweep can be compared value for value with an uninterrupted one.
+  sweep can be compared value for value with an uninterrupted one;
+  ``crash = true`` kills its worker process instead.
 - ``sleep``: waits ``seconds`` (``mode = "sleep"``) or computes until its
   thread has used ``seconds`` of CPU time (``mode = "spin"``, what
   ``bench_sweep.py`` uses: two such tasks sharing one core take twice as
@@ -13,6 +14,7 @@
 
 from __future__ import annotations
 
+import os
 import time
 
 from .._validate import as_rng
@@ -21,10 +23,16 @@ from .kinds import Param, TaskKind, boolean, choice, number, string
 __all__ = ["ECHO", "SLEEP", "FAIL", "echo", "sleep", "fail"]
 
 
-def echo(*, x: float, sleep: float, fail: bool, seed: int) -> dict:
-    """``value = x + z``, ``z ~ N(0, 1)`` from ``as_rng(seed)``; ``flag = z > 0``."""
+def echo(*, x: float, sleep: float, fail: bool, crash: bool, seed: int) -> dict:
+    """``value = x + z``, ``z ~ N(0, 1)`` from ``as_rng(seed)``; ``flag = z > 0``.
+
+    ``crash`` ends the worker process abruptly (``os._exit``), as the kernel's
+    out-of-memory killer would: the engine's tests use it.
+    """
     if sleep > 0:
         time.sleep(sleep)
+    if crash:
+        os._exit(3)
     if fail:
         raise RuntimeError(f"echo asked to fail (x={x!r}, seed={seed})")
     z = float(as_rng(seed).standard_normal())
@@ -58,6 +66,7 @@ ECHO = TaskKind(
         Param("x", number(), 0.0, "number added to a seeded N(0, 1) draw"),
         Param("sleep", number(low=0.0), 0.0, "seconds to sleep first"),
         Param("fail", boolean(), False, "raise instead of returning"),
+        Param("crash", boolean(), False, "end the worker process abruptly (tests of worker deaths)"),
     ),
     metrics=("value", "flag", "slept_s"),
     deterministic=("value", "flag", "slept_s"),

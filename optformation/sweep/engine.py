@@ -266,28 +266,31 @@ def _submit_and_collect(sweep: Sweep, todo: Sequence[Task], rows_dir: Path, *, s
         n_failed = 0
         bar = progress(total=len(todo), enabled=not quiet, desc=f"sweep {sweep.name}", unit="task")
         try:
-            for fut in as_completed(futures):
-                task = by_key[fut.key]
-                if fut.status == "cancelled":
+            # results are gathered on the client's event loop and handed over in batches: no
+            # round trip per task between this thread and the loop
+            finished = as_completed(futures, with_results=True, raise_errors=False)
+            for batch in finished.batches():
+                for fut, result in batch:
+                    task = by_key[fut.key]
+                    status = fut.status
                     fut.release()
-                    continue  # lost with the cluster: no row, --resume runs it again
-                try:
-                    result = fut.result()
-                except Exception as exc:  # noqa: BLE001 - KilledWorker and the like
-                    row = make_row(task, None, error=f"not run: {_worker.one_line(exc)}")
-                else:
-                    row = make_row(task, result)
-                    worker_version = result.get("version", version)
-                    if worker_version != version:
-                        row = make_row(task, None, error=f"worker runs optformation {worker_version}, client {version}")
-                fut.release()
-                write_row(rows_dir, row)
-                if row["status"] != "ok":
-                    n_failed += 1
-                    bar.set_postfix(failed=n_failed)
-                bar.update(1)
-                if on_row is not None:
-                    on_row(row, client)
+                    if status == "cancelled":
+                        continue  # lost with the cluster: no row, --resume runs it again
+                    if status == "error":  # KilledWorker and the like: result is (type, exception, traceback)
+                        row = make_row(task, None, error=f"not run: {_worker.one_line(result[1])}")
+                    else:
+                        row = make_row(task, result)
+                        worker_version = result.get("version", version)
+                        if worker_version != version:
+                            row = make_row(task, None,
+                                           error=f"worker runs optformation {worker_version}, client {version}")
+                    write_row(rows_dir, row)
+                    if row["status"] != "ok":
+                        n_failed += 1
+                        bar.set_postfix(failed=n_failed)
+                    bar.update(1)
+                    if on_row is not None:
+                        on_row(row, client)
         except KeyboardInterrupt:
             client.cancel([f for f in futures if not f.done()])
             raise

@@ -47,6 +47,7 @@ from ..errors import ValidationError
 __all__ = [
     "KINDS",
     "META_COLUMNS",
+    "SUMMARY_COLUMNS",
     "REQUIRED",
     "Param",
     "TaskKind",
@@ -72,6 +73,11 @@ KINDS: dict[str, str] = {
 
 #: Columns every row has, before the axis labels and the metrics.
 META_COLUMNS: tuple[str, ...] = ("task", "index", "kind", "status", "error", "wall_time_s", "worker")
+
+
+#: Columns of ``summary.csv`` after the grouping axes (no parameter may take these names either).
+SUMMARY_COLUMNS: tuple[str, ...] = ("runs", "failed", "metric", "values", "mean", "std", "ci_low", "ci_high", "min",
+                                    "max")
 
 
 class _Required:
@@ -147,7 +153,7 @@ class TaskKind:
     def __post_init__(self):
         names = tuple(p.name for p in self.params)
         object.__setattr__(self, "_names", names)
-        reserved = set(META_COLUMNS) | {"seed"}
+        reserved = set(META_COLUMNS) | {"seed"} | set(SUMMARY_COLUMNS)
         for p in names:
             if p in reserved:
                 raise ValidationError(f"{self.name}.params", p, "is a reserved column name")

@@ -16,7 +16,8 @@ runs, its failed rows and, for each counted boolean metric (``collided``,
 ``stalled``, ...), the successful runs where it is true.
 
 Files: ``summary.md`` (a counts table and one table per metric),
-``summary.csv`` (one line per group and metric) and ``plots/<metric>.png``
+``summary.csv`` (one line per group and metric: the grouping axes, then
+:data:`SUMMARY_COLUMNS`, ``values`` being the number of finite values) and ``plots/<metric>.png``
 (mean with its 95 % interval against the first axis that varies, one series
 per combination of the other grouping axes) plus ``plots/counts.png``.
 """
@@ -32,9 +33,10 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from .kinds import SUMMARY_COLUMNS
 from .spec import Sweep
 
-__all__ = ["MetricStats", "GroupStats", "summarise", "markdown", "write_summary", "plot_summary", "mean_ci"]
+__all__ = ["SUMMARY_COLUMNS", "MetricStats", "GroupStats", "summarise", "markdown", "write_summary", "plot_summary", "mean_ci"]
 
 
 @functools.lru_cache(maxsize=None)
@@ -148,7 +150,7 @@ def markdown(sweep: Sweep, groups: Sequence[GroupStats], *, expected: int, rows:
         lines.append("| " + " | ".join(cells) + " |")
     lines.append("")
     for m in sweep.summary:
-        head = keys + ["n", "mean", "std", "95 % CI", "min", "max"]
+        head = keys + ["values", "mean", "std", "95 % CI", "min", "max"]
         lines += [f"## {m}", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
         for g in groups:
             s = g.metrics[m]
@@ -171,7 +173,7 @@ def _summary_table(sweep: Sweep, groups: Sequence[GroupStats]):
             recs.append(dict(base))
         for m in sweep.summary:
             s = g.metrics[m]
-            recs.append({**base, "metric": m, "n": s.n, "mean": s.mean, "std": s.std, "ci_low": s.ci_low,
+            recs.append({**base, "metric": m, "values": s.n, "mean": s.mean, "std": s.std, "ci_low": s.ci_low,
                          "ci_high": s.ci_high, "min": s.min, "max": s.max})
     return to_table(recs)
 
