@@ -627,129 +627,185 @@ def _dual_fast(nx, ny, rx, ry, a1, b1, co1, si1, a2, b2, co2, si2, dba1, dba2, a
     return g, g1, k, g3, np.abs(q1) + np.abs(q2)
 
 
-def dual_ascent(nx, ny, g, g1, k, g3, rate, data, tol, max_iter: int = 40, handoff: int = 0):
-    r"""Safeguarded Newton ascent of the dual from unit directions (arrays).
+def _dual_value(nx, ny, rx, ry, a1, b1, co1, si1, a2, b2, co2, si2):
+    """The dual's value only (arrays): the ascent check of a final step."""
+    p = a1 * (nx * co1 + ny * si1)
+    q = b1 * (ny * co1 - nx * si1)
+    g = nx * rx + ny * ry - np.sqrt(p * p + q * q)
+    p = a2 * (nx * co2 + ny * si2)
+    q = b2 * (ny * co2 - nx * si2)
+    return g - np.sqrt(p * p + q * q)
+
+
+def dual_ascent(nx, ny, g, g1, k, g3, rate, data, tol, max_iter: int = 40, handoff: int = 0,
+                defer: float = 0.0, shrink=None, skip=None):
+    r"""Safeguarded Halley ascent of the dual from unit directions (arrays).
 
     ``data`` are the 14 arrays of :func:`_dual_fast` after ``n`` (the pair
     data), ``g, g1, k, g3, rate`` its values at the start and ``tol`` the
     per-pair round-off of :math:`g` (``EPS * S / 4``).  The step is Halley's,
-    :math:`s = s_N/(1 - s_N g^{(3)}/(2k))` with the Newton step
-    :math:`s_N = g'/k` (:math:`k = -g'' > 0` on the arc where :math:`g > 0`),
-    when its correction factor lies in [0.5, 2] (else :math:`s_N`), clipped
-    to 0.5; the direction moves to
-    :math:`\mathrm{normalise}(n + s t)`.  A candidate that lowers :math:`g`
-    by more than ``tol`` is rejected and the step halved (each iteration
-    costs one evaluation).
+    :math:`s = s_N/\delta` with the Newton step :math:`s_N = g'/k`
+    (:math:`k = -g'' > 0` on the arc where :math:`g > 0`) and
+    :math:`\delta = 1 - s_N g^{(3)}/(2k)` clipped to [0.5, 2], then clipped
+    to 0.5; the direction moves to :math:`\mathrm{normalise}(n + s t)`.  A
+    candidate that lowers :math:`g` by more than its noise is rejected and
+    the entry's step halved (each iteration costs one evaluation).
 
     Convergence is judged on the angle, because the closest points slide
     along a flat side by the radius of curvature times the angle's error
     (the value of :math:`g` is flat at its maximum and says little): the
     relative change of the curvature over the step is at most
     :math:`\kappa = s^2 + 3\,\mathrm{rate}\,|s|` (:func:`_dual_fast`), and
-    the error left after a step is about :math:`\kappa^2 |s|` (Halley) or
-    :math:`\kappa|s|/2` (Newton).  An entry is converged when the model is
-    trusted (:math:`\kappa \le 0.3`; on a thin ellipse the curvature
-    varies by orders of magnitude within a fraction of a radian) and
-    :math:`|s|` is below the noise of :math:`g'` over the curvature,
-    :math:`128\,\mathrm{tol}/k`, or right after an accepted full step whose
-    remaining error is below it.  Converged
-    entries are compacted away; once no more than ``handoff`` remain, or
-    after ``max_iter`` iterations, the rest (and entries whose step was
-    halved thirty times) are flagged ``pending``.
+    the error left after a step is about :math:`\kappa^2 |s|`; for that
+    prediction the rate is bounded over the whole step by its global maximum
+    :math:`\sum_i (a_i^2 - b_i^2)/(2 a_i b_i)` (a thin ellipse's kink can lie
+    inside a step whose start sees a small local rate).  An entry is
+    converged when the model is trusted (:math:`\kappa \le 0.3`; on a thin
+    ellipse the curvature varies by orders of magnitude within a fraction of
+    a radian) and :math:`|s|` is below the noise of :math:`g'` over the
+    curvature, :math:`128\,\mathrm{tol}/k`, or right after an accepted full
+    step whose remaining error is below it.  When most active entries are one
+    such step from converged, that step is taken with a value-only
+    evaluation (:func:`_dual_value`, the ascent check) and the entries
+    still needing full steps are compacted and iterated; once no more than ``handoff`` remain, or fewer than ``defer`` times
+    the entries at the start, or after ``max_iter`` iterations, the rest (and
+    entries whose step was halved thirty times) are flagged ``pending``.
 
-    Returns ``nx, ny, g, pending``.
+    Entries flagged in ``skip`` take no part (their state may be garbage).
+    Returns the final ``nx, ny, g, g1, k, g3, rate, shrink`` (the state, to
+    resume pending entries) and ``pending``.
     """
-    m = nx.shape[0]
-    out_x, out_y, out_g = nx, ny, g
-    idx = None  # positions of the working arrays in the output (None: all, in order)
-    shrink = None  # step factors, once a step has been rejected
-    fin = None
-    pending = np.zeros(m, dtype=bool)
+    m0 = nx.shape[0]
+    state = [nx, ny, g, g1, k, g3, rate, np.ones(m0) if shrink is None else shrink]
+    out = None  # full-size copies of the state, once entries are compacted away
+    idx = None  # positions of the working arrays in ``out``
+    fin = np.zeros(m0, dtype=bool) if skip is None else skip.copy()
+    pending = np.zeros(m0, dtype=bool)
     w = list(data)
     tl = tol
+    rejected = shrink is not None and bool(np.any(shrink != 1.0))
+    # the rate |h'/h| of an ellipse never exceeds (a^2 - b^2)/(2 a b): the bound
+    # over a whole step, where the local rate may miss a kink inside it
+    rmax = 0.5 * (np.abs(w[10]) / w[12] + np.abs(w[11]) / w[13])
     left = None
     for _ in range(max_iter):
+        nx, ny, g, g1, k, g3, rate, shr = state
         # g > 0 on the whole ascent, so k = g + rho1 + rho2 > 0
-        s = g1 / k
-        den = 1.0 - 0.5 * s * g3 / k
-        halley = (den >= 0.5) & (den <= 2.0)
-        s = np.where(halley, s / den, s)
+        sn = g1 / k
+        s = sn / np.clip(1.0 - 0.5 * sn * g3 / k, 0.5, 2.0)
         a = np.abs(s)
         kappa = a * (a + 3.0 * rate)
         # the angle is known to the noise of g' over the curvature
         atol = np.maximum(128.0 * tl / k, 4.0 * EPS)
         trust = kappa <= 0.3
-        active = ~(trust & (a <= atol))
-        if fin is not None:
-            active &= ~fin
-        if shrink is not None:
-            stuck = shrink <= 1e-9
+        active = ~((trust & (a <= atol)) | fin)
+        if rejected:
+            stuck = shr <= 1e-9
             active &= ~stuck
         n_act = int(np.count_nonzero(active))
-        if n_act <= handoff:
-            left = active if shrink is None else active | stuck
+        if n_act <= handoff or n_act < defer * m0:
+            left = active | stuck if rejected else active
             break
-        if n_act < 0.5 * nx.shape[0]:
-            if idx is None:
-                out_x, out_y, out_g = nx.copy(), ny.copy(), g.copy()
-                idx = np.arange(m)
-            else:
-                out_x[idx] = nx
-                out_y[idx] = ny
-                out_g[idx] = g
-            if shrink is not None:
-                pending[idx[stuck]] = True
-            keep = np.nonzero(active)[0]
-            idx = idx[keep]
-            nx, ny, g, g1, k, g3, rate, s, a, kappa, atol, halley, trust = (
-                v[keep] for v in (nx, ny, g, g1, k, g3, rate, s, a, kappa, atol, halley, trust))
-            shrink = None if shrink is None else shrink[keep]
-            w = [v[keep] for v in w]
-            tl = tl[keep] if isinstance(tl, np.ndarray) else tl
-            fin = None
-            active = np.ones(keep.shape[0], dtype=bool)
-        # the error left after this step: about kappa^2 |s| (Halley), kappa |s|/2 (Newton)
-        last = trust & (np.where(halley, kappa, 0.5) * kappa * a <= atol)
+        ks = a * (a + 3.0 * rmax)
+        last = (ks <= 0.3) & (ks * ks * a <= atol)
         s = np.clip(s, -0.5, 0.5)
-        if shrink is not None:
-            s *= shrink
-            last &= shrink == 1.0
+        if rejected:
+            s *= shr
+            last &= shr == 1.0
         cx = nx - s * ny
         cy = ny + s * nx
         inv = 1.0 / np.sqrt(cx * cx + cy * cy)
         cx *= inv
         cy *= inv
-        gc, g1c, kc, g3c, rc = _dual_fast(cx, cy, *w)
-        rej = np.nonzero(gc < g - 16.0 * tl)[0]  # a drop beyond the noise of g
+        last &= active
+        cont = active & ~last
+        if np.count_nonzero(cont) < 0.5 * nx.shape[0]:
+            # most entries are one step from converged: take that step with a
+            # value-only evaluation (an ascent check), keep iterating the rest
+            gl = _dual_value(cx, cy, *w[:10])
+            okl = last & (gl >= g - 16.0 * tl)
+            nx = np.where(okl, cx, nx)
+            ny = np.where(okl, cy, ny)
+            g = np.where(okl, gl, g)
+            state[:3] = [nx, ny, g]
+            fin |= okl
+            cont |= last & ~okl
+            if out is None:
+                out = [v.copy() for v in state]
+                idx = np.arange(m0)
+            else:
+                for o, v in zip(out, state):
+                    o[idx] = v
+            if rejected:
+                pending[idx[stuck]] = True
+            keep = np.nonzero(cont)[0]
+            if not keep.size:
+                return (*out, pending)
+            idx = idx[keep]
+            state = [v[keep] for v in state]
+            w = [v[keep] for v in w]
+            rmax = rmax[keep]
+            tl = tl[keep] if isinstance(tl, np.ndarray) else tl
+            cx, cy, last = cx[keep], cy[keep], last[keep] & False
+            fin = np.zeros(keep.shape[0], dtype=bool)
+            nx, ny, g, g1, k, g3, rate, shr = state
+        new = [cx, cy, *_dual_fast(cx, cy, *w), shr]
+        rej = np.nonzero(new[2] < g - 16.0 * tl)[0]  # a drop beyond the noise of g
         if rej.size:
             # restore the rejected entries and halve their next step
-            for new, old in ((cx, nx), (cy, ny), (gc, g), (g1c, g1), (kc, k), (g3c, g3), (rc, rate)):
-                new[rej] = old[rej]
-            if shrink is None:
-                shrink = np.ones(nx.shape[0])
-            shrink[rej] *= 0.5
-            acc = np.ones(nx.shape[0], dtype=bool)
-            acc[rej] = False
-            last &= acc
-            good = np.nonzero(acc & active)[0]
-            shrink[good] = 1.0
-        nx, ny, g, g1, k, g3, rate = cx, cy, gc, g1c, kc, g3c, rc
-        fin = last if fin is None else fin | last
+            for nv, ov in zip(new[:7], state[:7]):
+                nv[rej] = ov[rej]
+            if not rejected:
+                new[7] = shr = np.ones(nx.shape[0])
+                rejected = True
+            ok = np.ones(nx.shape[0], dtype=bool)
+            ok[rej] = False
+            last &= ok
+            shr[np.nonzero(ok)[0]] = 1.0
+            shr[rej] *= 0.5
+        state = new
+        fin |= last
     else:
-        left = ~fin if fin is not None else np.ones(nx.shape[0], dtype=bool)
-    if idx is None:
-        pending[:] = left
-        return nx, ny, g, pending
+        left = ~fin
+    if skip is not None and out is None:
+        left = left & ~skip
+    if out is None:
+        return (*state, left)
+    for o, v in zip(out, state):
+        o[idx] = v
     pending[idx[left]] = True
-    out_x[idx] = nx
-    out_y[idx] = ny
-    out_g[idx] = g
-    return out_x, out_y, out_g, pending
+    return (*out, pending)
 
 
 # ---------------------------------------------------------------------------
 # The vectorised kernel
 # ---------------------------------------------------------------------------
+
+class _Deferred:
+    """Work the chunks hand on, finished in one pass for all chunks (numpy's
+    per-call overhead would dominate small per-chunk tails)."""
+
+    def __init__(self):
+        self.pw = []  # (global rows, Pairs subset): the contact function is needed
+        self.ascent = []  # (global rows, Pairs subset, state, data, tol, tau): unfinished ascents
+        self.scalar = []  # (global rows, Pairs subset): the scalar path
+
+
+def _take(P: Pairs, rows) -> Pairs:
+    return Pairs(*(f[rows] for f in P))
+
+
+def _concat(parts) -> Pairs:
+    return Pairs(*(np.concatenate(fs) for fs in zip(*parts)))
+
+
+def _dual_data(P: Pairs):
+    """The 14 arrays of :func:`_dual_fast` after the direction, and ``S``, ``tau`` of the module docstring."""
+    rx, ry, a1, b1, co1, si1, a2, b2, co2, si2 = P[:10]
+    data = [rx, ry, a1, b1, co1, si1, a2, b2, co2, si2, (b1 - a1) * (b1 + a1), (b2 - a2) * (b2 + a2), a1 * b1, a2 * b2]
+    S = np.abs(rx) + np.abs(ry) + np.maximum(a1, b1) + np.maximum(a2, b2)
+    return data, S, _K_DUAL * EPS * S + P.bc
+
 
 def distance_kernel(c1, s1, c2, s2, *, details: bool = False):
     r"""Exact minimum distance for equal-length arrays (no validation).
@@ -766,6 +822,13 @@ def distance_kernel(c1, s1, c2, s2, *, details: bool = False):
         and the mask of pairs that took the slow path) instead of the tuple
         ``distance, p1, p2, overlap, normal``.
 
+    Notes
+    -----
+    Chunks of :data:`CHUNK` pairs are normalised and go through
+    :func:`distance_chunk`; the work it hands on (the contact function for
+    the pairs the centre line does not separate, the last iterations of slow
+    ascents, the scalar path) is finished for all chunks together.
+
     Raises
     ------
     Unresolved
@@ -777,160 +840,210 @@ def distance_kernel(c1, s1, c2, s2, *, details: bool = False):
     c1 = np.asarray(c1, dtype=float)
     c2 = np.asarray(c2, dtype=float)
     n = c1.shape[0]
-    dist = np.empty(n)
-    p1 = np.empty((n, 2))
-    p2 = np.empty((n, 2))
-    ov = np.empty(n, dtype=bool)
-    nrm = np.empty((n, 2))
-    touch = np.empty(n, dtype=bool)
-    res = np.empty(n)
-    slow = np.empty(n, dtype=bool)
+    dist = np.zeros(n)
+    o1 = np.zeros((n, 2))
+    o2 = np.zeros((n, 2))
+    ov = np.zeros(n, dtype=bool)
+    nrm = np.zeros((n, 2))
+    touch = np.zeros(n, dtype=bool)
+    res = np.zeros(n)
+    slow = np.zeros(n, dtype=bool)
+    e = np.zeros(n, dtype=np.int64)
+    out = (dist, o1, o2, ov, nrm, touch, res)
+    deferred = _Deferred()
     with np.errstate(invalid="ignore", divide="ignore", over="ignore", under="ignore"):
         for s in range(0, n, CHUNK):
-            e = min(n, s + CHUNK)
-            sl = slice(s, e)
+            sl = slice(s, min(n, s + CHUNK))
             P = normalise(c1[sl], [x[sl] for x in f1], c2[sl], [x[sl] for x in f2])
-            out = distance_chunk(P, s)
-            d, o1, o2, ovc, nc, tc, rc, sc = out
-            # scale back exactly: one normalised unit is 2**e input units
-            if P.e.min() >= -1022 and P.e.max() <= 1023:
-                up = _pow2(P.e)
-                dist[sl] = d * up
-                res[sl] = rc * up
-                up = up[:, None]
-                p1[sl] = c1[sl] + o1 * up
-                p2[sl] = c2[sl] + o2 * up
-            else:
-                e2 = P.e[:, None]
-                dist[sl] = np.ldexp(d, P.e)
-                res[sl] = np.ldexp(rc, P.e)
-                p1[sl] = c1[sl] + np.ldexp(o1, e2)
-                p2[sl] = c2[sl] + np.ldexp(o2, e2)
-            ov[sl] = ovc
-            nrm[sl] = nc
-            touch[sl] = tc
-            slow[sl] = sc
+            e[sl] = P.e
+            distance_chunk(P, s, out, deferred)
+        _finish(deferred, out, slow)
+        # scale back exactly: one normalised unit is 2**e input units
+        if n and e.min() >= -1022 and e.max() <= 1023:
+            up = _pow2(e)
+            dist *= up
+            res *= up
+            up = up[:, None]
+            p1 = c1 + o1 * up
+            p2 = c2 + o2 * up
+        else:
+            dist[:] = np.ldexp(dist, e)
+            res[:] = np.ldexp(res, e)
+            p1 = c1 + np.ldexp(o1, e[:, None])
+            p2 = c2 + np.ldexp(o2, e[:, None])
     if details:
         return KernelResult(dist, p1, p2, ov, nrm, touch, res, slow)
     return dist, p1, p2, ov, nrm
 
 
-def distance_chunk(P: Pairs, offset: int = 0):
-    r"""One cache-sized chunk of :func:`distance_kernel` on normalised pairs.
+def distance_chunk(P: Pairs, base: int, out, deferred: _Deferred) -> None:
+    r"""The bulk of :func:`distance_kernel` on one chunk of normalised pairs (rows ``base`` on).
 
     1. The centre line :math:`\hat r` (the optimum for circles); pairs with
        :math:`g(\hat r) > \tau` are certified separated (a separating line).
-    2. The others get the contact function maximised (15 safeguarded Newton
-       steps): those with :math:`F \le 1` are certified overlapping when the
-       contact point passes the common-point test (:func:`inside`), those
-       with :math:`F > 1` separated when its normal :math:`\hat w` passes
-       :math:`g > \tau`.
-    3. The certified separated pairs climb the dual (:func:`dual_ascent`);
-       the closest points are the support points.
-    4. Everything else -- nearly touching pairs, stalled ascents, extreme
-       shape ratios -- goes to :func:`pair_scalar`.
+    2. Their dual ascent (:func:`dual_ascent`) runs until fewer than 15 % of
+       them are unfinished; the closest points are the support points.
+    3. The rest is handed on (``deferred``): the pairs :math:`\hat r` does not
+       separate to :func:`_contact_stage`, the unfinished ascents to their
+       completion, extreme shape ratios to :func:`pair_scalar`.
 
-    Returns normalised ``(distance, offset1, offset2, overlap, normal,
-    touching, resolution, slow)`` (offsets from the respective centres).
+    Results go to ``out`` (normalised ``distance, offset1, offset2, overlap,
+    normal, touching, resolution``, offsets from the respective centres).
     """
-    rx, ry, a1, b1, co1, si1, a2, b2, co2, si2, _, bc, ratio, shape_ratio = P
-    m = rx.shape[0]
-    dist = np.zeros(m)
-    o1 = np.zeros((m, 2))
-    o2 = np.zeros((m, 2))
-    ov = np.zeros(m, dtype=bool)
-    normal = np.zeros((m, 2))
-    touch = np.zeros(m, dtype=bool)
-    res = np.zeros(m)
-    out = (dist, o1, o2, ov, normal, touch, res)
+    m = P.rx.shape[0]
+    rows = np.arange(base, base + m)
     if m <= SCALAR_BELOW:
-        _scalar_rows(np.arange(m), P, out, offset)
-        return out + (np.ones(m, dtype=bool),)
-    S = np.abs(rx) + np.abs(ry) + np.maximum(a1, b1) + np.maximum(a2, b2)
-    tau = _K_DUAL * EPS * S + bc
-    fast = shape_ratio <= FAST_SHAPE_RATIO
-    certified = np.zeros(m, dtype=bool)
-
-    # 1. the start: the centre line (exact for circles)
-    rn = np.sqrt(rx * rx + ry * ry)
-    nx = rx / rn
-    ny = ry / rn
-    cols = (rx, ry, a1, b1, co1, si1, a2, b2, co2, si2)
-    data = list(cols) + [(b1 - a1) * (b1 + a1), (b2 - a2) * (b2 + a2), a1 * b1, a2 * b2]
+        deferred.scalar.append((rows, P))
+        return
+    fast = P.shape_ratio <= FAST_SHAPE_RATIO
+    data, S, tau = _dual_data(P)
+    # 1. the start: the centre line
+    rn = np.sqrt(P.rx * P.rx + P.ry * P.ry)
+    nx = P.rx / rn
+    ny = P.ry / rn
     g, g1, k, g3, rate = _dual_fast(nx, ny, *data)
     good = (g > tau) & fast
-
-    # 2. pairs the start does not separate: the contact function maximised
-    # (15 safeguarded Newton steps), then a common point or a separating line
     iu = np.nonzero(~good & fast)[0]
     if iu.size:
-        sub = [v[iu] for v in cols]
-        cu, abu, lu = contact_coefficients(*sub)
-        lu, _, _, _ = contact_newton(cu, lu, np.zeros(iu.size), np.ones(iu.size), 15, tol=1e-11)
+        deferred.pw.append((rows[iu], _take(P, iu)))
+    il = np.nonzero(~fast)[0]
+    if il.size:
+        deferred.scalar.append((rows[il], _take(P, il)))
+    # 2. the ascent from the certified separating lines (on the whole chunk,
+    # the others masked: cheaper than copying the subset)
+    if not good.any():
+        return
+    tl = 0.25 * EPS * S
+    *st, pend = dual_ascent(nx, ny, g, g1, k, g3, rate, data, tl, max_iter=40, defer=0.15, skip=~good)
+    failed = _write_ascent(slice(base, base + m), st, pend & good, data, tau, out, good)
+    if failed.size:
+        deferred.scalar.append((rows[failed], _take(P, failed)))
+    ip = np.nonzero(pend & good)[0]
+    if ip.size:
+        deferred.ascent.append((rows[ip], _take(P, ip), [v[ip] for v in st], [v[ip] for v in data], tl[ip], tau[ip]))
+
+
+def _write_ascent(rows, state, pend, data, tau, out, among=None):
+    """Write the finished ascents to ``out`` at ``rows`` (a slice or indices).
+
+    With ``among`` (a mask of the entries that took part), every row is
+    written -- the others are overwritten later by their own stage -- and the
+    positions that took part but did not finish above ``tau`` are returned.
+    Without it, only the finished entries (``~pend`` and ``g > tau``) are
+    written and the unfinished positions returned.
+    """
+    dist, o1, o2, ov, normal, touch, res = out
+    nx, ny, g = state[:3]
+    done = ~pend & (g > tau)
+    if among is not None:
+        j, vx, vy, gv, tv, sd = rows, nx, ny, g, tau, data
+        failed = np.nonzero(among & ~pend & ~done)[0]
+    else:
+        j = rows[done]
+        vx, vy, gv, tv = nx[done], ny[done], g[done], tau[done]
+        sd = [v[done] for v in data]
+        failed = np.nonzero(~done)[0]
+    dist[j] = gv
+    res[j] = tv
+    normal[j, 0] = vx
+    normal[j, 1] = vy
+    o1[j, 0], o1[j, 1] = _support_offset(vx, vy, *sd[2:6])
+    sx, sy = _support_offset(-vx, -vy, *sd[6:10])
+    o2[j, 0] = sx
+    o2[j, 1] = sy
+    return failed
+
+
+def _contact_stage(rows, P: Pairs, out, deferred: _Deferred) -> None:
+    r"""Pairs the centre line does not separate: the contact function, maximised.
+
+    Four safeguarded Newton steps on :math:`\ln f`, then certificates: a
+    contact point inside both ellipses with margins (:func:`inside`) for
+    :math:`f \le 1`, a separating contact normal (:math:`g > \tau`) for
+    :math:`f > 1`; the uncertified pairs get eleven more steps and a second
+    chance.  Separated pairs join the ascents; the rest go to the scalar path.
+    """
+    dist, o1, o2, ov, normal, touch, res = out
+    cols = P[:10]
+    coef, ab, lam = contact_coefficients(*cols)
+    lo, hi = np.zeros(lam.shape), np.ones(lam.shape)
+    left = np.arange(lam.shape[0])
+    for iters in (4, 11):
+        if not left.size:
+            return
+        cu = tuple(c[left] for c in coef)
+        lu, lo_u, hi_u, _ = contact_newton(cu, lam[left], lo[left], hi[left], iters, tol=1e-11)
+        lam[left], lo[left], hi[left] = lu, lo_u, hi_u
         fu, _, _, _, Du = contact_terms(cu, lu)
-        wxu, wyu = contact_normal(abu, lu, *sub[2:])
+        sub = [v[left] for v in cols]
+        wxu, wyu = contact_normal(tuple(x[left] for x in ab), lu, *sub[2:])
         iv = 1.0 / np.sqrt(wxu * wxu + wyu * wyu)
         nxu, nyu = wxu * iv, wyu * iv
+        unsettled = np.ones(left.size, dtype=bool)
         # a common point: the contact point, in both ellipses with margins
-        o = fu <= 1.0
-        if np.any(o):
-            io = iu[o]
+        o = np.nonzero(fu <= 1.0)[0]
+        if o.size:
             so = [v[o] for v in sub]
             x, y = contact_point(wxu[o], wyu[o], (1.0 - lu[o]) / Du[o], *so[2:6])
             ux, uy = x - so[0], y - so[1]
             d1 = _K_LEVEL * EPS * (np.abs(x) + np.abs(y))
-            d2 = _K_LEVEL * EPS * (np.abs(ux) + np.abs(uy) + np.abs(so[0]) + np.abs(so[1])) + bc[io]
+            d2 = _K_LEVEL * EPS * (np.abs(ux) + np.abs(uy) + np.abs(so[0]) + np.abs(so[1])) + P.bc[left[o]]
             cert = inside(x, y, *so[2:6], d1) & inside(ux, uy, *so[6:10], d2)
-            ic = io[cert]
-            ov[ic] = True
-            certified[ic] = True
-            o1[ic, 0] = x[cert]
-            o1[ic, 1] = y[cert]
-            o2[ic, 0] = ux[cert]
-            o2[ic, 1] = uy[cert]
-            normal[ic, 0] = nxu[o][cert]
-            normal[ic, 1] = nyu[o][cert]
-        # a separating line at the maximiser's normal
-        sp = ~o
-        if np.any(sp):
-            i2 = iu[sp]
-            gs, g1s, ks, g3s, rs = _dual_fast(nxu[sp], nyu[sp], *(v[i2] for v in data))
-            nx[i2], ny[i2], g[i2], g1[i2], k[i2], g3[i2], rate[i2] = nxu[sp], nyu[sp], gs, g1s, ks, g3s, rs
-            good[i2] = gs > tau[i2]
+            oc = o[cert]
+            j = rows[left[oc]]
+            ov[j] = True
+            dist[j] = 0.0
+            o1[j, 0], o1[j, 1] = x[cert], y[cert]
+            o2[j, 0], o2[j, 1] = ux[cert], uy[cert]
+            normal[j, 0], normal[j, 1] = nxu[oc], nyu[oc]
+            res[j] = (_K_DUAL * EPS * (np.abs(so[0]) + np.abs(so[1]) + np.maximum(so[2], so[3])
+                                       + np.maximum(so[6], so[7])) + P.bc[left[o]])[cert]
+            unsettled[oc] = False
+        # a separating line at the maximiser's normal: the ascent takes over
+        sp = np.nonzero(fu > 1.0)[0]
+        if sp.size:
+            Pl = _take(P, left[sp])
+            data, S, tau = _dual_data(Pl)
+            g, g1, k, g3, rate = _dual_fast(nxu[sp], nyu[sp], *data)
+            good = np.nonzero(g > tau)[0]
+            if good.size:
+                deferred.ascent.append((rows[left[sp[good]]], _take(Pl, good),
+                                        [nxu[sp[good]], nyu[sp[good]], g[good], g1[good], k[good], g3[good],
+                                         rate[good], np.ones(good.size)],
+                                        [v[good] for v in data], 0.25 * EPS * S[good], tau[good]))
+                unsettled[sp[good]] = False
+        left = left[unsettled]
+    if left.size:
+        deferred.scalar.append((rows[left], _take(P, left)))
 
-    # 3. the dual ascent from the certified separating lines
-    isx = np.nonzero(good)[0]
-    if isx.size:
-        full = isx.size == m
-        if full:
-            sd, st, ts, tt = data, (nx, ny, g, g1, k, g3, rate), S, tau
-        else:
-            sd = [v[isx] for v in data]
-            st = (nx[isx], ny[isx], g[isx], g1[isx], k[isx], g3[isx], rate[isx])
-            ts, tt = S[isx], tau[isx]
-        vx, vy, gv, pend = dual_ascent(*st, sd, 0.25 * EPS * ts, max_iter=40, handoff=HANDOFF)
-        done = ~pend & (gv > tt)
-        if not np.all(done):
-            isx = isx[done]
-            vx, vy, gv = vx[done], vy[done], gv[done]
-            sd = [v[done] for v in sd]
-            full = False
-        j = slice(None) if full else isx
-        certified[j] = True
-        dist[j] = gv
-        normal[j, 0] = vx
-        normal[j, 1] = vy
-        o1[j, 0], o1[j, 1] = _support_offset(vx, vy, *sd[2:6])
-        sx, sy = _support_offset(-vx, -vy, *sd[6:10])
-        o2[j, 0] = sx
-        o2[j, 1] = sy
 
-    res[certified] = tau[certified]
-    slow = ~certified
-    iu = np.nonzero(slow)[0]
-    if iu.size:
-        _scalar_rows(iu, P, out, offset)
-    return out + (slow,)
+def _finish(deferred: _Deferred, out, slow) -> None:
+    """Finish the work the chunks handed on, for all chunks at once."""
+    if deferred.pw:
+        rows = np.concatenate([r for r, _ in deferred.pw])
+        P = _concat([p for _, p in deferred.pw])
+        for s in range(0, rows.size, CHUNK):
+            sl = slice(s, s + CHUNK)
+            _contact_stage(rows[sl], _take(P, sl), out, deferred)
+    if deferred.ascent:
+        items = deferred.ascent
+        rows = np.concatenate([it[0] for it in items])
+        P = _concat([it[1] for it in items])
+        state = [np.concatenate(v) for v in zip(*(it[2] for it in items))]
+        data = [np.concatenate(v) for v in zip(*(it[3] for it in items))]
+        tol = np.concatenate([it[4] for it in items])
+        tau = np.concatenate([it[5] for it in items])
+        for s in range(0, rows.size, CHUNK):
+            sl = slice(s, s + CHUNK)
+            st = [v[sl] for v in state]
+            dt = [v[sl] for v in data]
+            *st, pend = dual_ascent(*st[:7], dt, tol[sl], max_iter=40, handoff=HANDOFF, shrink=st[7])
+            failed = _write_ascent(rows[sl], st, pend, dt, tau[sl], out)
+            if failed.size:
+                deferred.scalar.append((rows[sl][failed], _take(_take(P, sl), failed)))
+    for rows, P in deferred.scalar:
+        slow[rows] = True
+        _scalar_rows(rows, P, out)
 
 
 def _support_offset(nx, ny, a, b, co, si):
@@ -955,15 +1068,16 @@ def _support_offset_scalar(nx, ny, a, b, co, si):
     return A * co - B * si, A * si + B * co
 
 
-def _scalar_rows(rows, P: Pairs, out, offset: int):
-    """Fill ``out`` at ``rows`` with :func:`pair_scalar`; raise :class:`Unresolved` for the first unresolved pair."""
+def _scalar_rows(rows, P: Pairs, out):
+    """Fill ``out`` at the global ``rows`` with :func:`pair_scalar` (``P`` holds their normalised data);
+    raise :class:`Unresolved` for the first unresolved pair."""
     dist, o1, o2, ov, normal, touch, res = out
-    fields = [f[rows].tolist() for f in P]
+    fields = [f.tolist() for f in P]
     for i, k in enumerate(rows.tolist()):
         args = [f[i] for f in fields]
         kind, d, x1, y1, x2, y2, nx, ny, r = pair_scalar(*args)
         if kind == "unresolved":
-            raise Unresolved(offset + k, args[12], math.ldexp(r, args[10]))
+            raise Unresolved(k, args[12], _ldexp_inf(r, args[10]))
         dist[k] = d
         o1[k, 0], o1[k, 1] = x1, y1
         o2[k, 0], o2[k, 1] = x2, y2
