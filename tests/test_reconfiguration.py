@@ -678,3 +678,16 @@ def test_the_thesis_start_follows_d_safe_and_never_fails_the_nlp():
     # d_safe = 0: the thesis's default epsilon (0.2) does not fit a scene of size 1e-11: that start is skipped
     res0 = special_formation(tiny, Fs, q, d_safe=0.0, n_starts=1, thesis_start=True)
     assert res0.info["starts"]["thesis"].startswith("skipped") and res0.min_clearance >= 0.0
+
+
+def test_old_words_in_problem_files_still_load_with_a_warning():
+    with pytest.warns(DeprecationWarning, match="'makespan' is deprecated"):
+        pb = load_problem(THESIS / "ch5-example2-F1.toml", method="nlp", overrides=['method.objective="makespan"'])
+    assert pb.method.objective == "bottleneck"
+    with pytest.warns(DeprecationWarning, match="'clearance' is deprecated"):
+        pb = load_problem(THESIS / "ch5-example2-F1.toml", method="nlp",
+                          overrides=["method.clearance=0.3", "method.max_iter=50"])
+    assert (pb.method.d_safe, pb.method.ipopt_max_iter) == (0.3, 50)
+    with pytest.warns(DeprecationWarning, match="'makespan' is deprecated"):
+        th = load_problem(THESIS / "ch5-example2-F1.toml", overrides=['method.objective="makespan"'])
+    assert th.method.objective == "bottleneck" and th.method.max_iter == 1000  # the thesis's cap keeps its name
