@@ -96,7 +96,13 @@ nominal's, pushing into a neighbour) goes round; here its nominal is turned
 to its right by :math:`\beta \times 90^\circ` (:math:`\beta` =
 ``deadlock_bias``, at most 2; 0: off), for as long as it is blocked.  A
 rim agent of a jam then circles the jam (right-hand traffic: all of them the
-same way) until its goal lies away from it, and leaves.
+same way) until its goal lies away from it, and leaves.  The detour lasts
+while the agent is blocked and for ``deadlock_window`` after its last blocked
+step (so that going round does not stop as soon as the first step frees it),
+and the agent's main blocker *makes way*: its nominal gets a sidestep of
+:math:`\tfrac12 s_{max}\min(\beta, 1)` perpendicular to the blocked agent's
+direction, on its own side of it (an agent resting on its goal is otherwise
+a fixed obstacle: with the split budget nothing asks it to move).
 
 Design note: the central filter's sidestep (:math:`\hat u_i + \beta
 s_{ib} J^\top n_{ib}`, right of the main blocker) points out of a
@@ -177,10 +183,16 @@ class DecentralisedFilter(SafetyFilter):
         if not isinstance(exchange_plans, (bool, np.bool_)):
             raise ValidationError("exchange_plans", exchange_plans, "must be true or false")
         self.exchange_plans = bool(exchange_plans)
+        self._free: np.ndarray | None = None  # steps since each agent was last blocked
 
     def __repr__(self) -> str:
         return (f"DecentralisedFilter(d_safe={self.d_safe:g}, gamma={self.gamma:g}, u_max={self.u_max:g}, "
                 f"v_max={self.v_max:g}, omega_max={self.omega_max:g})")
+
+    def reset(self, state, rng) -> None:
+        """Clear the counters and the liveness memory."""
+        super().reset(state, rng)
+        self._free = None
 
     def _reset_stats(self) -> None:
         super()._reset_stats()
@@ -279,7 +291,16 @@ class DecentralisedFilter(SafetyFilter):
             k = np.flatnonzero(go_round)
             right = np.column_stack([xhat[k, 1], -xhat[k, 0]])
             ang = 0.5 * math.pi * min(self.deadlock_bias, 2.0)
+            # the main blocker makes way: a sidestep off the blocked agent's line, on its own side
+            bk = blocker[k]
+            e = xhat[k, :2] / np.maximum(np.hypot(xhat[k, 0], xhat[k, 1]), 1e-300)[:, None]
+            perp = np.column_stack([-e[:, 1], e[:, 0]])
+            side = np.sign(np.einsum("pk,pk->p", perp, centers[bk] - centers[k]))
+            side[side == 0] = 1.0
+            yield_v = np.zeros((N, 2))
+            np.add.at(yield_v, bk, 0.5 * self.speed_max * min(self.deadlock_bias, 1.0) * side[:, None] * perp)
             xhat[k, :2] = math.cos(ang) * xhat[k, :2] + math.sin(ang) * right
+            xhat[:, :2] += yield_v
             x0 = self._bound(xhat)
             viol_rows = row_values(x0) < c
             info["detour"] = int(k.size)
@@ -448,6 +469,10 @@ class DecentralisedFilter(SafetyFilter):
         nominal_speed = np.hypot(u_unbiased[:, 0], u_unbiased[:, 1])
         stuck = blocked & (np.hypot(u_out[:, 0], u_out[:, 1]) <= self.deadlock_ratio * nominal_speed)
         count[:] = np.where(stuck, count + 1, 0)
-        detour[:] = blocked & (detour | (count >= self._window(dt)))
+        # hysteresis: a detour lasts while the agent is blocked and for a window after its last blocked step
+        W = self._window(dt)
+        self._free = np.where(blocked, 0, self._free + 1) if self._free is not None and self._free.shape[0] == N \
+            else np.where(blocked, 0, W)
+        detour[:] = (detour & (blocked | (self._free < W))) | (blocked & (count >= W))
         ctx.cache["next_state"] = {"u": u_out, "u_phi": w_out, "pairs": PairDistances(i, j, d1, p1, p2, n1, ov1)}
         return u_out, w_out
