@@ -175,7 +175,7 @@ def test_range_checks_name_the_parameter(cls, field, value):
         (Ch3Params, {"sigma": 1.0, "epsilon": 0.11}),
         (Ch4Params, {"alpha": 0.51, "beta": 0.99, "theta_max": 0.0, "T_ref": [0.1, 2.0]}),
         (SafetyFilterParams, {"gamma": 10.0, "omega_max": 0.0}),
-        (SpecialNLPParams, {"clearance": 0.0, "objective": "makespan"}),
+        (SpecialNLPParams, {"d_safe": 0.0, "objective": "bottleneck"}),
         (MappingParams, {"name": "adaptive", "eta": 1, "kappa": 1, "initial": [2, 0, 1]}),
     ],
 )
