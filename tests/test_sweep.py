@@ -271,29 +271,35 @@ def test_bad_sweep_file_is_one_line_and_starts_no_cluster(tmp_path, monkeypatch,
 
 
 def test_ctrl_c_on_the_command_line_keeps_finished_rows(address, tmp_path):
+    """Ctrl-C as a terminal sends it: SIGINT to the whole process group, the LocalCluster's workers included."""
     f = _sweep_file(tmp_path / "sigint.toml", name="sigint", seeds=4, sleep=0.3, fail=(False,))
     out = tmp_path / "out"
     code = textwrap.dedent(f"""\
         import sys
         from optformation import cli
-        cli.COMMANDS.setdefault("sweep", ("optformation.commands.sweep", "sweep"))
-        sys.exit(cli.main(["sweep", {str(f)!r}, "--out", {str(out)!r}, "--scheduler", {address!r}, "--quiet"]))
+        if __name__ == "__main__":
+            cli.COMMANDS.setdefault("sweep", ("optformation.commands.sweep", "sweep"))
+            sys.exit(cli.main(["sweep", {str(f)!r}, "--out", {str(out)!r}, "--workers", "2", "--quiet"]))
         """)
-    proc = subprocess.Popen([sys.executable, "-c", code], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
+    script = tmp_path / "main.py"
+    script.write_text(code)
+    proc = subprocess.Popen([sys.executable, str(script)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True)
+
     def n_rows():
         return len(list((out / "rows").glob("*.parquet"))) if (out / "rows").exists() else 0
 
     try:
-        deadline = time.monotonic() + 60
+        deadline = time.monotonic() + 120
         while n_rows() < 3 and proc.poll() is None and time.monotonic() < deadline:
             time.sleep(0.05)
-        proc.send_signal(signal.SIGINT)
-        stdout, stderr = proc.communicate(timeout=60)
+        os.killpg(proc.pid, signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=120)
     finally:
         if proc.poll() is None:
-            proc.kill()
+            os.killpg(proc.pid, signal.SIGKILL)
     assert proc.returncode == 130, stderr
+    assert "Traceback" not in stderr, stderr  # the workers leave Ctrl-C to the client
     rows = sorted((out / "rows").glob("*.parquet"))
     assert 3 <= len(rows) < 20
     assert "interrupted:" in stderr and "--resume" in stderr

@@ -131,12 +131,15 @@ def local_cluster(workers: int | None = None, *, retries: int = 3, **kwargs):
 
     ``retries`` bounds how often a task may be re-run after its worker died
     (the scheduler's ``allowed_failures``).  No dashboard; dask's log
-    messages below ERROR are silenced (a killed worker is expected here).
+    messages below ERROR are silenced (a killed worker is expected here); the
+    workers ignore SIGINT (:mod:`optformation.sweep._preload`), so that
+    Ctrl-C is handled by the client alone.
     """
     from distributed import LocalCluster
 
     n = (os.cpu_count() or 1) if workers is None else workers
     kwargs.setdefault("silence_logs", logging.ERROR)
+    kwargs.setdefault("preload", ["optformation.sweep._preload"])  # Ctrl-C is the client's
     return LocalCluster(
         n_workers=n,
         threads_per_worker=1,
