@@ -595,12 +595,11 @@ def dual_terms(nx, ny, rx, ry, a1, b1, co1, si1, a2, b2, co2, si2):
 def _dual_fast(nx, ny, rx, ry, a1, b1, co1, si1, a2, b2, co2, si2, dba1, dba2, ab1, ab2):
     r""":func:`dual_terms` with precomputed ``b^2 - a^2`` and ``a b``, for the ascent.
 
-    Returns ``g``, ``g1`` :math:`= g'`, ``k`` :math:`= -g''`, ``g3``
+    Returns ``g``, ``g1`` :math:`= g'`, ``k`` :math:`= -g''` and ``g3``
     :math:`= g^{(3)} = 3(\rho_1 q_1 + \rho_2 q_2) - g'` (from
-    :math:`\rho_i' = -3\rho_i q_i`, :math:`q_i = h_i'/h_i`) and ``rate``
-    :math:`= |q_1| + |q_2|`: the curvatures change by the relative amount
-    :math:`3\,\mathrm{rate}\,|s|` over a step :math:`s`, so a step's model
-    is trusted only when that is small.
+    :math:`\rho_i' = -3\rho_i q_i`, :math:`q_i = h_i'/h_i`; the curvatures
+    change by the relative amount :math:`3(|q_1| + |q_2|)|s|` over a step
+    :math:`s`).
     """
     al = nx * co1 + ny * si1
     be = ny * co1 - nx * si1
@@ -624,7 +623,7 @@ def _dual_fast(nx, ny, rx, ry, a1, b1, co1, si1, a2, b2, co2, si2, dba1, dba2, a
     g1 = nx * ry - ny * rx - q1 * h1 - q2 * h2
     k = g + r1 + r2
     g3 = 3.0 * (r1 * q1 + r2 * q2) - g1
-    return g, g1, k, g3, np.abs(q1) + np.abs(q2)
+    return g, g1, k, g3
 
 
 def _dual_value(nx, ny, rx, ry, a1, b1, co1, si1, a2, b2, co2, si2):
@@ -637,12 +636,12 @@ def _dual_value(nx, ny, rx, ry, a1, b1, co1, si1, a2, b2, co2, si2):
     return g - np.sqrt(p * p + q * q)
 
 
-def dual_ascent(nx, ny, g, g1, k, g3, rate, data, tol, max_iter: int = 40, handoff: int = 0,
+def dual_ascent(nx, ny, g, g1, k, g3, data, tol, max_iter: int = 40, handoff: int = 0,
                 defer: float = 0.0, shrink=None, skip=None):
     r"""Safeguarded Halley ascent of the dual from unit directions (arrays).
 
     ``data`` are the 14 arrays of :func:`_dual_fast` after ``n`` (the pair
-    data), ``g, g1, k, g3, rate`` its values at the start and ``tol`` the
+    data), ``g, g1, k, g3`` its values at the start and ``tol`` the
     per-pair round-off of :math:`g` (``EPS * S / 4``).  The step is Halley's,
     :math:`s = s_N/\delta` with the Newton step :math:`s_N = g'/k`
     (:math:`k = -g'' > 0` on the arc where :math:`g > 0`) and
@@ -653,52 +652,55 @@ def dual_ascent(nx, ny, g, g1, k, g3, rate, data, tol, max_iter: int = 40, hando
 
     Convergence is judged on the angle, because the closest points slide
     along a flat side by the radius of curvature times the angle's error
-    (the value of :math:`g` is flat at its maximum and says little): the
-    relative change of the curvature over the step is at most
-    :math:`\kappa = s^2 + 3\,\mathrm{rate}\,|s|` (:func:`_dual_fast`), and
-    the error left after a step is about :math:`\kappa^2 |s|`; for that
-    prediction the rate is bounded over the whole step by its global maximum
-    :math:`\sum_i (a_i^2 - b_i^2)/(2 a_i b_i)` (a thin ellipse's kink can lie
-    inside a step whose start sees a small local rate).  An entry is
-    converged when the model is trusted (:math:`\kappa \le 0.3`; on a thin
-    ellipse the curvature varies by orders of magnitude within a fraction of
-    a radian) and :math:`|s|` is below the noise of :math:`g'` over the
-    curvature, :math:`128\,\mathrm{tol}/k`, or right after an accepted full
-    step whose remaining error is below it.  When most active entries are one
-    such step from converged, that step is taken with a value-only
-    evaluation (:func:`_dual_value`, the ascent check) and the entries
-    still needing full steps are compacted and iterated; once no more than ``handoff`` remain, or fewer than ``defer`` times
-    the entries at the start, or after ``max_iter`` iterations, the rest (and
-    entries whose step was halved thirty times) are flagged ``pending``.
+    (the value of :math:`g` is flat at its maximum and says little).  An
+    entry is converged when :math:`|s|` is below the noise of :math:`g'` over
+    the curvature, :math:`128\,\mathrm{tol}/k` (a critical point of the dual
+    on its arc is its maximum), or right after an accepted full step whose
+    remaining error is below it: the relative change of the curvature over
+    a step is at most :math:`\kappa = s^2 + 3 r |s|` with :math:`r` the
+    rate :math:`|h_1'/h_1| + |h_2'/h_2|` over the step, bounded by its
+    global maximum :math:`\sum_i (a_i^2 - b_i^2)/(2 a_i b_i)` (a thin
+    ellipse's kink can lie inside a step whose start sees a small rate), and
+    the error left is about :math:`\kappa^2 |s|`.  When most active entries
+    are one such step from converged, that step is taken with a value-only
+    evaluation (:func:`_dual_value`, the ascent check) and the entries still
+    needing full steps are compacted and iterated.  Once no more than
+    ``handoff`` remain, or fewer than ``defer`` times the entries at the
+    start, or after ``max_iter`` iterations, the rest (and entries whose step
+    was halved thirty times) are flagged ``pending``.
 
     Entries flagged in ``skip`` take no part (their state may be garbage).
-    Returns the final ``nx, ny, g, g1, k, g3, rate, shrink`` (the state, to
+    Returns the final ``nx, ny, g, g1, k, g3, shrink`` (the state, to
     resume pending entries) and ``pending``.
     """
     m0 = nx.shape[0]
-    state = [nx, ny, g, g1, k, g3, rate, np.ones(m0) if shrink is None else shrink]
+    state = [nx, ny, g, g1, k, g3, np.ones(m0) if shrink is None else shrink]
     out = None  # full-size copies of the state, once entries are compacted away
     idx = None  # positions of the working arrays in ``out``
     fin = np.zeros(m0, dtype=bool) if skip is None else skip.copy()
     pending = np.zeros(m0, dtype=bool)
     w = list(data)
-    tl = tol
     rejected = shrink is not None and bool(np.any(shrink != 1.0))
-    # the rate |h'/h| of an ellipse never exceeds (a^2 - b^2)/(2 a b): the bound
-    # over a whole step, where the local rate may miss a kink inside it
-    rmax = 0.5 * (np.abs(w[10]) / w[12] + np.abs(w[11]) / w[13])
+    # the rate |h'/h| of an ellipse never exceeds (a^2 - b^2)/(2 a b): its bound
+    # over a whole step, where the local rate may miss a kink inside it, gives
+    # kappa <= |s| (0.1 + 3 rmax) for |s| <= 0.1
+    c = 0.1 + 1.5 * (np.abs(w[10]) / w[12] + np.abs(w[11]) / w[13])
+    c2 = c * c
+    cut = np.minimum(0.1, 0.3 / c)
+    tl128 = 128.0 * tol
+    tl16 = 16.0 * tol
     left = None
     for _ in range(max_iter):
-        nx, ny, g, g1, k, g3, rate, shr = state
+        nx, ny, g, g1, k, g3, shr = state
         # g > 0 on the whole ascent, so k = g + rho1 + rho2 > 0
-        sn = g1 / k
-        s = sn / np.clip(1.0 - 0.5 * sn * g3 / k, 0.5, 2.0)
+        ik = 1.0 / k
+        sn = g1 * ik
+        s = sn / np.clip(1.0 - (0.5 * ik) * sn * g3, 0.5, 2.0)
         a = np.abs(s)
-        kappa = a * (a + 3.0 * rate)
-        # the angle is known to the noise of g' over the curvature
-        atol = np.maximum(128.0 * tl / k, 4.0 * EPS)
-        trust = kappa <= 0.3
-        active = ~((trust & (a <= atol)) | fin)
+        # the angle is known to the noise of g' over the curvature; a critical
+        # point of the dual on its arc is its maximum
+        atol = np.maximum(tl128 * ik, 4.0 * EPS)
+        active = ~((a <= atol) | fin)
         if rejected:
             stuck = shr <= 1e-9
             active &= ~stuck
@@ -706,8 +708,8 @@ def dual_ascent(nx, ny, g, g1, k, g3, rate, data, tol, max_iter: int = 40, hando
         if n_act <= handoff or n_act < defer * m0:
             left = active | stuck if rejected else active
             break
-        ks = a * (a + 3.0 * rmax)
-        last = (ks <= 0.3) & (ks * ks * a <= atol)
+        # one more step suffices when the error it leaves, about kappa^2 |s|, is below atol
+        last = (a <= cut) & (a * a * a * c2 <= atol) & active
         s = np.clip(s, -0.5, 0.5)
         if rejected:
             s *= shr
@@ -717,13 +719,12 @@ def dual_ascent(nx, ny, g, g1, k, g3, rate, data, tol, max_iter: int = 40, hando
         inv = 1.0 / np.sqrt(cx * cx + cy * cy)
         cx *= inv
         cy *= inv
-        last &= active
         cont = active & ~last
         if np.count_nonzero(cont) < 0.5 * nx.shape[0]:
             # most entries are one step from converged: take that step with a
             # value-only evaluation (an ascent check), keep iterating the rest
             gl = _dual_value(cx, cy, *w[:10])
-            okl = last & (gl >= g - 16.0 * tl)
+            okl = last & (gl >= g - tl16)
             nx = np.where(okl, cx, nx)
             ny = np.where(okl, cy, ny)
             g = np.where(okl, gl, g)
@@ -744,19 +745,21 @@ def dual_ascent(nx, ny, g, g1, k, g3, rate, data, tol, max_iter: int = 40, hando
             idx = idx[keep]
             state = [v[keep] for v in state]
             w = [v[keep] for v in w]
-            rmax = rmax[keep]
-            tl = tl[keep] if isinstance(tl, np.ndarray) else tl
-            cx, cy, last = cx[keep], cy[keep], last[keep] & False
+            c2, cut = c2[keep], cut[keep]
+            if isinstance(tl128, np.ndarray):
+                tl128, tl16 = tl128[keep], tl16[keep]
+            cx, cy = cx[keep], cy[keep]
+            last = np.zeros(keep.shape[0], dtype=bool)
             fin = np.zeros(keep.shape[0], dtype=bool)
-            nx, ny, g, g1, k, g3, rate, shr = state
+            nx, ny, g, g1, k, g3, shr = state
         new = [cx, cy, *_dual_fast(cx, cy, *w), shr]
-        rej = np.nonzero(new[2] < g - 16.0 * tl)[0]  # a drop beyond the noise of g
+        rej = np.nonzero(new[2] < g - tl16)[0]  # a drop beyond the noise of g
         if rej.size:
             # restore the rejected entries and halve their next step
-            for nv, ov in zip(new[:7], state[:7]):
+            for nv, ov in zip(new[:6], state[:6]):
                 nv[rej] = ov[rej]
             if not rejected:
-                new[7] = shr = np.ones(nx.shape[0])
+                new[6] = shr = np.ones(nx.shape[0])
                 rejected = True
             ok = np.ones(nx.shape[0], dtype=bool)
             ok[rej] = False
@@ -901,7 +904,7 @@ def distance_chunk(P: Pairs, base: int, out, deferred: _Deferred) -> None:
     rn = np.sqrt(P.rx * P.rx + P.ry * P.ry)
     nx = P.rx / rn
     ny = P.ry / rn
-    g, g1, k, g3, rate = _dual_fast(nx, ny, *data)
+    g, g1, k, g3 = _dual_fast(nx, ny, *data)
     good = (g > tau) & fast
     iu = np.nonzero(~good & fast)[0]
     if iu.size:
@@ -914,7 +917,7 @@ def distance_chunk(P: Pairs, base: int, out, deferred: _Deferred) -> None:
     if not good.any():
         return
     tl = 0.25 * EPS * S
-    *st, pend = dual_ascent(nx, ny, g, g1, k, g3, rate, data, tl, max_iter=40, defer=0.15, skip=~good)
+    *st, pend = dual_ascent(nx, ny, g, g1, k, g3, data, tl, max_iter=40, defer=0.15, skip=~good)
     failed = _write_ascent(slice(base, base + m), st, pend & good, data, tau, out, good)
     if failed.size:
         deferred.scalar.append((rows[failed], _take(P, failed)))
@@ -1004,12 +1007,12 @@ def _contact_stage(rows, P: Pairs, out, deferred: _Deferred) -> None:
         if sp.size:
             Pl = _take(P, left[sp])
             data, S, tau = _dual_data(Pl)
-            g, g1, k, g3, rate = _dual_fast(nxu[sp], nyu[sp], *data)
+            g, g1, k, g3 = _dual_fast(nxu[sp], nyu[sp], *data)
             good = np.nonzero(g > tau)[0]
             if good.size:
                 deferred.ascent.append((rows[left[sp[good]]], _take(Pl, good),
                                         [nxu[sp[good]], nyu[sp[good]], g[good], g1[good], k[good], g3[good],
-                                         rate[good], np.ones(good.size)],
+                                         np.ones(good.size)],
                                         [v[good] for v in data], 0.25 * EPS * S[good], tau[good]))
                 unsettled[sp[good]] = False
         left = left[unsettled]
@@ -1037,7 +1040,7 @@ def _finish(deferred: _Deferred, out, slow) -> None:
             sl = slice(s, s + CHUNK)
             st = [v[sl] for v in state]
             dt = [v[sl] for v in data]
-            *st, pend = dual_ascent(*st[:7], dt, tol[sl], max_iter=40, handoff=HANDOFF, shrink=st[7])
+            *st, pend = dual_ascent(*st[:6], dt, tol[sl], max_iter=40, handoff=HANDOFF, shrink=st[6])
             failed = _write_ascent(rows[sl], st, pend, dt, tau[sl], out)
             if failed.size:
                 deferred.scalar.append((rows[sl][failed], _take(_take(P, sl), failed)))
