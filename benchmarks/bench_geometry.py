@@ -32,6 +32,16 @@ is not positive.  It shares no code with the kernel.  The convex program at
 tolerance 1e-11 (its certified lower and upper bounds) is also printed, as a
 second check of the reference.
 
+A second, *hard* set (``--hard-pairs``) measures the kernel where it must
+work hardest: thin ellipses (aspect ratios log-uniform up to 1e6) placed at
+gaps of 1e-9 to 1 times their thinnest semi-axis, touching to within
+round-off, or overlapping by 1e-9 to 1 times their smallest radius of
+curvature, at scales 10^u with u uniform in [-150, 150].  It
+prints the rate, the share of pairs the vectorised certificates do not settle
+and that take the scalar path (``KernelResult.slow``), how many pairs are
+reported touching, and the largest error against the construction's nominal
+gap in units of the reported ``resolution``.
+
 Targets on the project's 2-core machine: fast kernel >= 1,000,000 pairs/s
 with max error <= 1e-9; convex program <= 1 ms per pair.  The figures are
 printed, never asserted.
@@ -46,6 +56,7 @@ import time
 
 import numpy as np
 
+from optformation._kernels import distance_kernel
 from optformation._reference import reference_distance
 from optformation.errors import SolverError
 from optformation.geometry import EllipseArray
@@ -68,12 +79,51 @@ def random_pairs(n: int, seed: int) -> tuple[EllipseArray, EllipseArray]:
     return one(), one()
 
 
+def hard_pairs(n: int, seed: int):
+    """Thin, nearly touching pairs at extreme scales; returns ``(A, B, nominal_gap)``."""
+    rng = np.random.default_rng(seed + 1)
+
+    def shapes():
+        size = 10 ** rng.uniform(-1, 1, n)
+        aspect = 10 ** rng.uniform(0, 6, n)
+        flip = rng.random(n) < 0.5
+        return np.where(flip, size, size / aspect), np.where(flip, size / aspect, size), rng.uniform(-3, 3, n)
+
+    (a1, b1, h1), (a2, b2, h2) = shapes(), shapes()
+    theta = rng.uniform(-np.pi, np.pi, n)
+    nvec = np.stack([np.cos(theta), np.sin(theta)], -1)
+    smin = np.minimum(np.minimum(a1, b1), np.minimum(a2, b2))
+    # a disc of the smallest radius of curvature min(a, b)^2 / max(a, b) rolls
+    # freely inside an ellipse (Blaschke), so moving inward along the normal by
+    # less than twice it stays inside: a guaranteed overlap
+    rho = np.minimum(np.minimum(a1, b1) ** 2 / np.maximum(a1, b1), np.minimum(a2, b2) ** 2 / np.maximum(a2, b2))
+    kind = rng.integers(0, 3, n)  # 0: gap t * smin, 1: within round-off, 2: overlap by t * rho
+    t = 10 ** rng.uniform(-9, 0, n)
+    gap = np.where(kind == 0, t * smin, np.where(kind == 1, rng.uniform(-8, 8, n) * 2.2e-16 * 6, -t * rho))
+
+    def support(a, b, h, m):
+        c, sn = np.cos(h), np.sin(h)
+        al = m[:, 0] * c + m[:, 1] * sn
+        be = -m[:, 0] * sn + m[:, 1] * c
+        tt = np.arctan2(b * be, a * al)
+        x, y = a * np.cos(tt), b * np.sin(tt)
+        return np.stack([x * c - y * sn, x * sn + y * c], -1)
+
+    c1 = rng.uniform(-3, 3, (n, 2))
+    c2 = c1 + support(a1, b1, h1, nvec) + gap[:, None] * nvec - support(a2, b2, h2, -nvec)
+    scale = 10 ** rng.uniform(-150, 150, n)
+    A = EllipseArray(c1 * scale[:, None], a1 * scale, b1 * scale, h1)
+    B = EllipseArray(c2 * scale[:, None], a2 * scale, b2 * scale, h2)
+    return A, B, gap * scale, kind
+
+
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--pairs", type=int, default=200_000, help="pairs for the fast kernel (default 200000)")
     p.add_argument("--qp-pairs", type=int, default=500, help="pairs for the convex program (default 500)")
     p.add_argument("--search-pairs", type=int, default=200, help="pairs for the thesis search (default 200)")
     p.add_argument("--ref-pairs", type=int, default=2000, help="pairs checked against the reference (default 2000)")
+    p.add_argument("--hard-pairs", type=int, default=20_000, help="pairs of the hard set (default 20000)")
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args(argv)
     n = max(args.pairs, args.qp_pairs, args.search_pairs, args.ref_pairs)
@@ -119,7 +169,7 @@ def main(argv=None) -> None:
     outside = 0
     for k in range(min(kq, 200)):
         r = tight.solve(*pairs_q[k])
-        gap_ref = max(gap_ref, r.info["upper"] - r.info["lower"])
+        gap_ref = max(gap_ref, r.info["certified_gap"])
         if not (r.info["lower"] - 1e-12 <= ref[k] <= r.info["upper"] + 1e-12):
             outside += 1
 
@@ -161,6 +211,37 @@ def main(argv=None) -> None:
           f"{int(np.sum(s_err[~ov] > 1e-2))} of {int((~ov).sum())} disjoint pairs off by more than 1e-2 (local minima)")
     print(f"tangents: {int(tb.valid.sum())} disjoint pairs with four verified tangents")
 
+    # -- the hard set -------------------------------------------------------------
+    HA, HB, gap, kind = hard_pairs(args.hard_pairs, args.seed)
+    HA.factors, HB.factors  # noqa: B018 - cache outside the timing
+    t0, c0 = time.perf_counter(), time.process_time()
+    try:
+        hr = distance_kernel(HA.centers, HA.factors, HB.centers, HB.factors, details=True)
+        rejected = None
+    except ValueError as err:  # a pair beyond double precision (none expected: ratio <= 1e12 * 10)
+        hr, rejected = None, err
+    hard_wall, hard_cpu = time.perf_counter() - t0, time.process_time() - c0
+    print()
+    if hr is None:
+        print(f"hard set: rejected: {rejected}")
+        return
+    nh = args.hard_pairs
+    # the construction rounds the centres: its nominal gap is the truth only
+    # up to a few ulps of the coordinates, so signs are compared where the
+    # nominal gap exceeds that by far
+    clear = np.abs(gap) > 1e3 * np.maximum(hr.resolution, 1e-300)
+    sep, over = clear & (kind == 0), clear & (kind == 2)
+    err = np.abs(hr.distance[sep] - gap[sep]) / np.maximum(hr.resolution[sep], 1e-300)
+    print(f"hard set: {nh} pairs, aspect ratios up to 1e6, scales 1e-150..1e150, gaps 1e-9..1 x thinnest semi-axis, "
+          f"within round-off, or overlapping")
+    print(f"hard set: {nh / hard_wall:,.0f} pairs/s wall, {nh / hard_cpu:,.0f} per CPU-second; "
+          f"{hr.slow.mean():.2%} of the pairs take the scalar fallback ({int(hr.slow.sum())}; "
+          f"{hr.slow[kind == 1].mean():.0%} of those built within round-off, {hr.slow[kind != 1].mean():.1%} of the others); "
+          f"{int(hr.touching.sum())} reported touching")
+    print(f"hard set: of the pairs whose nominal gap exceeds 1000 x resolution, "
+          f"{int((~hr.overlap[sep]).sum())}/{int(sep.sum())} separated ones are reported separated "
+          f"(median |distance - nominal gap| = {np.median(err) if err.size else 0:.2g} x resolution) and "
+          f"{int(hr.overlap[over].sum())}/{int(over.sum())} overlapping ones overlapping")
 
 if __name__ == "__main__":
     main()

@@ -99,6 +99,21 @@ aspect ratio) and pairs with :math:`L/\min(a, b) > 10^{30}` go to the scalar
 path (:func:`pair_scalar`), which maximises the contact function to machine
 precision, brackets the dual maximum, and tries more certificates.
 
+Examples
+--------
+>>> import numpy as np
+>>> c1, c2 = np.array([[0.0, 0.0]]), np.array([[3.0, 0.0]])
+>>> circle = (np.array([1.0]), np.array([1.0]), np.array([1.0]), np.array([0.0]))
+>>> d, p1, p2, overlap, normal = distance_kernel(c1, circle, c2, circle)
+>>> float(d[0]), p1[0].tolist(), p2[0].tolist(), bool(overlap[0])
+(1.0, [1.0, 0.0], [2.0, 0.0], False)
+
+A pair of unit circles 1e300 apart is normalised exactly, then scaled back:
+
+>>> P = normalise(np.array([[-1e300, 0.0]]), circle, np.array([[1e300, 0.0]]), circle)
+>>> float(P.rx[0]) <= 1.0 < float(P.rx[0]) * 2, int(P.e[0])
+(True, 998)
+
 References
 ----------
 .. [1] J. W. Perram and M. S. Wertheim, "Statistical mechanics of hard

@@ -20,6 +20,29 @@ every exact computation in :mod:`optformation.separation` and
 
 Angles are radians everywhere inside the library; degrees appear only in
 problem files and on plots.
+
+Every field is validated at construction: a centre must be two finite real
+numbers (strings and booleans are refused, as for the axes and the heading),
+an axis a finite number > 0.
+
+Examples
+--------
+>>> e = Ellipse((1.0, 2.0), 3.0, 1.0, heading=math.pi / 2)
+>>> e.support_point((0.0, 1.0)).round(12).tolist()
+[1.0, 5.0]
+>>> E = EllipseArray([[0.0, 0.0], [4.0, 0.0]], [2.0, 1.0], 1.0)
+>>> len(E), E[1].a
+(2, 1.0)
+>>> Ellipse(("1", "2"), 1.0, 1.0)
+Traceback (most recent call last):
+...
+optformation.errors.ValidationError: center=('1', '2'): must contain real numbers, not str '1'
+
+References
+----------
+.. [1] Y. Liu, *Formation Control and Reconfiguration Strategy of
+   Multi-Agent Systems*, PhD thesis, University of Adelaide, Section 2.2.1
+   (the elliptical agent, eqs. 2.1-2.2).
 """
 
 from __future__ import annotations

@@ -462,7 +462,7 @@ def contact_function(e1, e2) -> ContactResult:
     --------
     >>> from optformation.geometry import Circle
     >>> c = contact_function(Circle((0, 0), 1.0), Circle((4, 0), 1.0))
-    >>> float(c.F), float(c.lam)
+    >>> round(c.F, 12), round(c.lam, 12)
     (4.0, 0.5)
     """
     scalar = isinstance(e1, Ellipse) and isinstance(e2, Ellipse)
@@ -703,9 +703,10 @@ class DistanceQP:
     :math:`g(n) = n\cdot(c_2 - c_1) - h_1(n) - h_2(n)` is a lower bound
     (also at the direction between the primal points; the larger is kept);
     the primal points pulled into their discs give an upper bound
-    :math:`\|x - y\|`.  ``distance`` is the lower bound (0 when it is not
-    positive), ``info["lower"]``/``info["upper"]`` the bracket in the input's
-    unit, ``info["certified_gap"]`` its width.  ``overlap`` is claimed only
+    :math:`\|x - y\|`.  ``distance`` is the lower bound,
+    ``info["lower"]``/``info["upper"]`` the bracket in the input's unit
+    (``info["dual"]`` the dual value itself, negative for overlapping pairs),
+    ``info["certified_gap"]`` its width.  ``overlap`` is claimed only
     when the upper bound vanishes to the tolerance (a common point), and
     separation only when the lower bound is positive.
 
@@ -957,7 +958,8 @@ class DistanceQP:
             "status": status,
             "iterations": iterations,
             "objective": _ldexp_inf(s + math.hypot(rx, ry), e),
-            "lower": _ldexp_inf(lower, e) if math.isfinite(lower) else lower,
+            "lower": _ldexp_inf(max(lower, 0.0), e),
+            "dual": _ldexp_inf(lower, e) if math.isfinite(lower) else lower,
             "upper": _ldexp_inf(upper, e),
             "certified_gap": _ldexp_inf(upper - max(lower, 0.0), e),
             "tol": tol,

@@ -9,7 +9,8 @@ normal :math:`n`.
 Math
 ----
 With :math:`r = c_2 - c_1` and the support functions of the centred ellipses
-:math:`h_i'(n) = \sqrt{n^\top Q_i n}` (so :math:`h_i(n) = n\cdot c_i +
+:math:`h_i'(n) = \sqrt{n^\top Q_i n}` (evaluated in factored form, see
+below; so :math:`h_i(n) = n\cdot c_i +
 h_i'(n)`):
 
 *Inner tangents* are the lines :math:`n\cdot x = h_1(n) = -h_2(-n)`: the
@@ -87,6 +88,30 @@ length :math:`2\cos(\psi/2)`, pointing from :math:`E_1` towards :math:`E_2`.
 Swapping the two ellipses swaps the tangent points, negates the inner
 normals, exchanges ``outer[0]`` and ``outer[1]``, keeps :math:`\psi` and
 negates :math:`m`.
+
+Numerics and domain
+-------------------
+Each pair is translated to its first centre and scaled by a power of two
+(exactly), and the support functions are evaluated in the factored form
+:math:`h(n) = \sqrt{a^2 (n\cdot u)^2 + b^2 (n\cdot v)^2}`, so that the
+tangents are exact at any magnitude and at large aspect ratios.  The pair
+must be disjoint as certified by :func:`optformation.separation.distances`:
+a pair touching to within round-off raises :class:`OverlapError`, a pair
+beyond double precision a :class:`ValidationError` naming the ratio (see
+"Domain" in :mod:`optformation.separation`).
+
+References
+----------
+.. [1] Y. Liu, *Formation Control and Reconfiguration Strategy of
+   Multi-Agent Systems*, PhD thesis, University of Adelaide, Section 2.2.3
+   (tangents, Figure 2.1, found there by the searches of Algorithms 2-3, kept
+   as :func:`optformation.thesis.search.search_tangents`) and Section 2.3.4
+   (the collision angle (2.23) and the midline (2.25)).
+.. [2] S. Boyd and L. Vandenberghe, *Convex Optimization*, Cambridge
+   University Press, 2004, Sections 2.5 and 3.2 (separating hyperplanes and
+   support functions).
+.. [3] W. H. Press et al., *Numerical Recipes*, 3rd ed., Section 9.4
+   (``rtsafe``, the safeguarded Newton iteration used for the zeros).
 """
 
 from __future__ import annotations
