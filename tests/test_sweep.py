@@ -45,7 +45,13 @@ def address(cluster):
     from distributed import Client
 
     with Client(cluster.scheduler_address) as client:
-        client.wait_for_workers(2, timeout=180)
+        try:
+            client.wait_for_workers(2, timeout=90)
+        except TimeoutError:
+            # a nanny may give up restarting a killed worker on a loaded machine: start fresh workers
+            cluster.scale(0)
+            cluster.scale(2)
+            client.wait_for_workers(2, timeout=180)
     return cluster.scheduler_address
 
 

@@ -231,11 +231,12 @@ def run_sweep(
     cols = columns(sweep)
     t_start = time.perf_counter()
     say(f"sweep {sweep.name}: {len(tasks)} tasks, {len(done)} with rows already, {len(todo)} to run")
+    rows = dict(done)
     if todo:
         _submit_and_collect(sweep, todo, rows_dir, scheduler=scheduler, workers=workers, quiet=quiet,
-                            on_row=on_row, say=say)
+                            on_row=on_row, say=say, written=rows)
     wall = time.perf_counter() - t_start
-    table, missing = assemble(rows_dir, tasks, cols)
+    table, missing = assemble(rows_dir, tasks, cols, known=rows)
     files = dict(zip(("results.parquet", "results.csv"), write_table(table, out)))
     files.update(write_summary(sweep, table, out, expected=len(tasks), missing=len(missing)))
     failed = sum(1 for s in table.column("status").to_pylist() if s != "ok") if table.num_rows else 0
@@ -245,7 +246,8 @@ def run_sweep(
 
 
 def _submit_and_collect(sweep: Sweep, todo: Sequence[Task], rows_dir: Path, *, scheduler, workers, quiet, on_row,
-                        say) -> None:
+                        say, written: dict) -> None:
+    """Submit ``todo``, write each row as it arrives and keep it in ``written`` (hash -> row)."""
     from distributed import as_completed
 
     from ..progress import progress
@@ -288,6 +290,7 @@ def _submit_and_collect(sweep: Sweep, todo: Sequence[Task], rows_dir: Path, *, s
                             row = make_row(task, None,
                                            error=f"worker runs optformation {worker_version}, client {version}")
                     write_row(rows_dir, row)
+                    written[task.hash] = row
                     if row["status"] != "ok":
                         n_failed += 1
                         bar.set_postfix(failed=n_failed)

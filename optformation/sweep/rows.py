@@ -27,6 +27,7 @@ __all__ = ["ROWS_DIR", "row_path", "write_row", "read_row", "existing_rows", "as
 
 ROWS_DIR = "rows"
 _SUFFIX = ".parquet"
+_READ_THREADS = 8
 
 
 def row_path(rows_dir: str | os.PathLike, task_hash: str) -> Path:
@@ -97,36 +98,53 @@ def read_row(path: str | os.PathLike) -> dict:
     return rows[0]
 
 
+def _try_read(path: Path) -> dict | None:
+    if not path.is_file():
+        return None
+    try:
+        return read_row(path)
+    except (OSError, ValueError, pa.ArrowException):
+        return None
+
+
 def existing_rows(rows_dir: str | os.PathLike, hashes: Iterable[str]) -> dict[str, dict]:
     """``hash -> row`` for those of ``hashes`` whose row file exists and reads.
 
     A row file that cannot be read (it cannot be half-written, but it may
     have been damaged by hand) counts as absent, so ``--resume`` runs the task
-    again.
+    again.  The files are read by a few threads (Parquet reading releases
+    the GIL; thousands of small files are mostly per-file overhead).
     """
-    out = {}
+    from concurrent.futures import ThreadPoolExecutor
+
     rows_dir = Path(rows_dir)
-    for h in hashes:
-        p = row_path(rows_dir, h)
-        if p.is_file():
-            try:
-                out[h] = read_row(p)
-            except (OSError, ValueError, pa.ArrowException):
-                continue
-    return out
+    hashes = list(hashes)
+    paths = [row_path(rows_dir, h) for h in hashes]
+    if len(paths) < 64:
+        found = [_try_read(p) for p in paths]
+    else:
+        with ThreadPoolExecutor(max_workers=_READ_THREADS) as pool:
+            found = list(pool.map(_try_read, paths, chunksize=64))
+    return {h: r for h, r in zip(hashes, found) if r is not None}
 
 
-def assemble(rows_dir: str | os.PathLike, tasks: Sequence[Any], columns: Sequence[str]) -> tuple[pa.Table, list]:
-    """The table of one row per task of ``tasks`` that has a row file, in task order.
+def assemble(rows_dir: str | os.PathLike, tasks: Sequence[Any], columns: Sequence[str],
+             known: Mapping[str, Mapping[str, Any]] | None = None) -> tuple[pa.Table, list]:
+    """The table of one row per task of ``tasks`` that has a row, in task order.
 
+    ``known`` maps hashes to rows already in memory (those just written, or
+    read by ``--resume``); the other tasks' rows are read from ``rows_dir``.
     Returns ``(table, missing)`` with ``missing`` the tasks without a row.
-    The row's ``index`` is reset to the task's index (it is the position in
-    the current expansion, which ``--limit`` does not change).
+    The row's ``index`` is set to the task's index (its position in the
+    current expansion, which ``--limit`` does not change).
     """
-    found = existing_rows(rows_dir, [t.hash for t in tasks])
+    known = dict(known or {})
+    rest = [t.hash for t in tasks if t.hash not in known]
+    if rest:
+        known.update(existing_rows(rows_dir, rest))
     rows, missing = [], []
     for t in tasks:
-        r = found.get(t.hash)
+        r = known.get(t.hash)
         if r is None:
             missing.append(t)
             continue
