@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
+from .._io import write_text
 from ..errors import ValidationError
 from . import _worker
 from .rows import ROWS_DIR, assemble, existing_rows, write_row, write_table
@@ -227,7 +228,7 @@ def run_sweep(
     tasks, todo, done = plan(sweep, out, resume=resume, retry_failed=retry_failed, limit=limit)
     rows_dir.mkdir(parents=True, exist_ok=True)
     if sweep.text:
-        (out / "sweep.toml").write_text(sweep.text, encoding="utf-8")
+        write_text(out / "sweep.toml", sweep.text)
     cols = columns(sweep)
     t_start = time.perf_counter()
     say(f"sweep {sweep.name}: {len(tasks)} tasks, {len(done)} with rows already, {len(todo)} to run")

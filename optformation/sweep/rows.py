@@ -80,7 +80,13 @@ def to_table(rows: Sequence[Mapping[str, Any]], columns: Sequence[str] | None = 
 
 
 def write_row(rows_dir: str | os.PathLike, row: Mapping[str, Any]) -> Path:
-    """Write one task's row atomically to ``rows_dir/<row['task']>.parquet``."""
+    """Write one task's row atomically to ``rows_dir/<row['task']>.parquet``.
+
+    Temporary file, then :func:`os.replace`; not ``fsync``-ed (that would cost
+    ten times the write, per task): after a power cut a row file may be
+    unreadable, and an unreadable row counts as absent, so ``--resume`` runs
+    its task again.
+    """
     rows_dir = Path(rows_dir)
     rows_dir.mkdir(parents=True, exist_ok=True)
     final = row_path(rows_dir, row["task"])
@@ -155,16 +161,16 @@ def assemble(rows_dir: str | os.PathLike, tasks: Sequence[Any], columns: Sequenc
 
 
 def write_table(table: pa.Table, out_dir: str | os.PathLike, stem: str = "results") -> tuple[Path, Path]:
-    """Write ``out_dir/<stem>.parquet`` and ``out_dir/<stem>.csv`` (atomically each)."""
+    """Write ``out_dir/<stem>.parquet`` and ``out_dir/<stem>.csv`` (each atomically, ``fsync``-ed)."""
+    from .._io import atomic_path
+
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     pqp, csvp = out_dir / f"{stem}.parquet", out_dir / f"{stem}.csv"
-    tmp = out_dir / f".{stem}.parquet.{os.getpid()}.tmp"
-    pq.write_table(table, tmp)
-    os.replace(tmp, pqp)
-    tmp = out_dir / f".{stem}.csv.{os.getpid()}.tmp"
-    pacsv.write_csv(table, tmp)
-    os.replace(tmp, csvp)
+    with atomic_path(pqp) as tmp:
+        pq.write_table(table, tmp)
+    with atomic_path(csvp) as tmp:
+        pacsv.write_csv(table, tmp)
     return pqp, csvp
 
 

@@ -188,6 +188,8 @@ def plot_summary(sweep: Sweep, groups: Sequence[GroupStats], plots_dir: str | os
     """
     from matplotlib.figure import Figure
 
+    from .._io import atomic_path
+
     plots_dir = Path(plots_dir)
     plots_dir.mkdir(parents=True, exist_ok=True)
     keys = list(sweep.group_by)
@@ -247,7 +249,8 @@ def plot_summary(sweep: Sweep, groups: Sequence[GroupStats], plots_dir: str | os
         for ax in list(axes.flat)[npan:]:
             ax.set_visible(False)
         p = plots_dir / f"{m}.png"
-        fig.savefig(p, dpi=110)
+        with atomic_path(p) as tmp:
+            fig.savefig(tmp, dpi=110)
         paths.append(p)
     if groups and (sweep.counts or any(g.failed for g in groups)):
         fig = Figure(figsize=(max(6, 0.5 * len(groups) + 3), 4.2), layout="constrained")
@@ -264,7 +267,8 @@ def plot_summary(sweep: Sweep, groups: Sequence[GroupStats], plots_dir: str | os
         ax.set_title(f"{sweep.name}: counts per group ({', '.join(keys) or 'all'})")
         ax.legend(fontsize="small")
         p = plots_dir / "counts.png"
-        fig.savefig(p, dpi=110)
+        with atomic_path(p) as tmp:
+            fig.savefig(tmp, dpi=110)
         paths.append(p)
     return paths
 
@@ -273,16 +277,16 @@ def write_summary(sweep: Sweep, table, out_dir: str | os.PathLike, *, expected: 
     """Write ``summary.md``, ``summary.csv`` and (if ``sweep.plots``) the plots; returns name -> path."""
     import pyarrow.csv as pacsv
 
+    from .._io import atomic_path, write_text
+
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     groups = summarise(sweep, table)
     md = markdown(sweep, groups, expected=expected, rows=table.num_rows, missing=missing)
-    files = {}
-    p = out / "summary.md"
-    p.write_text(md, encoding="utf-8")
-    files["summary.md"] = p
+    files = {"summary.md": write_text(out / "summary.md", md)}
     p = out / "summary.csv"
-    pacsv.write_csv(_summary_table(sweep, groups), p)
+    with atomic_path(p) as tmp:
+        pacsv.write_csv(_summary_table(sweep, groups), tmp)
     files["summary.csv"] = p
     if sweep.plots and groups:
         for q in plot_summary(sweep, groups, out / "plots"):
