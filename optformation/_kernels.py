@@ -1269,10 +1269,13 @@ def pair_scalar(rx, ry, a1, b1, co1, si1, a2, b2, co2, si2, e=0, bc=0.0, ratio=1
 
     # -- separation: dual from the contact normal and the centre line
     rn = math.hypot(rx, ry)
-    starts = [(rx / rn, ry / rn)]
+    best = (dual_scalar(rx / rn, ry / rn, d)[0], rx / rn, ry / rn)
     if pw is not None:
-        starts.insert(0, (pw[4], pw[5]))
-    best = max((dual_scalar(sx, sy, d)[0], sx, sy) for sx, sy in starts)
+        # the contact normal only when better beyond the noise: ties keep the
+        # centre line, so that symmetric pairs get symmetric answers
+        gw = dual_scalar(pw[4], pw[5], d)[0]
+        if gw > best[0] + 16.0 * tol:
+            best = (gw, pw[4], pw[5])
     top = _local_max(best[1], best[2], d, tol)
     if top[0] > tau:
         return _separated(top, d, tau)
