@@ -148,7 +148,7 @@ def run(args: argparse.Namespace) -> int:
     odir = OutputDir(args.out if args.out is not None else Path("optformation-out") / problem.name,
                      command="run", problem=problem.name, problem_sha256=sha256_text(text))
     out = odir.path
-    odir.prepare(force=bool(args.force))
+    odir.prepare(force=bool(getattr(args, "force", False)))  # a Namespace built by hand may lack it
     if odir.removed and not args.quiet:
         print(f"optformation run: --force: removed {len(odir.removed)} files of the earlier run in {out}", file=err)
     if odir.kept_foreign and not args.quiet:
