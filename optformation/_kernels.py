@@ -93,11 +93,17 @@ its sizes -- and the kernel raises
 Distances beyond the float range are ``inf``.
 
 The vectorised path (:func:`distance_kernel`) certifies almost every pair
-with a few contact-function Newton steps and the dual ascent; pairs it
-cannot certify (nearly touching, or where the ascent stalls on an extreme
-aspect ratio) and pairs with :math:`L/\min(a, b) > 10^{30}` go to the scalar
-path (:func:`pair_scalar`), which maximises the contact function to machine
-precision, brackets the dual maximum, and tries more certificates.
+with the centre line as a separating line and a Halley ascent of the dual
+(:func:`distance_chunk`, :func:`dual_ascent`); the pairs the centre line does
+not separate get the contact function (:func:`_contact_stage`: a certified
+common point, or a separating contact normal and the ascent), all chunks'
+leftovers together.  Pairs certified neither way (nearly touching, or where
+the ascent stalls on an extreme aspect ratio) and pairs with
+:math:`L/\min(a, b) > 10^{30}` go to the scalar path (:func:`pair_scalar`),
+which maximises the contact function to machine precision, brackets the dual
+maximum, and tries more certificates (chords along the axes for thin
+ellipses, 64 more dual starts).  On ordinary pairs fewer than 0.1 % take it;
+``benchmarks/bench_geometry.py`` prints the share on a hard set.
 
 Examples
 --------
@@ -133,7 +139,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .errors import SolverError
+from .errors import SolverError, ValidationError
 
 __all__ = [
     "CHUNK",
@@ -179,18 +185,26 @@ _K_TOUCH = 64.0  # touching band, in units of EPS * S
 _K_F = 32.0  # relative round-off of the contact function
 
 
-class Unresolved(ValueError):
+class Unresolved(ValidationError):
     """Raised by :func:`distance_kernel` for a pair beyond double precision.
 
-    ``index`` is the pair's position, ``ratio`` its :math:`\\rho` and
-    ``band`` the round-off band (in the input's length unit).
+    A :class:`~optformation.errors.ValidationError` whose field is the pair
+    (``"pair <index>"``); ``index`` is the pair's position, ``ratio`` its
+    :math:`\\rho` and ``band`` the round-off band (in the input's length
+    unit).  The public functions re-raise it naming the ellipses.
     """
 
     def __init__(self, index: int, ratio: float, band: float):
         self.index = int(index)
         self.ratio = float(ratio)
         self.band = float(band)
-        super().__init__(describe_unresolved(ratio, band))
+        super().__init__(f"pair {self.index}", self.index, describe_unresolved(ratio, band))
+
+    def __reduce__(self):
+        return (type(self), (self.index, self.ratio, self.band))
+
+    def __str__(self) -> str:
+        return self.reason
 
 
 def describe_unresolved(ratio: float, band: float) -> str:
