@@ -4,21 +4,14 @@ Run from the repository root::
 
     python docs/make_gallery.py
 
-It runs a few thesis examples through the public command ``optformation run``
-and copies a selection of their figures, and draws the demo's three figures
-from the demo's own data (:data:`~optformation.commands.demo.DEMO_PAIRS`,
-the rows of ``special_formation_demo`` and the comparison of
-``mapping_demo``) with the functions of :mod:`optformation.plotting` that
-``optformation demo`` uses (``plot_pairs_grid``, ``plotting.reconfiguration.
-plot_comparison`` with the probabilities, ``plotting.mapping.plot_mapping_gap``),
-so every picture in the README is one a user gets from ``optformation demo``
-or ``optformation run``.
+It runs ``optformation demo`` and a few thesis examples through the public
+command ``optformation run`` and copies a selection of their figures, so every
+picture in the README is one a user gets from ``optformation demo`` or
+``optformation run``.
 """
 
 from __future__ import annotations
 
-import contextlib
-import io
 import shutil
 import subprocess
 import sys
@@ -43,29 +36,14 @@ RUNS = [
 
 
 def demo_figures(tmp: Path) -> None:
-    """``separations.png``, ``special_formation.png`` and ``mapping.png`` of the demo, into the gallery."""
-    import numpy as np
-
-    from optformation.commands import demo
-    from optformation.plotting import save
-    from optformation.plotting.geometry import plot_pairs_grid
-    from optformation.plotting.mapping import plot_mapping_gap
-    from optformation.plotting.reconfiguration import plot_comparison
-
-    plot_pairs_grid(demo.DEMO_PAIRS, GALLERY / "separations.png",
-                    title="Minimum distance, closest points and common tangents")
-    with contextlib.redirect_stdout(io.StringIO()):
-        rows = demo.special_formation_demo(tmp, verbose=False)
-        res = demo.mapping_demo(tmp, verbose=False)
-    a = np.array([s[0] for s in demo.CH5_SHAPES], dtype=float)
-    b = np.array([s[1] for s in demo.CH5_SHAPES], dtype=float)
-    h = np.radians([s[2] for s in demo.CH5_SHAPES])
-    F = [np.asarray(f, dtype=float) for f in demo.CH5_FORMATIONS]
-    panels = {r["method"]: r["positions"] for r in rows if r["method"] != "NLP, makespan"}
-    fig = plot_comparison(F, F[0], panels, a=a, b=b, headings=h, probabilities=demo.CH5_PROBABILITIES,
-                          title="Section 5.5, Example 3: five ellipses located in F^1 (clearance 0.2)")
-    save(fig, GALLERY / "special_formation.png")
-    plot_mapping_gap(res, GALLERY / "mapping.png")
+    """``separations.png``, ``special_formation.png`` and ``mapping.png``: run ``optformation demo`` and copy them."""
+    out = tmp / "demo"
+    rc = subprocess.run([sys.executable, "-m", "optformation", "demo", "--out", str(out)],
+                        stdout=subprocess.DEVNULL).returncode
+    if rc != 0:
+        raise SystemExit(f"optformation demo: exit status {rc}")
+    for name in ("separations.png", "special_formation.png", "mapping.png"):
+        shutil.copy(out / name, GALLERY / name)
 
 
 def main() -> int:

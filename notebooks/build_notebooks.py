@@ -426,7 +426,8 @@ MAPPING = [
     and stops after 20 rounds without improvement (capped at 2000 rounds).
     '''),
     code(r'''
-    from optformation.mapping_compare import LABELS, THESIS_TABLE_2_1, THESIS_TABLE_2_2, plot_comparison
+    from optformation.mapping_compare import LABELS, THESIS_TABLE_2_1, THESIS_TABLE_2_2
+    from optformation.plotting.mapping import plot_mapping_gap
 
     NS = (3, 5, 7, 10, 20, 50, 100)
     ETAS = (0, 3, 5, 10, 20, 30)
@@ -446,7 +447,7 @@ MAPPING = [
     display(md_table(header, rows))
     '''),
     code(r'''
-    display(plot_comparison(result))
+    display(plot_mapping_gap(result))
     '''),
     code(r'''
     fig, axes = plt.subplots(1, 3, figsize=(16, 4.4))

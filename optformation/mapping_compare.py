@@ -61,7 +61,6 @@ __all__ = [
     "random_instance",
     "compare_mapping",
     "MappingComparison",
-    "plot_comparison",
 ]
 
 DEFAULT_NS: tuple[int, ...] = (3, 5, 7, 10, 20, 50, 100, 1000)
@@ -289,8 +288,13 @@ class MappingComparison:
                 writer.writerow({k: ("" if v is None else v) for k, v in r.items()})
 
     def figure(self, path: str | os.PathLike | None = None, **kwargs):
-        """Shortcut for :func:`plot_comparison`."""
-        return plot_comparison(self, path, **kwargs)
+        """Deprecated: use :func:`optformation.plotting.mapping.plot_mapping_gap` (figures live in the plotting layer)."""
+        import importlib
+        import warnings
+
+        warnings.warn("MappingComparison.figure() is deprecated: use optformation.plotting.mapping.plot_mapping_gap",
+                      DeprecationWarning, stacklevel=2)
+        return importlib.import_module("optformation.plotting.mapping").plot_mapping_gap(self, path, **kwargs)
 
 
 def _pct(x: float) -> str:
@@ -512,101 +516,8 @@ def _aggregate(records: list[dict], order: list[str]) -> list[dict]:
     return rows
 
 
-# ---------------------------------------------------------------------------
-# figure
-# ---------------------------------------------------------------------------
-
-
-def plot_comparison(result: MappingComparison, path: str | os.PathLike | None = None, *, eta_ref: int | None = None):
-    """Plot gap and time against n, and rounds against eta.
-
-    Three panels: (a) mean optimality gap (%) against ``n`` for Algorithm 4
-    at every ``eta`` and the other heuristics at ``eta_ref`` (default 5 when
-    run, else the largest ``eta``); (b) mean wall time against ``n`` (exact
-    included); (c) Algorithm 4's rounds against ``eta`` for each ``n``, with
-    the thesis's Table 2.1 rounds (whole simulations, n = 5) for reference.
-    Uses a bare :class:`matplotlib.figure.Figure` (no pyplot, works with the
-    Agg backend); saved to ``path`` when given.
-    """
-    from matplotlib.figure import Figure
-
-    if not isinstance(result, MappingComparison):
-        raise ValidationError("result", result, "must be a MappingComparison")
-    etas = result.settings["etas"]
-    pos = [e for e in etas if e >= 1]
-    if eta_ref is None:
-        eta_ref = 5 if 5 in pos else (max(pos) if pos else None)
-    fig = Figure(figsize=(15, 4.6), constrained_layout=True)
-    ax_gap, ax_time, ax_rounds = fig.subplots(1, 3)
-    cmap = _colours(len(etas))
-
-    def series(mapper, eta, key):
-        pts = [(r["n"], r[key]) for r in result.rows if r["mapper"] == mapper and r["eta"] == eta]
-        pts.sort()
-        return [p[0] for p in pts], [p[1] for p in pts]
-
-    for i, eta in enumerate(etas):
-        x, y = series("random", eta, "gap_mean")
-        if x:
-            ax_gap.plot(x, [v * 100 for v in y], "o-", color=cmap[i], label=f"Alg. 4, eta = {eta}")
-        x, y = series("random", eta, "time_ms_mean")
-        if x:
-            ax_time.plot(x, y, "o-", color=cmap[i], label=f"Alg. 4, eta = {eta}")
-    styles = {"adaptive": "s--", "ch5-random": "^--", "nearest": "d:", "exact": "*-"}
-    for mapper, style in styles.items():
-        eta = None if mapper in _ETA_FREE else eta_ref
-        if eta is None and mapper not in _ETA_FREE:
-            continue
-        suffix = "" if eta is None else f", eta = {eta}"
-        x, y = series(mapper, eta, "gap_mean")
-        if x and mapper != "exact":
-            ax_gap.plot(x, [v * 100 for v in y], style, color="0.25", label=LABELS[mapper] + suffix)
-        x, y = series(mapper, eta, "time_ms_mean")
-        if x:
-            ax_time.plot(x, y, style, color="k" if mapper == "exact" else "0.25", label=LABELS[mapper] + suffix)
-    ax_gap.set_xscale("log")
-    ax_gap.set_yscale("symlog", linthresh=1.0)
-    ax_gap.set_ylim(bottom=0.0)
-    ax_gap.set_xlabel("agents n")
-    ax_gap.set_ylabel("mean optimality gap (%)  [cost / exact - 1]")
-    ax_gap.set_title(f"(a) gap against n, cost = {result.settings['cost']}")
-    ax_gap.grid(True, which="both", alpha=0.3)
-    ax_gap.legend(fontsize=7)
-    ax_time.set_xscale("log")
-    ax_time.set_yscale("log")
-    ax_time.set_xlabel("agents n")
-    ax_time.set_ylabel("mean wall time per run (ms)")
-    ax_time.set_title("(b) time against n")
-    ax_time.grid(True, which="both", alpha=0.3)
-    ax_time.legend(fontsize=7)
-
-    ns = result.settings["ns"]
-    ncol = _colours(len(ns))
-    for i, n in enumerate(ns):
-        pts = sorted((r["eta"], r["rounds_mean"]) for r in result.rows if r["mapper"] == "random" and r["n"] == n)
-        if pts:
-            ax_rounds.plot([p[0] for p in pts], [p[1] for p in pts], "o-", color=ncol[i], label=f"ours, n = {n}")
-    th = sorted(THESIS_TABLE_2_1.items())
-    ax_rounds.plot([e for e, _ in th], [v[0] for e, v in th], "kx--", ms=9, label="thesis Table 2.1 (n = 5, whole simulation)")
-    ax_rounds.set_yscale("log")
-    ax_rounds.set_xlabel("eta (random mappings per round)")
-    ax_rounds.set_ylabel("rounds")
-    ax_rounds.set_title(f"(c) Alg. 4 rounds until {result.settings['patience']} without improvement")
-    ax_rounds.grid(True, which="both", alpha=0.3)
-    ax_rounds.legend(fontsize=7)
-    if path is not None:
-        fig.savefig(path, dpi=120)
-    return fig
-
-
-def _colours(k: int):
-    from matplotlib import colormaps
-
-    cm = colormaps["viridis"]
-    return [cm(x) for x in (np.linspace(0.0, 0.9, k) if k > 1 else [0.3])]
-
-
 __getattr__ = moved(__name__, {
+    "plot_comparison": "optformation.plotting.mapping:plot_mapping_gap",
     "add_arguments": "optformation.commands.compare_mapping:add_arguments",
     "run": "optformation.commands.compare_mapping:run",
 })

@@ -444,7 +444,7 @@ class ProximityCache:
         return self._nearest
 
     def _distances_of(self, agent: np.ndarray, other: np.ndarray, centre_dist: np.ndarray) -> np.ndarray:
-        """Exact distances of pairs given with their centre distances: circle pairs in closed form
+        r"""Exact distances of pairs given with their centre distances: circle pairs in closed form
         (:math:`\max(|c_i - c_j| - r_i - r_j, 0)`, no memo needed), the others from the memo or the kernel."""
         a = np.asarray(self.ellipses.a)
         circ = a == np.asarray(self.ellipses.b)

@@ -223,7 +223,7 @@ from ._validate import as_choice, as_permutation, as_points, as_rng, did_you_mea
 from .errors import SolverError, ValidationError
 from .geometry import Ellipse, EllipseArray
 from .params import D_SAFE_SCENE_RATIO, SPECIAL_OBJECTIVES, SpecialNLPParams, as_objective
-from .proximity import candidate_pairs
+from .proximity import candidate_pairs, exact_pair_distances
 from .separation import distances, pairwise_distances
 
 __all__ = [
@@ -699,20 +699,9 @@ def expected_costs(positions: Any, formations: Sequence[Any], probabilities: Any
 # ---------------------------------------------------------------------------
 
 def _pair_distances(shapes: AgentShapes, P: np.ndarray, headings: np.ndarray, i: np.ndarray, j: np.ndarray) -> np.ndarray:
-    """Exact distances of the pairs ``(i, j)``: closed form for two circles, the exact kernel otherwise."""
-    out = np.empty(i.shape[0])
-    if i.size == 0:
-        return out
-    circ = shapes.circle[i] & shapes.circle[j]
-    if np.any(circ):
-        ic, jc = i[circ], j[circ]
-        d = np.hypot(*(P[ic] - P[jc]).T) - shapes.a[ic] - shapes.a[jc]
-        out[circ] = np.maximum(d, 0.0)
-    if not np.all(circ):
-        E = shapes.ellipses(P, headings)
-        ie, je = i[~circ], j[~circ]
-        out[~circ] = distances(E[ie], E[je]).distance
-    return out
+    """Exact distances of the pairs ``(i, j)`` (:func:`optformation.proximity.exact_pair_distances`:
+    closed form for two circles, the exact kernel otherwise)."""
+    return exact_pair_distances(P, shapes.a, shapes.b, headings, i, j).distance
 
 
 def _min_clearance(shapes: AgentShapes, P: np.ndarray, headings: np.ndarray) -> float:

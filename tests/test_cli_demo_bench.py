@@ -67,7 +67,7 @@ def test_demo_tables_agree_with_independent_computations(tmp_path):
     by = {r["method"].split(",")[0].split(" (")[0]: r for r in rows}
     nlp, thesis, printed = by["NLP"], by["thesis"], by["thesis's printed P_1(e)"]
     assert nlp["sum"] <= min(thesis["sum"], printed["sum"]) + 1e-9
-    assert nlp["clearance"] >= 0.2 - 1e-9
+    assert nlp["min_clearance"] >= 0.2 - 1e-9
 
 
 def _solvers(tmp_path, names):

@@ -13,12 +13,12 @@ import pytest
 
 from optformation.cli import main
 from optformation.errors import ValidationError
+from optformation.plotting.mapping import plot_mapping_gap
 from optformation.mapping_compare import (
     THESIS_TABLE_2_1,
     THESIS_TABLE_2_2,
     MappingComparison,
     compare_mapping,
-    plot_comparison,
     random_instance,
 )
 
@@ -121,13 +121,13 @@ def test_markdown_and_csv(small, tmp_path):
 
 def test_figure(small, tmp_path):
     path = tmp_path / "cmp.png"
-    fig = plot_comparison(small, path)
-    assert len(fig.axes) == 3
+    fig = plot_mapping_gap(small, path)
+    assert len(fig.axes) == 4
     assert path.stat().st_size > 10_000
     with open(path, "rb") as fh:
         assert fh.read(8) == b"\x89PNG\r\n\x1a\n"
     with pytest.raises(ValidationError):
-        plot_comparison("not a result")
+        plot_mapping_gap("not a result")
 
 
 @pytest.mark.parametrize(

@@ -366,30 +366,9 @@ def to_markdown(rows: list[dict]) -> str:
 
 
 def _plot(task: str, rows: list[dict], path: Path) -> None:
-    from ..plotting import plt, save
+    from ..plotting.bench import plot_bench
 
-    metric = {
-        "distance": "time per pair (us)",
-        "mapping": "gap to best",
-        "special_formation": "expected cost (sum)",
-        "avoidance": "time (s)",
-        "navigation": "ms per step",
-    }[task]
-    instances = list(dict.fromkeys(r["instance"] for r in rows))
-    names = list(dict.fromkeys(r["contender"] for r in rows))
-    fig, ax = plt.subplots(figsize=(max(6, 1.2 * len(instances)), 4))
-    w = 0.8 / max(1, len(names))
-    for k, name in enumerate(names):
-        vals = [next((r[metric] for r in rows if r["instance"] == i and r["contender"] == name), np.nan) for i in instances]
-        ax.bar(np.arange(len(instances)) + k * w, vals, w, label=name)
-    ax.set_xticks(np.arange(len(instances)) + 0.4 - w / 2)
-    ax.set_xticklabels(instances, rotation=30, ha="right", fontsize=8)
-    ax.set_ylabel(metric)
-    if task in ("distance",):
-        ax.set_yscale("log")
-    ax.legend(fontsize=8)
-    ax.set_title(f"optformation bench: {task}")
-    save(fig, path)
+    plot_bench(task, rows, path)
 
 
 #: problem kind and size limit (agents; 20 with --quick) of the tasks that run on problem files

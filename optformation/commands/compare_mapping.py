@@ -21,8 +21,8 @@ from ..mapping_compare import (
     DEFAULT_SEEDS,
     HEURISTICS,
     compare_mapping,
-    plot_comparison,
 )
+from ..plotting.mapping import plot_mapping_gap
 
 __all__ = ["add_arguments", "run"]
 
@@ -79,7 +79,7 @@ def run(args: argparse.Namespace) -> int:
         write_text(base + ".md", md)
         result.to_csv(base + ".csv")
         result.to_csv(base + "-runs.csv", raw=True)
-        figures_or_warn(lambda: [plot_comparison(result, base + ".png")], what=base + ".png")
+        figures_or_warn(lambda: [plot_mapping_gap(result, base + ".png")], what=base + ".png")
     if not args.quiet:
         print(md)
         print("wrote " + ", ".join(str(p) for p in odir.files))

@@ -90,16 +90,9 @@ def separation_demo(out_dir: Path, *, seed: int = 0, verbose: bool = True) -> li
 
 
 def _plot_separations(path: Path) -> None:
-    from ..plotting import plt, save
-    from ..plotting.geometry import plot_separation
+    from ..plotting.geometry import plot_pairs_grid
 
-    fig, axes = plt.subplots(2, 3, figsize=(12, 7.5))
-    for ax, (label, e1, e2) in zip(axes.ravel(), DEMO_PAIRS):
-        plot_separation(e1, e2, ax=ax)
-        ax.set_title(label)
-        ax.set_aspect("equal", adjustable="datalim")
-    fig.suptitle("Minimum distance, closest points and common tangents")
-    save(fig, path)
+    plot_pairs_grid(DEMO_PAIRS, path, title="Minimum distance, closest points and common tangents")
 
 
 #: Thesis Section 5.5, Example 3 (formations of Example 2; probabilities of Example 1)
@@ -118,8 +111,8 @@ CH5_PRINTED_P1E = [(-11.15, -5.55), (-3.55, -6.75), (0.99, -12.85), (-7.00, -15.
 
 def special_formation_demo(out_dir: Path, *, seed: int = 0, verbose: bool = True) -> list[dict]:
     """Chapter 5, Example 3 from F^1: NLP against the thesis; writes ``special_formation.png``."""
-    from ..plotting import plt, save
-    from ..plotting.reconfiguration import plot_special_formation
+    from ..plotting import save
+    from ..plotting.reconfiguration import plot_comparison
     from ..reconfiguration import RenamedKeys, expected_cost, special_formation
     from ..separation import pairwise_distances
 
@@ -158,11 +151,9 @@ def special_formation_demo(out_dir: Path, *, seed: int = 0, verbose: bool = True
     for r in rows:
         t = "-" if not np.isfinite(r["time"]) else f"{r['time']:.2f} s"
         print(f"| {r['method']} | {r['sum']:.3f} | {r['bottleneck']:.3f} | {r['min_clearance']:.3f} | {t} | {r['status']} |")
-    fig, axes = plt.subplots(1, 3, figsize=(16, 5.5))
-    for ax, (label, res) in zip(axes, list(results.items())[:1] + list(results.items())[2:] + [("printed", None)]):
-        special = res.positions if res is not None else P
-        plot_special_formation(F, F[0], special, a=a, b=b, headings=h, current_headings=h, ax=ax,
-                               title=label if res is not None else "thesis's printed P_1(e)")
+    panels = {r["method"]: r["positions"] for r in rows if r["method"] != "NLP, bottleneck"}
+    fig = plot_comparison(F, F[0], panels, a=a, b=b, headings=h, probabilities=CH5_PROBABILITIES,
+                          title="Section 5.5, Example 3: five ellipses located in F^1 (d_safe 0.2)")
     save(fig, out_dir / "special_formation.png")
     if verbose:
         print(f"\nfigure: {out_dir / 'special_formation.png'}")
@@ -171,7 +162,8 @@ def special_formation_demo(out_dir: Path, *, seed: int = 0, verbose: bool = True
 
 def mapping_demo(out_dir: Path, *, verbose: bool = True):
     """The thesis's mappers against exact assignment, a few sizes; writes ``mapping.png``."""
-    from ..mapping_compare import compare_mapping, plot_comparison
+    from ..mapping_compare import compare_mapping
+    from ..plotting.mapping import plot_mapping_gap
 
     ns = (5, 10, 20, 50, 100)
     res = compare_mapping(ns=ns, etas=(5,), seeds=3, patience=20, max_rounds=1000)
@@ -187,7 +179,7 @@ def mapping_demo(out_dir: Path, *, verbose: bool = True):
             cells.append("-" if row is None else f"{100 * row['gap_mean']:.1f}%")
         print(f"| {lab} | " + " | ".join(cells) + " |")
     print("\n(the full comparison, with the Table 2.1/2.2 analogues: optformation compare-mapping)")
-    plot_comparison(res, out_dir / "mapping.png")
+    plot_mapping_gap(res, out_dir / "mapping.png")
     if verbose:
         print(f"figure: {out_dir / 'mapping.png'}")
     return res

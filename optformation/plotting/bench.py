@@ -46,6 +46,7 @@ _TIME = {
     "mapping": ("time (ms)", "time per instance (ms)"),
     "special_formation": ("time (s)", "time per instance (s)"),
     "avoidance": ("time (s)", "time per simulation (s)"),
+    "navigation": ("ms per step", "CPU time per step (ms)"),
 }
 
 
@@ -91,9 +92,21 @@ def quality_gaps(task: str, rows: Sequence[dict]) -> tuple[list[float], list[boo
             v, b = r.get("path length"), best.get(r["instance"])
             vals.append(100.0 * (float(v) / b - 1.0) if _finite(v) and b and math.isfinite(b) and b > 0 else float("nan"))
         return vals, good, "path length, gap to the shortest good run (%)"
+    if task == "navigation":
+        good = [bool(r.get("arrived")) and int(r.get("colliding steps") or 0) == 0 and _ok(r) for r in rows]
+        best_m: dict[Any, float] = {}
+        for r, g in zip(rows, good):
+            v = r.get("makespan")
+            if g and _finite(v):
+                best_m[r["instance"]] = min(best_m.get(r["instance"], math.inf), float(v))
+        vals = []
+        for r in rows:
+            v, b = r.get("makespan"), best_m.get(r["instance"])
+            vals.append(100.0 * (float(v) / b - 1.0) if _finite(v) and b and math.isfinite(b) and b > 0 else float("nan"))
+        return vals, good, "makespan, gap to the fastest good run (%)"
     from ..errors import ValidationError
 
-    raise ValidationError("task", task, "must be one of distance, mapping, special_formation, avoidance")
+    raise ValidationError("task", task, "must be one of distance, mapping, special_formation, avoidance, navigation")
 
 
 @styled
@@ -102,7 +115,7 @@ def plot_bench(task: str, rows: Sequence[dict], path: str | os.PathLike | None =
 
     Parameters
     ----------
-    task : {"distance", "mapping", "special_formation", "avoidance"}
+    task : {"distance", "mapping", "special_formation", "avoidance", "navigation"}
     rows : sequence of dict
         The rows of :func:`optformation.bench.run_bench` (keys ``instance``,
         ``contender``, ``status`` and the task's quality and time columns).

@@ -8,7 +8,7 @@ formation is the agents themselves: filled ellipses (shaped agents) or
 filled discs (point agents) in the agent colours, numbered without covering a
 marker.  Each panel states its costs: the expected total moving distance
 :math:`\mathbb{E}[\sum_j |p_j - f^s_{\sigma^s(j)}|] = \sum_s q^s \sum_j |\cdot|`
-and the expected makespan (eq. 5.9 and its bottleneck variant,
+and the expected bottleneck cost (eq. 5.9 and its bottleneck variant,
 :func:`~optformation.reconfiguration.expected_cost`, exact assignments), and
 for shaped agents the minimum exact clearance
 (:func:`~optformation.reconfiguration.min_clearance`).
@@ -39,33 +39,38 @@ def _formation_label(names, s: int, probabilities) -> str:
 
 
 def panel_costs(positions, formations, probabilities, *, a=None, b=None, headings=None) -> dict:
-    """The costs a special-formation panel states: expected ``sum`` and ``makespan`` (exact assignments) and,
-    for shaped agents, the minimum exact ``clearance``."""
+    """The costs a special-formation panel states: expected ``sum`` and ``bottleneck`` (exact assignments) and,
+    for shaped agents, the exact ``min_clearance``."""
     from ..reconfiguration import expected_cost, min_clearance
 
     X = np.asarray(positions, dtype=float)
     out = {
-        "sum": float(expected_cost(X, formations, probabilities, "sum")),
-        "makespan": float(expected_cost(X, formations, probabilities, "makespan")),
+        "sum": float(expected_cost(X, formations, probabilities, objective="sum")),
+        "bottleneck": float(expected_cost(X, formations, probabilities, objective="bottleneck")),
     }
     if a is not None:
         from ..geometry import EllipseArray
 
         bb = a if b is None else b
         h = np.zeros(X.shape[0]) if headings is None else np.asarray(headings, dtype=float)
-        out["clearance"] = float(min_clearance(EllipseArray(X, a, bb, h)))
+        out["min_clearance"] = float(min_clearance(EllipseArray(X, a, bb, h)))
     return out
 
 
 def format_costs(costs: dict) -> str:
-    """``E[sum] = 123.4, E[makespan] = 45.6`` and, on a second line, ``min clearance = 0.200``."""
-    names = {"sum": "E[sum]", "sumsq": "E[sum sq.]", "makespan": "E[makespan]", "clearance": "min clearance"}
+    """``E[sum] = 123.4, E[max] = 45.6`` and, on a second line, ``min clearance = 0.200``.
+
+    ``E[max]`` is the expected bottleneck cost (the longest single move); the
+    old keys ``makespan`` and ``clearance`` are read too.
+    """
+    names = {"sum": "E[sum]", "sumsq": "E[sum sq.]", "bottleneck": "E[max]", "makespan": "E[max]",
+             "min_clearance": "min clearance", "clearance": "min clearance"}
     first, second = [], []
     for k, v in costs.items():
         if v is None:
             continue
         v = float(v)
-        if k == "clearance":
+        if k in ("clearance", "min_clearance"):
             second.append(f"{names[k]} = {v:.3f}")
         else:
             first.append(f"{names.get(k, k)} = {v:.4g}")
@@ -122,7 +127,7 @@ def plot_special_formation(
         :math:`q^s`: shown in the legend and, with ``costs`` None, used to
         compute the costs written under the title (:func:`panel_costs`).
     costs : dict, optional
-        ``{"sum": ..., "makespan": ..., "clearance": ...}`` to write instead.
+        ``{"sum": ..., "bottleneck": ..., "min_clearance": ...}`` to write instead.
     legend : "auto", "outside", "inside" or False
     numbers : bool
         Number the agents (1-based).

@@ -123,7 +123,8 @@ def run_problem(problem, out_dir, *, progress: bool = True, animate: bool = Fals
         fig = plot_special_formation(
             problem.formations, problem.agents.positions, res.positions,
             a=None if point else a, b=None if point else b,
-            headings=res.headings, names=problem.formation_names,
+            headings=res.headings, current_headings=problem.agents.headings, names=problem.formation_names,
+            probabilities=problem.probabilities,
             title=(problem.title or problem.name) + f"\n{res.method} ({res.objective}): expected cost {res.expected_cost:.4g}",
         )
         return [save(fig, out / "special_formation.png")]
