@@ -171,7 +171,7 @@ RATIO_LIMIT = 1e12
 #: pairs per cache-sized chunk of :func:`distance_kernel`
 CHUNK = 16384
 #: batches at most this long go through the scalar kernel
-SCALAR_BELOW = 24
+SCALAR_BELOW = 48
 #: the dual ascent hands its last few unfinished entries to the scalar kernel
 HANDOFF = 4
 #: shape ratios above this go to the scalar kernel (fourth powers of lengths
@@ -872,6 +872,8 @@ def distance_kernel(c1, s1, c2, s2, *, details: bool = False):
     c1 = np.asarray(c1, dtype=float)
     c2 = np.asarray(c2, dtype=float)
     n = c1.shape[0]
+    if n <= SCALAR_BELOW:
+        return _kernel_small(c1, f1, c2, f2, details)
     dist = np.zeros(n)
     o1 = np.zeros((n, 2))
     o2 = np.zeros((n, 2))
@@ -888,7 +890,8 @@ def distance_kernel(c1, s1, c2, s2, *, details: bool = False):
             sl = slice(s, min(n, s + CHUNK))
             P = normalise(c1[sl], [x[sl] for x in f1], c2[sl], [x[sl] for x in f2])
             e[sl] = P.e
-            distance_chunk(P, s, out, deferred)
+            # one chunk only: nothing to gain from deferring its ascent's tail
+            distance_chunk(P, s, out, deferred, defer=0.15 if n > CHUNK else 0.0)
         _finish(deferred, out, slow)
         # scale back exactly: one normalised unit is 2**e input units
         if n and e.min() >= -1022 and e.max() <= 1023:
@@ -908,13 +911,38 @@ def distance_kernel(c1, s1, c2, s2, *, details: bool = False):
     return dist, p1, p2, ov, nrm
 
 
-def distance_chunk(P: Pairs, base: int, out, deferred: _Deferred) -> None:
+def _kernel_small(c1, f1, c2, f2, details: bool):
+    """:func:`distance_kernel` for a few pairs: :func:`distance_scalar` on each (numpy's
+    per-call overhead would dominate the vectorised path)."""
+    n = c1.shape[0]
+    cl1, cl2 = c1.tolist(), c2.tolist()
+    fl1 = [np.asarray(x, dtype=float).tolist() for x in f1]
+    fl2 = [np.asarray(x, dtype=float).tolist() for x in f2]
+    rows = []
+    for k in range(n):
+        try:
+            rows.append(distance_scalar(cl1[k], [x[k] for x in fl1], cl2[k], [x[k] for x in fl2]))
+        except Unresolved as err:
+            raise Unresolved(k, err.ratio, err.band) from None
+    if n:
+        d, p1, p2, ov, nrm, touch, res = (list(col) for col in zip(*rows))
+    else:
+        d = p1 = p2 = ov = nrm = touch = res = []
+    out = (np.array(d, dtype=float), np.array(p1, dtype=float).reshape(n, 2), np.array(p2, dtype=float).reshape(n, 2),
+           np.array(ov, dtype=bool), np.array(nrm, dtype=float).reshape(n, 2))
+    if details:
+        return KernelResult(*out, np.array(touch, dtype=bool), np.array(res, dtype=float), np.ones(n, dtype=bool))
+    return out
+
+
+def distance_chunk(P: Pairs, base: int, out, deferred: _Deferred, defer: float = 0.15) -> None:
     r"""The bulk of :func:`distance_kernel` on one chunk of normalised pairs (rows ``base`` on).
 
     1. The centre line :math:`\hat r` (the optimum for circles); pairs with
        :math:`g(\hat r) > \tau` are certified separated (a separating line).
-    2. Their dual ascent (:func:`dual_ascent`) runs until fewer than 15 % of
-       them are unfinished; the closest points are the support points.
+    2. Their dual ascent (:func:`dual_ascent`) runs until fewer than
+       ``defer`` of them are unfinished (to completion when ``defer`` is 0);
+       the closest points are the support points.
     3. The rest is handed on (``deferred``): the pairs :math:`\hat r` does not
        separate to :func:`_contact_stage`, the unfinished ascents to their
        completion, extreme shape ratios to :func:`pair_scalar`.
@@ -946,7 +974,8 @@ def distance_chunk(P: Pairs, base: int, out, deferred: _Deferred) -> None:
     if not good.any():
         return
     tl = 0.25 * EPS * S
-    *st, pend = dual_ascent(nx, ny, g, g1, k, g3, data, tl, max_iter=40, defer=0.15, skip=~good)
+    *st, pend = dual_ascent(nx, ny, g, g1, k, g3, data, tl, max_iter=40, defer=defer,
+                            handoff=0 if defer else HANDOFF, skip=~good)
     failed = _write_ascent(slice(base, base + m), st, pend & good, data, tau, out, good)
     if failed.size:
         deferred.scalar.append((rows[failed], _take(P, failed)))
@@ -1125,53 +1154,65 @@ def _scalar_rows(rows, P: Pairs, out):
 # ---------------------------------------------------------------------------
 
 def dual_scalar(nx, ny, d):
-    """Value, slope, ``k = -g''`` and curvature ``rate`` of the dual at the unit direction ``n``.
+    """Value, slope, ``k = -g''``, third derivative and curvature ``rate`` of the dual at the unit direction ``n``.
 
     Python floats, safe at any scale (``hypot``, no squared lengths); an
     axis that underflowed in the normalised pair (a segment or a point) has
     support radius ``a |n.u|`` and no curvature.
     """
     rx, ry, a1, b1, co1, si1, a2, b2, co2, si2 = d
-    g = nx * rx + ny * ry
+    al = nx * co1 + ny * si1
+    be = ny * co1 - nx * si1
+    h1 = math.hypot(a1 * al, b1 * be)
+    al2 = nx * co2 + ny * si2
+    be2 = ny * co2 - nx * si2
+    h2 = math.hypot(a2 * al2, b2 * be2)
+    g = nx * rx + ny * ry - h1 - h2
     g1 = nx * ry - ny * rx
-    k = 0.0
+    k = g
+    g3 = 0.0
     rate = 0.0
-    for a, b, co, si in ((a1, b1, co1, si1), (a2, b2, co2, si2)):
-        al = nx * co + ny * si
-        be = ny * co - nx * si
-        h = math.hypot(a * al, b * be)
-        g -= h
-        if h > 0.0:
-            q = (al * be) * ((b - a) / h) * ((b + a) / h)  # h'/h
-            g1 -= q * h
-            t = a * (b / h)
-            k += t * (t / h)
-            rate += abs(q)
-    return g, g1, g + k, rate
+    if h1 > 0.0:
+        q = (al * be) * ((b1 - a1) / h1) * ((b1 + a1) / h1)  # h'/h
+        g1 -= q * h1
+        t = a1 * (b1 / h1)
+        r = t * (t / h1)
+        k += r
+        g3 += r * q
+        rate += abs(q)
+    if h2 > 0.0:
+        q = (al2 * be2) * ((b2 - a2) / h2) * ((b2 + a2) / h2)
+        g1 -= q * h2
+        t = a2 * (b2 / h2)
+        r = t * (t / h2)
+        k += r
+        g3 += r * q
+        rate += abs(q)
+    return g, g1, k, 3.0 * g3 - g1, rate
 
 
 def _local_max(nx, ny, d, tol):
     r"""Maximise the dual near the unit direction ``n`` (Python floats).
 
-    Newton steps :math:`s = g'/k` while :math:`k > 0` (otherwise half-radian
-    steps up the slope), inside the bracket of directions between a point of
-    positive and one of negative slope once there is one, with bisection
-    when a Newton step leaves it or does not halve the previous step.  Stops
-    when the bracket has collapsed to round-off, or when the Newton model
-    is valid over the step (see :func:`dual_ascent`) and the step is below
-    the noise of :math:`g'` over the curvature (the angle, not the flat
-    value, decides: the closest points depend on it).  A bracket inside the
-    arc :math:`g > 0` gives an upper bound on the maximum by concavity (the
-    intersection of the two end tangents).  Returns the
-    best ``(g, nx, ny)`` seen and an upper bound on the local maximum (the
-    concavity bound, or the best value plus twice the last predicted gain
-    when the Newton model is valid; ``inf`` when neither is available).
+    Halley steps (as in :func:`dual_ascent`) while :math:`k > 0`
+    (otherwise half-radian steps up the slope), inside the bracket of
+    directions between a point of positive and one of negative slope once
+    there is one, with bisection when a step leaves it or does not halve the
+    previous step.  Stops when the bracket has collapsed to round-off, or
+    when the local model is valid over the step and the step is below the
+    noise of :math:`g'` over the curvature (the angle, not the flat value,
+    decides: the closest points depend on it).  A bracket inside the arc
+    :math:`g > 0` gives an upper bound on the maximum by concavity (the
+    intersection of the two end tangents).  Returns the best ``(g, nx, ny)``
+    seen and an upper bound on the local maximum (``inf`` when there is
+    none).
     """
-    g, g1, k, rate = dual_scalar(nx, ny, d)
-    best = (g, nx, ny)
+    g, g1, k, g3, rate = dual_scalar(nx, ny, d)
+    best_g, best_x, best_y = g, nx, ny
     upper = math.inf
     lo = hi = None  # (nx, ny, g, g1): slope > 0 (maximum counter-clockwise) / slope < 0
     prev = math.inf
+    tl128 = 128.0 * tol
     for _ in range(400):
         if g1 > 0:
             lo = (nx, ny, g, g1)
@@ -1179,46 +1220,50 @@ def _local_max(nx, ny, d, tol):
             hi = (nx, ny, g, g1)
         else:
             break
-        bracket = False
-        if lo is not None and hi is not None:
-            cr = lo[0] * hi[1] - lo[1] * hi[0]
-            dt = lo[0] * hi[0] + lo[1] * hi[1]
-            if cr > 0 and dt > 0:
-                bracket = True
-                w = math.atan2(cr, dt)
-                if w <= 4 * EPS:
-                    break
-                if lo[2] > 0 and hi[2] > 0 and lo[3] > hi[3]:
-                    # tangents at both ends bound a concave g from above
-                    x = (hi[2] - lo[2] - hi[3] * w) / (lo[3] - hi[3])
-                    upper = min(upper, lo[2] + lo[3] * min(max(x, 0.0), w))
         if k > 0:
             s = g1 / k
-            if abs(s) <= max(128.0 * tol / k, 4.0 * EPS) and abs(s) * (abs(s) + 3.0 * rate) <= 0.3:
-                upper = min(upper, best[0] + g1 * s + tol)
+            den = 1.0 - 0.5 * s * g3 / k
+            s = s / (0.5 if den < 0.5 else (2.0 if den > 2.0 else den))
+            a = abs(s)
+            if a * (a + 3.0 * rate) <= 0.3 and a <= (tl128 / k if tl128 > 4.0 * EPS * k else 4.0 * EPS):
+                upper = min(upper, best_g + abs(g1 * s) + tol)
                 break
+            if s > 0.5:
+                s = 0.5
+            elif s < -0.5:
+                s = -0.5
         else:
-            s = math.copysign(0.5, g1)
-        s = max(-0.5, min(0.5, s))
+            s = 0.5 if g1 > 0 else -0.5
         cx, cy = nx - s * ny, ny + s * nx
         cn = math.hypot(cx, cy)
         cx, cy = cx / cn, cy / cn
-        if bracket:
-            inside = (lo[0] * cy - lo[1] * cx > 0) and (cx * hi[1] - cy * hi[0] > 0)
-            if not inside or abs(s) > 0.5 * prev:
-                cx, cy = lo[0] + hi[0], lo[1] + hi[1]
-                cn = math.hypot(cx, cy)
-                cx, cy = cx / cn, cy / cn
+        if lo is not None and hi is not None:
+            lx, ly, lg, lg1 = lo
+            ux, uy, ug, ug1 = hi
+            cr = lx * uy - ly * ux
+            dt = lx * ux + ly * uy
+            if cr > 0 and dt > 0:
+                w = math.atan2(cr, dt)
+                if w <= 4 * EPS:
+                    break
+                if lg > 0 and ug > 0 and lg1 > ug1:
+                    # tangents at both ends bound a concave g from above
+                    x = (ug - lg - ug1 * w) / (lg1 - ug1)
+                    upper = min(upper, lg + lg1 * min(max(x, 0.0), w))
+                if not ((lx * cy - ly * cx > 0) and (cx * uy - cy * ux > 0)) or abs(s) > 0.5 * prev:
+                    cx, cy = lx + ux, ly + uy
+                    cn = math.hypot(cx, cy)
+                    cx, cy = cx / cn, cy / cn
         prev = abs(math.atan2(nx * cy - ny * cx, nx * cx + ny * cy))
         nx, ny = cx, cy
-        g, g1, k, rate = dual_scalar(nx, ny, d)
-        if g > best[0]:
-            best = (g, nx, ny)
+        g, g1, k, g3, rate = dual_scalar(nx, ny, d)
+        if g > best_g:
+            best_g, best_x, best_y = g, nx, ny
     # at the maximum g is flat to round-off: prefer the last iterate (whose
     # angle has converged) unless it is lower by more than the noise
-    if g >= best[0] - 16.0 * tol:
-        best = (max(g, best[0]) if g >= best[0] else g, nx, ny)
-    return best + (upper,)
+    if g >= best_g - 16.0 * tol:
+        best_g, best_x, best_y = max(g, best_g), nx, ny
+    return best_g, best_x, best_y, upper
 
 
 def _pw_scalar(coef, lam):
@@ -1253,12 +1298,14 @@ def pair_scalar(rx, ry, a1, b1, co1, si1, a2, b2, co2, si2, e=0, bc=0.0, ratio=1
     the distance is at most ``resolution``) and ``"unresolved"`` (beyond
     double precision; ``resolution`` is the round-off band).
 
-    Steps: the contact function maximised to machine precision (when the
-    shape ratio allows, :data:`FAST_SHAPE_RATIO`), its normal and the
-    centre line as dual starts, bracketed local maximisation of the dual;
+    Steps: the dual from the centre line (a separating line there is
+    climbed by bracketed local maximisation: most pairs end here); otherwise
+    the contact function maximised to machine precision (when the shape
+    ratio allows, :data:`FAST_SHAPE_RATIO`), its normal as a second start;
     common-point candidates (the contact point seen from either centre,
-    their midpoint, either centre); the contact function's bounds; and, when
-    they disagree with the dual, 64 further starts around the circle.
+    their midpoint, either centre, chords through them along the axes); the
+    contact function's bounds; and, when they disagree with the dual, 64
+    further starts around the circle.
     """
     d = (rx, ry, a1, b1, co1, si1, a2, b2, co2, si2)
     R1, R2 = max(a1, b1), max(a2, b2)
@@ -1268,6 +1315,14 @@ def pair_scalar(rx, ry, a1, b1, co1, si1, a2, b2, co2, si2, e=0, bc=0.0, ratio=1
     tol = 0.25 * EPS * S
     if rx == 0.0 and ry == 0.0:
         return ("overlap", 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, tau)
+    # -- separation, first from the centre line alone (most pairs)
+    rn = math.hypot(rx, ry)
+    start = (dual_scalar(rx / rn, ry / rn, d)[0], rx / rn, ry / rn)
+    top = None
+    if start[0] > tau:
+        top = _local_max(start[1], start[2], d, tol)
+        if top[0] > tau:
+            return _separated(top, d, tau)
     pw = None
     # the contact function's coefficients are fourth powers of lengths: only
     # when neither the shapes nor the centre offset are extreme (a nearly
@@ -1280,19 +1335,20 @@ def pair_scalar(rx, ry, a1, b1, co1, si1, a2, b2, co2, si2, e=0, bc=0.0, ratio=1
         xa, ya = contact_point(wx, wy, (1.0 - lam) / Den, a1, b1, co1, si1)
         xb, yb = contact_point(-wx, -wy, lam / Den, a2, b2, co2, si2)  # offset from c2
         pw = (lam, f, F_low, F_up, wx / wn, wy / wn, xa, ya, xb + rx, yb + ry)
-
-    # -- separation: dual from the contact normal and the centre line
-    rn = math.hypot(rx, ry)
-    best = (dual_scalar(rx / rn, ry / rn, d)[0], rx / rn, ry / rn)
-    if pw is not None:
-        # the contact normal only when better beyond the noise: ties keep the
-        # centre line, so that symmetric pairs get symmetric answers
+        # the contact normal as a start, when better than the centre line
+        # beyond the noise (ties keep the centre line, so that symmetric
+        # pairs get symmetric answers)
         gw = dual_scalar(pw[4], pw[5], d)[0]
-        if gw > best[0] + 16.0 * tol:
-            best = (gw, pw[4], pw[5])
-    top = _local_max(best[1], best[2], d, tol)
-    if top[0] > tau:
-        return _separated(top, d, tau)
+        if gw > start[0] + 16.0 * tol and (top is None or gw > top[0] + 16.0 * tol):
+            cand = _local_max(pw[4], pw[5], d, tol)
+            if top is None or cand[0] > top[0]:
+                top = cand
+            if top[0] > tau:
+                return _separated(top, d, tau)
+    if top is None:
+        top = _local_max(start[1], start[2], d, tol)
+        if top[0] > tau:
+            return _separated(top, d, tau)
 
     # -- overlap: common-point candidates
     cands = [(rx, ry, 1), (0.0, 0.0, 0)]
