@@ -10,9 +10,14 @@ Public API (see the README for a tour):
 
 from .errors import (
     CollisionError,
+    CollisionWarning,
+    InitialOverlapError,
+    MissingDependencyError,
     OptformationError,
+    OverlapError,
     ProblemFileError,
     SolverError,
+    UncertifiedStepWarning,
     ValidationError,
 )
 from .geometry import Circle, Ellipse, EllipseArray, as_ellipse_array
@@ -73,6 +78,10 @@ __all__ = [
     "ProblemFileError",
     "SolverError",
     "CollisionError",
+    "CollisionWarning",
+    "UncertifiedStepWarning",
+    "InitialOverlapError",
+    "MissingDependencyError",
     "Ellipse",
     "Circle",
     "EllipseArray",

@@ -20,6 +20,7 @@ __all__ = [
     "MissingDependencyError",
     "OutputError",
     "CollisionWarning",
+    "UncertifiedStepWarning",
 ]
 
 
@@ -100,7 +101,11 @@ class SolverError(OptformationError, RuntimeError):
 
 
 class CollisionError(OptformationError):
-    """Two agents overlap where the caller required that they do not."""
+    """Two agents overlap where the caller required that they do not.
+
+    Raised by ``SimulationResult.raise_if_collided()`` for the first proven
+    collision of a run (``pair`` 0-based, ``distance`` the sampled distance).
+    """
 
     def __init__(self, i: int, j: int, distance: float, message: str = ""):
         self.pair = (int(i), int(j))
@@ -199,6 +204,10 @@ class MissingDependencyError(OptformationError, ImportError):
 
     The message says which package to install (e.g. ``pip install pyrvo``).
     """
+
+
+class UncertifiedStepWarning(UserWarning):
+    """The audit could not certify some steps of a run (see ``SimulationResult.uncertified``); not a collision."""
 
 
 class CollisionWarning(UserWarning):

@@ -137,7 +137,7 @@ import numpy as np
 from ._validate import as_array, as_float, as_int, as_permutation, as_points, as_rng
 from .control.base import AgentState, AvoidanceStep, Controller, RotationStep, StepContext
 from .assignment import MappingContext
-from .errors import CollisionWarning, InitialOverlapError, ValidationError
+from .errors import CollisionError, CollisionWarning, InitialOverlapError, UncertifiedStepWarning, ValidationError
 from .geometry import EllipseArray, as_ellipse_array
 from .proximity import CONTACT_TOL, ProximityCache, swept_pairs, sweep_min_distance
 from ._deprecated import moved
@@ -148,7 +148,6 @@ __all__ = [
     "SimulationResult",
     "formation_error",
     "load_result",
-    "UncertifiedStepWarning",
 ]
 
 
@@ -207,10 +206,6 @@ _STATE_ARRAYS = ("t", "positions", "headings", "mapping", "desired", "min_distan
 _MAX_STEP_RATIO = 1e12
 
 _STEP_ARRAYS = ("controls", "heading_rates", "nominal_controls", "nominal_heading_rates", "audit_min_distance")
-
-
-class UncertifiedStepWarning(UserWarning):
-    """The audit could not certify some steps of a run (see :attr:`SimulationResult.uncertified`); not a collision."""
 
 
 @dataclass
@@ -336,6 +331,25 @@ class SimulationResult:
     @property
     def collided(self) -> bool:
         return len(self.collisions) > 0
+
+    def raise_if_collided(self) -> "SimulationResult":
+        """Raise :class:`~optformation.errors.CollisionError` for the first proven collision; return ``self`` if none.
+
+        For callers to whom a collision is an error (a pipeline that must
+        stop, a test): ``of.simulate(agents, goals).raise_if_collided()``.
+        Uncertified steps (:attr:`uncertified`) are not collisions.
+
+        Examples
+        --------
+        >>> import optformation as of
+        >>> res = of.simulate([of.Circle((0, 0), 1.0), of.Circle((5, 0), 1.0)], [[0, 4], [5, 4]], max_time=1.0)
+        >>> res.raise_if_collided() is res
+        True
+        """
+        if self.collisions:
+            s, i, j, d = self.collisions[0]
+            raise CollisionError(i, j, d, f"during step {s} ({len(self.collisions)} collision(s) in the run)")
+        return self
 
     @property
     def min_clearance(self) -> float:

@@ -14,7 +14,7 @@ from optformation.errors import ValidationError
 from optformation.geometry import EllipseArray
 from optformation.params import ProportionalParams
 from optformation.separation import distances, pairwise_distances
-from optformation.errors import CollisionWarning, InitialOverlapError
+from optformation.errors import CollisionError, CollisionWarning, InitialOverlapError
 from optformation.proximity import ProximityCache, sweep_min_distance, swept_pairs
 from optformation.simulation import (
     Simulation,
@@ -233,7 +233,7 @@ class _RandomMapper(_Switch):
         return self.perm.copy()
 
 
-@pytest.mark.filterwarnings("ignore::optformation.simulation.CollisionWarning")
+@pytest.mark.filterwarnings("ignore::optformation.errors.CollisionWarning")
 def test_same_seed_same_run_and_different_seed_differs():
     E = _spread_agents(4, spacing=12.0)
     F = E.centers + np.array([0.0, 15.0])
@@ -270,6 +270,10 @@ def test_audit_catches_a_collision_between_samples():
     assert s["collided"] is True and s["n_collisions"] == 1
     step, i, j, d = res.collisions[0]
     assert (step, i, j) == (0, 0, 1) and d <= 1e-9
+    # where a collision is an error
+    with pytest.raises(CollisionError) as info:
+        res.raise_if_collided()
+    assert info.value.pair == (0, 1) and info.value.distance == d
 
 
 def test_audit_does_not_report_a_near_miss():
