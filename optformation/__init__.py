@@ -33,7 +33,7 @@ from .separation import (
     pairwise_distances,
     relation,
 )
-from .tangency import OverlapError, TangentBatch, TangentLine, Tangents, tangents, tangents_batch
+from .tangency import TangentBatch, TangentLine, Tangents, tangents, tangents_batch
 from .neighbourhood import avoidance_graph, groups, proximity_pairs, sensing_graph
 from .assignment import (
     AssignmentResult,
