@@ -707,8 +707,10 @@ class DistanceQP:
     ``info["lower"]``/``info["upper"]`` the bracket in the input's unit
     (``info["dual"]`` the dual value itself, negative for overlapping pairs),
     ``info["certified_gap"]`` its width.  ``overlap`` is claimed only
-    when the upper bound vanishes to the tolerance (a common point), and
-    separation only when the lower bound is positive.
+    when the upper bound vanishes to the tolerance, and separation only when
+    the lower bound is positive; ``info["touching"]`` says whether that
+    overlap is proven (a centre, a primal point or their midpoint lies in
+    both ellipses beyond round-off) or only a contact to within the bracket.
 
     Parameters
     ----------
@@ -920,13 +922,8 @@ class DistanceQP:
         tau = 16.0 * EPS * S + bc
         if lower > tau:
             return
-        if lower <= 0:
-            # a common point: either centre, either primal point, their midpoint
-            x, y = points
-            cands = [(0.0, 0.0, 0), (d[0], d[1], 1), (x[0], x[1], 2), (y[0], y[1], 2),
-                     (0.5 * (x[0] + y[0]), 0.5 * (x[1] + y[1]), 2)]
-            if any(common_point(px, py, d, bc, kind) for px, py, kind in cands):
-                return
+        if lower <= 0 and DistanceQP._common(P, points):
+            return
         raise ValidationError("e1, e2", (e1, e2), describe_unresolved(P[12], _ldexp_inf(tau, P[10])))
 
     @staticmethod
@@ -971,4 +968,15 @@ class DistanceQP:
         overlap = not lower > 0.0
         dist = 0.0 if overlap else _ldexp_inf(lower, e)
         mid = ((float(x[0]), float(x[1])), (float(y[0]) + rx, float(y[1]) + ry))  # both offsets from c1
+        # an overlap is proven by a common point; otherwise the pair touches to
+        # within the bracket (its distance is at most ``upper``)
+        info["touching"] = overlap and not DistanceQP._common(P, mid)
         return DistanceResult(dist, p1, p2, overlap, "qp", info), lower, upper, mid
+
+    @staticmethod
+    def _common(P, points) -> bool:
+        """Whether a centre, a primal point or their midpoint is certified in both ellipses."""
+        d, bc = P[:10], P[11]
+        (x0, x1), (y0, y1) = points
+        cands = [(0.0, 0.0, 0), (d[0], d[1], 1), (x0, x1, 2), (y0, y1, 2), (0.5 * (x0 + y0), 0.5 * (x1 + y1), 2)]
+        return any(common_point(px, py, d, bc, kind) for px, py, kind in cands)
