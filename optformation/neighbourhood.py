@@ -50,8 +50,8 @@ import numpy as np
 from ._validate import as_choice, as_float, as_int
 from .errors import ValidationError
 from .geometry import EllipseArray, as_ellipse_array
-from ._kernels import distance_kernel
 from .proximity import candidate_pairs as _candidate_pairs
+from .separation import distances
 
 __all__ = [
     "proximity_pairs",
@@ -76,9 +76,8 @@ def candidate_pairs(ellipses, reach: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _exact(E: EllipseArray, i: np.ndarray, j: np.ndarray):
-    q = E.q
-    d, _, _, ov, _ = distance_kernel(E.centers[i], tuple(x[i] for x in q), E.centers[j], tuple(x[j] for x in q))
-    return np.where(ov, 0.0, d), ov
+    res = distances(E[i], E[j])
+    return np.where(res.overlap, 0.0, res.distance), res.overlap
 
 
 def proximity_pairs(ellipses, R: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -115,9 +114,7 @@ def proximity_pairs(ellipses, R: float) -> tuple[np.ndarray, np.ndarray, np.ndar
 def _oval_meets(E: EllipseArray, i: np.ndarray, j: np.ndarray, R: float) -> np.ndarray:
     """Whether ``E[j]`` meets the oval of ``E[i]`` (axes ``a_i + R``, ``b_i + R``)."""
     ov = EllipseArray(E.centers[i], E.a[i] + R, E.b[i] + R, E.headings[i])
-    q, qo = E.q, ov.q
-    _, _, _, meets, _ = distance_kernel(ov.centers, qo, E.centers[j], tuple(x[j] for x in q))
-    return meets
+    return distances(ov, E[j]).overlap
 
 
 def _graph(ellipses, R: float, model: str, field: str):
