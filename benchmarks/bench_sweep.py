@@ -19,7 +19,9 @@ Prints, side by side in one run:
    processes.  Other processes on the machine lower it; the load average is
    printed with the table.
 
-``--quick`` uses 40 tasks of 0.5 s for the speed-up (about 30 s in all).
+``--quick`` uses 40 tasks of 0.5 s for the speed-up (about a minute in all);
+``--mode sleep`` makes the speed-up tasks wait instead of compute, which
+measures the engine's parallelism alone when other processes share the cores.
 Targets (issue 13): overhead <= 50 ms per task; speed-up >= 1.8 x on 2 cores.
 """
 
@@ -77,6 +79,9 @@ def main(argv=None) -> int:
     parser.add_argument("--trivial", type=int, default=1000, help="trivial tasks for the overhead (default 1000)")
     parser.add_argument("--tasks", type=int, default=None, help="tasks for the speed-up (default 200, quick 40)")
     parser.add_argument("--seconds", type=float, default=None, help="seconds per task (default 2, quick 0.5)")
+    parser.add_argument("--mode", choices=("spin", "sleep"), default="spin",
+                        help="speed-up tasks: 'spin' uses CPU time (real cores), 'sleep' waits (the engine's "
+                             "parallelism alone, whatever else runs on the machine)")
     args = parser.parse_args(argv)
     n_tasks = args.tasks or (40 if args.quick else 200)
     seconds = args.seconds or (0.5 if args.quick else 2.0)
@@ -104,7 +109,7 @@ def main(argv=None) -> int:
         rows.append(("sweep / bare client.map", f"{per_task / per_bare:.2f} x", "", ""))
         rows.append(("sweep incl. table, summary (s)", f"{total:.2f}", "", ""))
         # 2. speed-up
-        spin = _sweep(tmp, "spin", n_tasks, seconds, "spin")
+        spin = _sweep(tmp, args.mode, n_tasks, seconds, args.mode)
         times = {}
         for k in (1, 2):
             with local_cluster(k) as cluster:
@@ -113,7 +118,7 @@ def main(argv=None) -> int:
             assert res.table.num_rows == n_tasks and res.failed == 0
             times[k] = res.wall_time_s
             ideal = n_tasks * seconds / k
-            rows.append((f"{n_tasks} x {seconds:g} s spin, {k} worker(s) (s)", f"{times[k]:.2f}",
+            rows.append((f"{n_tasks} x {seconds:g} s {args.mode}, {k} worker(s) (s)", f"{times[k]:.2f}",
                          f"ideal {ideal:.1f}", f"efficiency {ideal / times[k]:.3f}"))
         speedup = times[1] / times[2]
         rows.append(("speed-up 1 -> 2 workers", f"{speedup:.3f} x", f">= {TARGET_SPEEDUP:g}",
