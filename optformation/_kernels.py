@@ -105,6 +105,25 @@ maximum, and tries more certificates (chords along the axes for thin
 ellipses, 64 more dual starts).  On ordinary pairs fewer than 0.1 % take it;
 ``benchmarks/bench_geometry.py`` prints the share on a hard set.
 
+Compiled scalar kernel
+----------------------
+The scalar path is written in the subset of Python that numba compiles
+(:data:`HAVE_NUMBA`; numba is a dependency of the package): one source, run
+compiled when numba is installed and interpreted otherwise, with the same
+steps and certificates (the results agree to the last few bits: ``hypot``
+may differ by an ulp between the C library and Python).  Compiled, a pair
+costs about a microsecond -- less than the vectorised path's per-pair cost
+on the batch sizes the simulations use (numpy's per-call overhead dominates
+batches of a few hundred pairs) -- so with numba every batch of at most
+:data:`COMPILED_BELOW` pairs goes pair by pair through the compiled
+:func:`pair_scalar` (:func:`_distance_rows`), and so do the vectorised
+path's leftovers and :func:`distance_scalar`.  Without numba, batches of at
+most :data:`SCALAR_BELOW` pairs take the interpreted scalar kernel and the
+rest the vectorised path.  ``benchmarks/bench_geometry.py --small`` prints
+the per-pair costs of the paths side by side.  The compiled functions are
+cached on disk by numba (``cache=True``); the first call in a fresh
+installation compiles them (a few seconds).
+
 Examples
 --------
 >>> import numpy as np
@@ -141,9 +160,27 @@ import numpy as np
 
 from .errors import SolverError, ValidationError
 
+try:  # pragma: no cover - exercised by the environment
+    import numba as _numba
+    from numba.extending import register_jitable as _register_jitable
+
+    HAVE_NUMBA = True
+    _njit = _numba.njit(cache=True, nogil=True)
+    _jitable = _register_jitable
+except ImportError:  # pragma: no cover
+    HAVE_NUMBA = False
+
+    def _njit(f):
+        return f
+
+    def _jitable(f):
+        return f
+
 __all__ = [
     "CHUNK",
+    "COMPILED_BELOW",
     "EPS",
+    "HAVE_NUMBA",
     "RATIO_LIMIT",
     "KernelResult",
     "Unresolved",
@@ -170,8 +207,12 @@ EPS = 2.0**-52
 RATIO_LIMIT = 1e12
 #: pairs per cache-sized chunk of :func:`distance_kernel`
 CHUNK = 16384
-#: batches at most this long go through the scalar kernel
+#: without numba, batches at most this long go through the (interpreted) scalar kernel
 SCALAR_BELOW = 48
+#: with numba, batches at most this long go through the compiled scalar kernel
+#: pair by pair: it is faster than the vectorised path up to several thousand
+#: pairs per call, about as fast beyond (``benchmarks/bench_geometry.py --small``)
+COMPILED_BELOW = 8192
 #: the dual ascent hands its last few unfinished entries to the scalar kernel
 HANDOFF = 4
 #: shape ratios above this go to the scalar kernel (fourth powers of lengths
@@ -354,33 +395,11 @@ def _normalise_exact(c1, a1, b1, c2, a2, b2):
     return rx, ry, np.ldexp(a1, -e), np.ldexp(b1, -e), np.ldexp(a2, -e), np.ldexp(b2, -e), e, mc
 
 
-def normalise_scalar(c1, f1, c2, f2):
-    """:func:`normalise` for one pair in Python floats; returns a tuple of the :class:`Pairs` fields."""
-    a1, b1, co1, si1 = (float(x) for x in f1)
-    a2, b2, co2, si2 = (float(x) for x in f2)
-    x1, y1 = float(c1[0]), float(c1[1])
-    x2, y2 = float(c2[0]), float(c2[1])
-    big = max(abs(x1), abs(y1), abs(x2), abs(y2), a1, b1, a2, b2)
-    e0 = math.frexp(big)[1]
-    rx = math.ldexp(x2, -e0) - math.ldexp(x1, -e0)
-    ry = math.ldexp(y2, -e0) - math.ldexp(y1, -e0)
-    rmax = max(abs(rx), abs(ry))
-    e = max(math.frexp(rmax)[1] + e0 if rmax > 0 else -(10**6), math.frexp(max(a1, b1))[1], math.frexp(max(a2, b2))[1])
-    rx, ry = math.ldexp(rx, e0 - e), math.ldexp(ry, e0 - e)
-    a1, b1, a2, b2 = (math.ldexp(v, -e) for v in (a1, b1, a2, b2))
-    mc = math.ldexp(max(abs(x1), abs(y1), abs(x2), abs(y2)), -e)
-    smin = min(a1, b1, a2, b2)
-    Ln = max(abs(rx), abs(ry), a1, b1, a2, b2)
-    shape_ratio = Ln / smin if smin > 0 else math.inf
-    ratio = max(Ln, mc) / smin if smin > 0 else math.inf
-    bc = _K_COORD * EPS * mc if ratio > RATIO_LIMIT else 0.0
-    return (rx, ry, a1, b1, co1, si1, a2, b2, co2, si2, e, bc, ratio, shape_ratio)
-
-
 # ---------------------------------------------------------------------------
 # The contact function
 # ---------------------------------------------------------------------------
 
+@_jitable
 def contact_coefficients(rx, ry, a1, b1, co1, si1, a2, b2, co2, si2):
     r"""``(P1, P2, D1, D2, C)`` of the module docstring and the start :math:`\lambda_0`.
 
@@ -408,6 +427,7 @@ def contact_coefficients(rx, ry, a1, b1, co1, si1, a2, b2, co2, si2):
     return (P1, P2, ab1 * ab1, ab2 * ab2, C), (al1, be1, al2, be2), h1 / (h1 + h2)
 
 
+@_jitable
 def contact_terms(coef, lam):
     r"""``f``, :math:`\varphi = (\ln f)'` and :math:`\varphi'` at ``lam`` (arrays or floats)."""
     P1, P2, D1, D2, C = coef
@@ -445,6 +465,7 @@ def contact_newton(coef, lam, lo, hi, iters: int, tol: float = 0.0):
     return lam, lo, hi, done
 
 
+@_jitable
 def contact_normal(coef_ab, lam, a1, b1, co1, si1, a2, b2, co2, si2):
     r"""Unnormalised :math:`\tilde w = \mathrm{adj}(M) r` (so :math:`w = \tilde w/\det M`)."""
     al1, be1, al2, be2 = coef_ab
@@ -456,6 +477,7 @@ def contact_normal(coef_ab, lam, a1, b1, co1, si1, a2, b2, co2, si2):
     return wx, wy
 
 
+@_jitable
 def contact_point(wx, wy, k, a1, b1, co1, si1):
     r"""The contact point :math:`x - c_1 = k\,Q_1 \tilde w` (``k`` = :math:`\mu/\det M`)."""
     wu = wx * co1 + wy * si1
@@ -467,7 +489,17 @@ def contact_point(wx, wy, k, a1, b1, co1, si1):
 
 def levels(x, y, a, b, co, si):
     """Level ``((p.u)/a)^2 + ((p.v)/b)^2`` of offsets ``(x, y)`` (arrays or floats)."""
-    if not isinstance(a, np.ndarray) and (a == 0.0 or b == 0.0):
+    if not isinstance(a, np.ndarray):
+        return _levels1(x, y, a, b, co, si)
+    u = (x * co + y * si) / a
+    v = (y * co - x * si) / b
+    return u * u + v * v
+
+
+@_jitable
+def _levels1(x, y, a, b, co, si):
+    """:func:`levels` for floats (an axis that underflowed: a segment or a point)."""
+    if a == 0.0 or b == 0.0:
         return 0.0 if x == 0.0 and y == 0.0 else math.inf
     u = (x * co + y * si) / a
     v = (y * co - x * si) / b
@@ -483,7 +515,18 @@ def inside(x, y, a, b, co, si, delta):
     also allows :math:`8\epsilon` for the evaluation of the level itself.
     (Arrays or floats.)
     """
-    if not isinstance(a, np.ndarray) and (a == 0.0 or b == 0.0):
+    if not isinstance(a, np.ndarray):
+        return _inside1(x, y, a, b, co, si, delta)
+    A = (x * co + y * si) / a
+    B = (y * co - x * si) / b
+    ia, ib = delta / a, delta / b
+    return A * A + B * B + 2.0 * (abs(A) * ia + abs(B) * ib) + ia * ia + ib * ib <= 1.0 - 8.0 * EPS
+
+
+@_jitable
+def _inside1(x, y, a, b, co, si, delta):
+    """:func:`inside` for floats."""
+    if a == 0.0 or b == 0.0:
         # an axis below the float range of the normalised pair: a segment or a point
         return x == 0.0 and y == 0.0 and delta == 0.0
     A = (x * co + y * si) / a
@@ -856,10 +899,14 @@ def distance_kernel(c1, s1, c2, s2, *, details: bool = False):
 
     Notes
     -----
-    Chunks of :data:`CHUNK` pairs are normalised and go through
-    :func:`distance_chunk`; the work it hands on (the contact function for
-    the pairs the centre line does not separate, the last iterations of slow
-    ascents, the scalar path) is finished for all chunks together.
+    With numba, batches of at most :data:`COMPILED_BELOW` pairs go pair by
+    pair through the compiled scalar kernel (``slow`` is then True for
+    every pair); without it, batches of at most :data:`SCALAR_BELOW` pairs
+    through the interpreted one.  Longer batches: chunks of :data:`CHUNK`
+    pairs are normalised and go through :func:`distance_chunk`; the work it
+    hands on (the contact function for the pairs the centre line does not
+    separate, the last iterations of slow ascents, the scalar path) is
+    finished for all chunks together.
 
     Raises
     ------
@@ -872,6 +919,8 @@ def distance_kernel(c1, s1, c2, s2, *, details: bool = False):
     c1 = np.asarray(c1, dtype=float)
     c2 = np.asarray(c2, dtype=float)
     n = c1.shape[0]
+    if HAVE_NUMBA and n <= COMPILED_BELOW:
+        return _kernel_compiled(c1, f1, c2, f2, details)
     if n <= SCALAR_BELOW:
         return _kernel_small(c1, f1, c2, f2, details)
     dist = np.zeros(n)
@@ -908,6 +957,26 @@ def distance_kernel(c1, s1, c2, s2, *, details: bool = False):
             p2 = c2 + np.ldexp(o2, e[:, None])
     if details:
         return KernelResult(dist, p1, p2, ov, nrm, touch, res, slow)
+    return dist, p1, p2, ov, nrm
+
+
+def _kernel_compiled(c1, f1, c2, f2, details: bool):
+    """:func:`distance_kernel` by the compiled scalar kernel, pair by pair (:func:`_distance_rows`)."""
+    n = c1.shape[0]
+    dist = np.empty(n)
+    p1 = np.empty((n, 2))
+    p2 = np.empty((n, 2))
+    ov = np.empty(n, dtype=bool)
+    nrm = np.empty((n, 2))
+    touch = np.empty(n, dtype=bool)
+    res = np.empty(n)
+    code, k, ratio, band = _rows_compiled()(c1, *f1, c2, *f2, dist, p1, p2, ov, nrm, touch, res)
+    if code == _UNRESOLVED:
+        raise Unresolved(k, ratio, band)
+    if code == _UNCERTIFIED:  # raises the SolverError with its message
+        pair_scalar(*normalise_scalar(c1[k], [x[k] for x in f1], c2[k], [x[k] for x in f2]))
+    if details:
+        return KernelResult(dist, p1, p2, ov, nrm, touch, res, np.ones(n, dtype=bool))
     return dist, p1, p2, ov, nrm
 
 
@@ -1117,6 +1186,7 @@ def _support_offset(nx, ny, a, b, co, si):
     return A * co - B * si, A * si + B * co
 
 
+@_jitable
 def _support_offset_scalar(nx, ny, a, b, co, si):
     """:func:`_support_offset` for Python floats, safe from under/overflow at any scale."""
     p = a * (nx * co + ny * si)
@@ -1133,6 +1203,13 @@ def _scalar_rows(rows, P: Pairs, out):
     """Fill ``out`` at the global ``rows`` with :func:`pair_scalar` (``P`` holds their normalised data);
     raise :class:`Unresolved` for the first unresolved pair."""
     dist, o1, o2, ov, normal, touch, res = out
+    if HAVE_NUMBA:
+        code, i, ratio, band = _normalised_compiled()(rows, *P[:10], *P[11:], *out)
+        if code == _UNRESOLVED:
+            raise Unresolved(int(rows[i]), ratio, _ldexp_inf(band, int(P.e[i])))
+        if code == _UNCERTIFIED:  # raises the SolverError with its message
+            pair_scalar(*(f[i].item() for f in P))
+        return out
     fields = [f.tolist() for f in P]
     for i, k in enumerate(rows.tolist()):
         args = [f[i] for f in fields]
@@ -1152,7 +1229,18 @@ def _scalar_rows(rows, P: Pairs, out):
 # ---------------------------------------------------------------------------
 # The scalar (slow, exhaustive) kernel
 # ---------------------------------------------------------------------------
+#
+# Written in the subset of Python that numba compiles: every helper below is
+# ``_jitable`` (a plain Python function when called from Python, compiled
+# into the compiled entry points), the entry points are ``_njit``.  Without
+# numba the same code runs interpreted.
 
+#: outcome codes of :func:`_pair_code` (the ``kind`` strings of :func:`pair_scalar`)
+_SEP, _OVERLAP, _TOUCH, _UNRESOLVED, _UNCERTIFIED = 0, 1, 2, 3, 4
+_KINDS = ("sep", "overlap", "touch", "unresolved")
+
+
+@_jitable
 def dual_scalar(nx, ny, d):
     """Value, slope, ``k = -g''``, third derivative and curvature ``rate`` of the dual at the unit direction ``n``.
 
@@ -1191,6 +1279,7 @@ def dual_scalar(nx, ny, d):
     return g, g1, k, 3.0 * g3 - g1, rate
 
 
+@_jitable
 def _local_max(nx, ny, d, tol):
     r"""Maximise the dual near the unit direction ``n`` (Python floats).
 
@@ -1210,14 +1299,19 @@ def _local_max(nx, ny, d, tol):
     g, g1, k, g3, rate = dual_scalar(nx, ny, d)
     best_g, best_x, best_y = g, nx, ny
     upper = math.inf
-    lo = hi = None  # (nx, ny, g, g1): slope > 0 (maximum counter-clockwise) / slope < 0
+    # the bracket ends: slope > 0 (maximum counter-clockwise) / slope < 0
+    has_lo = has_hi = False
+    lx = ly = lg = lg1 = 0.0
+    ux = uy = ug = ug1 = 0.0
     prev = math.inf
     tl128 = 128.0 * tol
     for _ in range(400):
         if g1 > 0:
-            lo = (nx, ny, g, g1)
+            has_lo = True
+            lx, ly, lg, lg1 = nx, ny, g, g1
         elif g1 < 0:
-            hi = (nx, ny, g, g1)
+            has_hi = True
+            ux, uy, ug, ug1 = nx, ny, g, g1
         else:
             break
         if k > 0:
@@ -1237,9 +1331,7 @@ def _local_max(nx, ny, d, tol):
         cx, cy = nx - s * ny, ny + s * nx
         cn = math.hypot(cx, cy)
         cx, cy = cx / cn, cy / cn
-        if lo is not None and hi is not None:
-            lx, ly, lg, lg1 = lo
-            ux, uy, ug, ug1 = hi
+        if has_lo and has_hi:
             cr = lx * uy - ly * ux
             dt = lx * ux + ly * uy
             if cr > 0 and dt > 0:
@@ -1266,6 +1358,7 @@ def _local_max(nx, ny, d, tol):
     return best_g, best_x, best_y, upper
 
 
+@_jitable
 def _pw_scalar(coef, lam):
     """Maximise the contact function (Python floats); returns ``lam, f, F_low, F_up, Den``."""
     lo, hi = 0.0, 1.0
@@ -1290,13 +1383,44 @@ def _pw_scalar(coef, lam):
 def pair_scalar(rx, ry, a1, b1, co1, si1, a2, b2, co2, si2, e=0, bc=0.0, ratio=1.0, shape_ratio=1.0):
     r"""Certified distance of one normalised pair, in Python floats (the slow path).
 
-    Arguments are the fields of :class:`Pairs` for one pair.  Returns
+    Arguments are the fields of :class:`Pairs` for one pair (``e`` is not
+    used).  Returns
     ``(kind, distance, o1x, o1y, o2x, o2y, nx, ny, resolution)`` in
     normalised units, ``kind`` one of ``"sep"`` (a separating line:
     distance > 0), ``"overlap"`` (a common point, or a contact function
     below 1 by more than the data's round-off), ``"touch"`` (neither, and
     the distance is at most ``resolution``) and ``"unresolved"`` (beyond
     double precision; ``resolution`` is the round-off band).
+
+    The work is :func:`_pair_code` (compiled by numba when it is
+    installed); this wrapper names the outcome.
+
+    Raises
+    ------
+    SolverError
+        When no certificate and no distance bound is found (not expected:
+        every pair within :data:`RATIO_LIMIT` is settled or touching).
+    """
+    args = (float(rx), float(ry), float(a1), float(b1), float(co1), float(si1), float(a2), float(b2), float(co2),
+            float(si2), float(bc), float(ratio), float(shape_ratio))
+    out = _pair_code(*args)
+    if out[0] == _UNCERTIFIED:
+        raise SolverError(
+            "distance kernel",
+            "uncertified",
+            f"no separating line, common point or distance bound for the normalised pair {args[:10]!r} "
+            f"(best dual {out[1]:.3g})",
+        )
+    return (_KINDS[out[0]],) + tuple(out[1:])
+
+
+@_njit
+def _pair_code(rx, ry, a1, b1, co1, si1, a2, b2, co2, si2, bc, ratio, shape_ratio):
+    r"""The certified distance of one normalised pair: :func:`pair_scalar` with an outcome code.
+
+    Returns ``(code, distance, o1x, o1y, o2x, o2y, nx, ny, resolution)``,
+    ``code`` one of ``_SEP``, ``_OVERLAP``, ``_TOUCH``, ``_UNRESOLVED`` and
+    ``_UNCERTIFIED`` (then ``distance`` is the best dual value found).
 
     Steps: the dual from the centre line (a separating line there is
     climbed by bracketed local maximisation: most pairs end here); otherwise
@@ -1314,16 +1438,20 @@ def pair_scalar(rx, ry, a1, b1, co1, si1, a2, b2, co2, si2, e=0, bc=0.0, ratio=1
     geo = 4.0 * EPS * S + bc  # data round-off (r, cos, sin) and coordinates, as a length
     tol = 0.25 * EPS * S
     if rx == 0.0 and ry == 0.0:
-        return ("overlap", 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, tau)
+        return (_OVERLAP, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, tau)
     # -- separation, first from the centre line alone (most pairs)
     rn = math.hypot(rx, ry)
-    start = (dual_scalar(rx / rn, ry / rn, d)[0], rx / rn, ry / rn)
-    top = None
-    if start[0] > tau:
-        top = _local_max(start[1], start[2], d, tol)
+    sx, sy = rx / rn, ry / rn
+    start_g = dual_scalar(sx, sy, d)[0]
+    has_top = False
+    top = (0.0, 0.0, 0.0, 0.0)
+    if start_g > tau:
+        top = _local_max(sx, sy, d, tol)
+        has_top = True
         if top[0] > tau:
             return _separated(top, d, tau)
-    pw = None
+    has_pw = False
+    pw = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     # the contact function's coefficients are fourth powers of lengths: only
     # when neither the shapes nor the centre offset are extreme (a nearly
     # concentric pair is settled by the centre candidates below)
@@ -1335,60 +1463,49 @@ def pair_scalar(rx, ry, a1, b1, co1, si1, a2, b2, co2, si2, e=0, bc=0.0, ratio=1
         xa, ya = contact_point(wx, wy, (1.0 - lam) / Den, a1, b1, co1, si1)
         xb, yb = contact_point(-wx, -wy, lam / Den, a2, b2, co2, si2)  # offset from c2
         pw = (lam, f, F_low, F_up, wx / wn, wy / wn, xa, ya, xb + rx, yb + ry)
+        has_pw = True
         # the contact normal as a start, when better than the centre line
         # beyond the noise (ties keep the centre line, so that symmetric
         # pairs get symmetric answers)
         gw = dual_scalar(pw[4], pw[5], d)[0]
-        if gw > start[0] + 16.0 * tol and (top is None or gw > top[0] + 16.0 * tol):
+        if gw > start_g + 16.0 * tol and (not has_top or gw > top[0] + 16.0 * tol):
             cand = _local_max(pw[4], pw[5], d, tol)
-            if top is None or cand[0] > top[0]:
+            if not has_top or cand[0] > top[0]:
                 top = cand
+                has_top = True
             if top[0] > tau:
                 return _separated(top, d, tau)
-    if top is None:
-        top = _local_max(start[1], start[2], d, tol)
+    if not has_top:
+        top = _local_max(sx, sy, d, tol)
         if top[0] > tau:
             return _separated(top, d, tau)
 
     # -- overlap: common-point candidates
     cands = [(rx, ry, 1), (0.0, 0.0, 0)]
-    if pw is not None:
-        xa, ya, xb, yb = pw[6:10]
-        cands += [(xa, ya, 2), (xb, yb, 2), (0.5 * (xa + xb), 0.5 * (ya + yb), 2)]
+    if has_pw:
+        xa, ya, xb, yb = pw[6], pw[7], pw[8], pw[9]
+        cands.append((xa, ya, 2))
+        cands.append((xb, yb, 2))
+        cands.append((0.5 * (xa + xb), 0.5 * (ya + yb), 2))
     for x, y, kind in cands:
         if common_point(x, y, d, bc, kind):
-            return ("overlap", 0.0, x, y, x - rx, y - ry, top[1], top[2], tau)
+            return (_OVERLAP, 0.0, x, y, x - rx, y - ry, top[1], top[2], tau)
     # chords through the candidates along the four axes: on thin ellipses the
     # contact point slides along a flat side, but the chords still cross
     axes = ((co1, si1), (-si1, co1), (co2, si2), (-si2, co2))
     for x, y, _ in cands:
         for ux, uy in axes:
-            c = _chord_point(x, y, ux, uy, d, bc)
-            if c is not None:
-                return ("overlap", 0.0, c[0], c[1], c[0] - rx, c[1] - ry, top[1], top[2], tau)
+            ok, cx, cy = _chord_point(x, y, ux, uy, d, bc)
+            if ok:
+                return (_OVERLAP, 0.0, cx, cy, cx - rx, cy - ry, top[1], top[2], tau)
     # -- overlap from the contact function: the ellipses shrunk by sqrt(F) < 1
     # touch at a point lying (1 - sqrt(F)) min(a, b) deep in both
-    if pw is not None and pw[3] < 1.0 and (1.0 - math.sqrt(pw[3])) * min(a1, b1, a2, b2) > geo:
+    if has_pw and pw[3] < 1.0 and (1.0 - math.sqrt(pw[3])) * min(a1, b1, a2, b2) > geo:
         x, y = _best_point(cands, d)
-        return ("overlap", 0.0, x, y, x - rx, y - ry, pw[4], pw[5], tau)
+        return (_OVERLAP, 0.0, x, y, x - rx, y - ry, pw[4], pw[5], tau)
 
-    def verdict(top):
-        """Touching (or unresolved) when the distance is proven to lie within the band."""
-        reach = math.inf  # a proven upper bound on the distance
-        if pw is not None:
-            reach = max(math.sqrt(pw[3]) - 1.0, 0.0) * (R1 + R2) + geo
-        if top[0] > 0:
-            # a local maximum in the arc g > 0 is the global one: the distance
-            reach = min(reach, top[3] + geo)
-        if reach > _K_TOUCH * EPS * S:
-            return None
-        if ratio > RATIO_LIMIT:
-            return ("unresolved", 0.0, 0.0, 0.0, 0.0, 0.0, top[1], top[2], max(tau, reach))
-        x, y = _best_point(cands, d)
-        return ("touch", 0.0, x, y, x - rx, y - ry, top[1], top[2], max(tau, reach))
-
-    out = verdict(top)
-    if out is not None:
+    out = _verdict(top, has_pw, pw[3], R1, R2, S, geo, tau, ratio, cands, d)
+    if out[0] >= 0:
         return out
     # -- no certificate and no bound yet: exhaustive dual starts (every local
     # maximum with g > 0 is the one maximum, so their bounds combine)
@@ -1400,29 +1517,45 @@ def pair_scalar(rx, ry, a1, b1, co1, si1, a2, b2, co2, si2, e=0, bc=0.0, ratio=1
             upper = min(upper, cand[3])
         if cand[0] > top[0]:
             top = cand
-    top = top[:3] + (upper,)
+    top = (top[0], top[1], top[2], upper)
     if top[0] > tau:
         return _separated(top, d, tau)
-    out = verdict(top)
-    if out is not None:
+    out = _verdict(top, has_pw, pw[3], R1, R2, S, geo, tau, ratio, cands, d)
+    if out[0] >= 0:
         return out
     if ratio > RATIO_LIMIT:
-        return ("unresolved", 0.0, 0.0, 0.0, 0.0, 0.0, top[1], top[2], tau)
-    raise SolverError(
-        "distance kernel",
-        "uncertified",
-        f"no separating line, common point or distance bound for the normalised pair {d!r} (best dual {top[0]:.3g})",
-    )
+        return (_UNRESOLVED, 0.0, 0.0, 0.0, 0.0, 0.0, top[1], top[2], tau)
+    return (_UNCERTIFIED, top[0], 0.0, 0.0, 0.0, 0.0, top[1], top[2], tau)
 
 
+@_jitable
+def _verdict(top, has_pw, F_up, R1, R2, S, geo, tau, ratio, cands, d):
+    """Touching (or unresolved) when the distance is proven to lie within the band; code -1 otherwise."""
+    rx, ry = d[0], d[1]
+    reach = math.inf  # a proven upper bound on the distance
+    if has_pw:
+        reach = max(math.sqrt(F_up) - 1.0, 0.0) * (R1 + R2) + geo
+    if top[0] > 0:
+        # a local maximum in the arc g > 0 is the global one: the distance
+        reach = min(reach, top[3] + geo)
+    if reach > _K_TOUCH * EPS * S:
+        return (-1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    if ratio > RATIO_LIMIT:
+        return (_UNRESOLVED, 0.0, 0.0, 0.0, 0.0, 0.0, top[1], top[2], max(tau, reach))
+    x, y = _best_point(cands, d)
+    return (_TOUCH, 0.0, x, y, x - rx, y - ry, top[1], top[2], max(tau, reach))
+
+
+@_jitable
 def _separated(top, d, tau):
-    g, nx, ny = top[:3]
+    g, nx, ny = top[0], top[1], top[2]
     rx, ry, a1, b1, co1, si1, a2, b2, co2, si2 = d
     x1, y1 = _support_offset_scalar(nx, ny, a1, b1, co1, si1)
     x2, y2 = _support_offset_scalar(-nx, -ny, a2, b2, co2, si2)
-    return ("sep", g, x1, y1, x2, y2, nx, ny, tau)
+    return (_SEP, g, x1, y1, x2, y2, nx, ny, tau)
 
 
+@_jitable
 def common_point(x, y, d, bc, kind):
     r"""Whether the offset ``(x, y)`` from :math:`c_1` lies in both ellipses, with round-off margins.
 
@@ -1443,13 +1576,15 @@ def common_point(x, y, d, bc, kind):
     else:
         d1 = _K_LEVEL * EPS * (abs(x) + abs(y))
         d2 = _K_LEVEL * EPS * (abs(ux) + abs(uy)) + rel
-    return inside(x, y, a1, b1, co1, si1, d1) and inside(ux, uy, a2, b2, co2, si2, d2)
+    return _inside1(x, y, a1, b1, co1, si1, d1) and _inside1(ux, uy, a2, b2, co2, si2, d2)
 
 
+@_jitable
 def _chord_interval(px, py, ux, uy, a, b, co, si, level):
-    """Parameters ``t`` with level ``<= level`` on the line ``p + t u`` (``p`` an offset from the centre), or None."""
+    """``(ok, t1, t2)``: the parameters ``t1 <= t <= t2`` with level ``<= level`` on the line
+    ``p + t u`` (``p`` an offset from the centre); ``ok`` False when there are none."""
     if a == 0.0 or b == 0.0:
-        return None
+        return False, 0.0, 0.0
     p = (px * co + py * si) / a
     q = (py * co - px * si) / b
     du = (ux * co + uy * si) / a
@@ -1459,42 +1594,164 @@ def _chord_interval(px, py, ux, uy, a, b, co, si, level):
     C = p * p + q * q - level
     disc = B * B - A * C
     if not disc > 0 or not A > 0:
-        return None
+        return False, 0.0, 0.0
     root = math.sqrt(disc)
     far = -B - math.copysign(root, B)  # no cancellation
     t1, t2 = far / A, (C / far if far != 0 else 0.0)
-    return (min(t1, t2), max(t1, t2))
+    return True, min(t1, t2), max(t1, t2)
 
 
+@_jitable
 def _chord_point(x, y, ux, uy, d, bc):
-    r"""A certified common point on the line through the offset ``(x, y)`` along ``u``, or None.
+    r"""``(ok, px, py)``: a certified common point on the line through the offset ``(x, y)`` along ``u``.
 
     Both chords (where each level is at most 1 minus a margin) are solved as
     quadratics in the line parameter; the midpoint of their intersection is
-    checked by :func:`_common_point`.
+    checked by :func:`common_point`.
     """
     rx, ry, a1, b1, co1, si1, a2, b2, co2, si2 = d
-    i1 = _chord_interval(x, y, ux, uy, a1, b1, co1, si1, 1.0)
-    i2 = _chord_interval(x - rx, y - ry, ux, uy, a2, b2, co2, si2, 1.0)
-    if i1 is None or i2 is None:
-        return None
-    lo, hi = max(i1[0], i2[0]), min(i1[1], i2[1])
+    ok1, lo1, hi1 = _chord_interval(x, y, ux, uy, a1, b1, co1, si1, 1.0)
+    ok2, lo2, hi2 = _chord_interval(x - rx, y - ry, ux, uy, a2, b2, co2, si2, 1.0)
+    if not (ok1 and ok2):
+        return False, 0.0, 0.0
+    lo, hi = max(lo1, lo2), min(hi1, hi2)
     if not lo < hi:
-        return None
+        return False, 0.0, 0.0
     t = 0.5 * (lo + hi)
     px, py = x + t * ux, y + t * uy
-    return (px, py) if common_point(px, py, d, bc, 2) else None
+    return common_point(px, py, d, bc, 2), px, py
 
 
+@_jitable
 def _best_point(cands, d):
     """The candidate offset with the smallest larger level (the nearest to a common point)."""
     rx, ry, a1, b1, co1, si1, a2, b2, co2, si2 = d
-    best = None
+    best_v = math.inf
+    best_x = best_y = 0.0
+    first = True
     for x, y, _ in cands:
-        v = max(levels(x, y, a1, b1, co1, si1), levels(x - rx, y - ry, a2, b2, co2, si2))
-        if best is None or v < best[0]:
-            best = (v, x, y)
-    return best[1], best[2]
+        v = max(_levels1(x, y, a1, b1, co1, si1), _levels1(x - rx, y - ry, a2, b2, co2, si2))
+        if first or v < best_v:
+            best_v, best_x, best_y = v, x, y
+            first = False
+    return best_x, best_y
+
+
+# ---------------------------------------------------------------------------
+# Entry points of the scalar kernel
+# ---------------------------------------------------------------------------
+
+@_jitable
+def _normalise_one(x1, y1, a1, b1, co1, si1, x2, y2, a2, b2, co2, si2):
+    """:func:`normalise` for one pair in floats: the 14 fields of :class:`Pairs` (``e`` an int)."""
+    big = max(abs(x1), abs(y1), abs(x2), abs(y2), a1, b1, a2, b2)
+    e0 = math.frexp(big)[1]
+    rx = math.ldexp(x2, -e0) - math.ldexp(x1, -e0)
+    ry = math.ldexp(y2, -e0) - math.ldexp(y1, -e0)
+    rmax = max(abs(rx), abs(ry))
+    e = max(math.frexp(rmax)[1] + e0 if rmax > 0 else -(10**6), math.frexp(max(a1, b1))[1], math.frexp(max(a2, b2))[1])
+    rx, ry = math.ldexp(rx, e0 - e), math.ldexp(ry, e0 - e)
+    a1, b1, a2, b2 = math.ldexp(a1, -e), math.ldexp(b1, -e), math.ldexp(a2, -e), math.ldexp(b2, -e)
+    mc = math.ldexp(max(abs(x1), abs(y1), abs(x2), abs(y2)), -e)
+    smin = min(a1, b1, a2, b2)
+    Ln = max(abs(rx), abs(ry), a1, b1, a2, b2)
+    shape_ratio = Ln / smin if smin > 0 else math.inf
+    ratio = max(Ln, mc) / smin if smin > 0 else math.inf
+    bc = _K_COORD * EPS * mc if ratio > RATIO_LIMIT else 0.0
+    return (rx, ry, a1, b1, co1, si1, a2, b2, co2, si2, e, bc, ratio, shape_ratio)
+
+
+def normalise_scalar(c1, f1, c2, f2):
+    """:func:`normalise` for one pair in Python floats; returns a tuple of the :class:`Pairs` fields."""
+    a1, b1, co1, si1 = f1
+    a2, b2, co2, si2 = f2
+    return _normalise_one(float(c1[0]), float(c1[1]), float(a1), float(b1), float(co1), float(si1),
+                          float(c2[0]), float(c2[1]), float(a2), float(b2), float(co2), float(si2))
+
+
+@_jitable
+def _ldexp_jit(x, e):
+    """``x 2^e``, ``inf`` (with the sign of ``x``) beyond the float range."""
+    if e > 2200:
+        e = 2200
+    elif e < -2200:
+        e = -2200
+    if x == 0.0 or not (abs(x) < math.inf):
+        return x
+    m, k = math.frexp(x)
+    if k + e > 1024:
+        return math.copysign(math.inf, x)
+    return math.ldexp(x, e)
+
+
+@_njit
+def _distance_one(x1, y1, a1, b1, co1, si1, x2, y2, a2, b2, co2, si2):
+    """One pair, raw input: normalised, :func:`_pair_code`, scaled back (floats).
+
+    Returns ``(code, distance, p1x, p1y, p2x, p2y, nx, ny, resolution,
+    ratio)`` in the input's units (for ``_UNRESOLVED``, ``resolution`` is
+    the round-off band).
+    """
+    P = _normalise_one(x1, y1, a1, b1, co1, si1, x2, y2, a2, b2, co2, si2)
+    code, d, o1x, o1y, o2x, o2y, nx, ny, r = _pair_code(P[0], P[1], P[2], P[3], P[4], P[5], P[6], P[7], P[8], P[9],
+                                                        P[11], P[12], P[13])
+    e = P[10]
+    return (code, _ldexp_jit(d, e), x1 + _ldexp_jit(o1x, e), y1 + _ldexp_jit(o1y, e), x2 + _ldexp_jit(o2x, e),
+            y2 + _ldexp_jit(o2y, e), nx, ny, _ldexp_jit(r, e), P[12])
+
+
+@_njit
+def _distance_rows(c1, a1, b1, co1, si1, c2, a2, b2, co2, si2, dist, p1, p2, ov, nrm, touch, res):
+    """:func:`_distance_one` on every row, written to the output arrays.
+
+    Stops at the first pair that is unresolved or uncertified and returns
+    ``(code, row, ratio, band)``; ``(0, -1, 0, 0)`` when every pair is
+    answered.
+    """
+    for k in range(c1.shape[0]):
+        code, d, x1, y1, x2, y2, nx, ny, r, ratio = _distance_one(
+            c1[k, 0], c1[k, 1], a1[k], b1[k], co1[k], si1[k], c2[k, 0], c2[k, 1], a2[k], b2[k], co2[k], si2[k])
+        if code >= _UNRESOLVED:
+            return code, k, ratio, r
+        dist[k] = d
+        p1[k, 0] = x1
+        p1[k, 1] = y1
+        p2[k, 0] = x2
+        p2[k, 1] = y2
+        ov[k] = code != _SEP
+        nrm[k, 0] = nx
+        nrm[k, 1] = ny
+        touch[k] = code == _TOUCH
+        res[k] = r
+    return 0, -1, 0.0, 0.0
+
+
+@_njit
+def _normalised_rows(rows, rx, ry, a1, b1, co1, si1, a2, b2, co2, si2, bc, ratio, shape_ratio,
+                     dist, o1, o2, ov, nrm, touch, res):
+    """:func:`_pair_code` on normalised pairs, written to the output rows ``rows[i]`` (normalised units).
+
+    Returns ``(code, i, ratio, band)`` for the first pair that is unresolved
+    or uncertified (``i`` its position in the inputs), ``(0, -1, 0, 0)``
+    otherwise.
+    """
+    for i in range(rows.shape[0]):
+        code, d, x1, y1, x2, y2, nx, ny, r = _pair_code(rx[i], ry[i], a1[i], b1[i], co1[i], si1[i], a2[i], b2[i],
+                                                        co2[i], si2[i], bc[i], ratio[i], shape_ratio[i])
+        if code >= _UNRESOLVED:
+            return code, i, ratio[i], r
+        k = rows[i]
+        dist[k] = d
+        o1[k, 0] = x1
+        o1[k, 1] = y1
+        o2[k, 0] = x2
+        o2[k, 1] = y2
+        ov[k] = code != _SEP
+        nrm[k, 0] = nx
+        nrm[k, 1] = ny
+        touch[k] = code == _TOUCH
+        res[k] = r
+    return 0, -1, 0.0, 0.0
 
 
 def distance_scalar(c1, s1, c2, s2):
@@ -1512,14 +1769,13 @@ def distance_scalar(c1, s1, c2, s2):
         s1 = tuple(float(v[0]) for v in factors_from_q([np.array([x]) for x in s1]))
     if len(s2) == 3:
         s2 = tuple(float(v[0]) for v in factors_from_q([np.array([x]) for x in s2]))
-    P = normalise_scalar(c1, s1, c2, s2)
-    kind, d, x1, y1, x2, y2, nx, ny, r = pair_scalar(*P)
-    e = P[10]
-    if kind == "unresolved":
-        raise Unresolved(0, P[12], math.ldexp(r, e))
-    p1 = (float(c1[0]) + math.ldexp(x1, e), float(c1[1]) + math.ldexp(y1, e))
-    p2 = (float(c2[0]) + math.ldexp(x2, e), float(c2[1]) + math.ldexp(y2, e))
-    return _ldexp_inf(d, e), p1, p2, kind != "sep", (nx, ny), kind == "touch", _ldexp_inf(r, e)
+    args = (float(c1[0]), float(c1[1]), *(float(x) for x in s1), float(c2[0]), float(c2[1]), *(float(x) for x in s2))
+    code, d, x1, y1, x2, y2, nx, ny, r, ratio = _distance_one(*args)
+    if code == _UNRESOLVED:
+        raise Unresolved(0, ratio, r)
+    if code == _UNCERTIFIED:
+        pair_scalar(*normalise_scalar(c1, s1, c2, s2))  # raises the SolverError with its message
+    return d, (x1, y1), (x2, y2), code != _SEP, (nx, ny), code == _TOUCH, r
 
 
 def _ldexp_inf(x: float, e: int) -> float:
@@ -1527,3 +1783,52 @@ def _ldexp_inf(x: float, e: int) -> float:
         return math.ldexp(x, e)
     except OverflowError:
         return math.inf
+
+
+# ---------------------------------------------------------------------------
+# Compiled entry points with one signature each
+# ---------------------------------------------------------------------------
+
+_ROWS = None
+_NORMALISED = None
+
+
+def _signature(*kinds):
+    """A numba signature of ``"ro1"``/``"ro2"`` (read-only 1-D/2-D float arrays, any layout, so that
+    writable, read-only and strided inputs all convert to it: one compilation), ``"w1"``/``"w2"``
+    (writable float arrays), ``"b1"`` (writable bool) and ``"i1"`` (read-only int64)."""
+    from numba import types
+
+    table = {
+        "ro1": types.Array(types.float64, 1, "A", readonly=True),
+        "ro2": types.Array(types.float64, 2, "A", readonly=True),
+        "i1": types.Array(types.int64, 1, "A", readonly=True),
+        "w1": types.Array(types.float64, 1, "C"),
+        "w2": types.Array(types.float64, 2, "C"),
+        "wa2": types.Array(types.float64, 2, "A"),
+        "b1": types.Array(types.boolean, 1, "C"),
+        "ba1": types.Array(types.boolean, 1, "A"),
+        "wa1": types.Array(types.float64, 1, "A"),
+    }
+    return tuple(table[k] for k in kinds)
+
+
+def _rows_compiled():
+    """:func:`_distance_rows`, compiled (or loaded from numba's cache) on first use for one signature."""
+    global _ROWS
+    if _ROWS is None:
+        _distance_rows.compile(_signature("ro2", "ro1", "ro1", "ro1", "ro1", "ro2", "ro1", "ro1", "ro1", "ro1",
+                                          "w1", "w2", "w2", "b1", "w2", "b1", "w1"))
+        _distance_rows.disable_compile()
+        _ROWS = _distance_rows
+    return _ROWS
+
+
+def _normalised_compiled():
+    """:func:`_normalised_rows`, compiled on first use for one signature (outputs of any layout)."""
+    global _NORMALISED
+    if _NORMALISED is None:
+        _normalised_rows.compile(_signature("i1", *["ro1"] * 13, "wa1", "wa2", "wa2", "ba1", "wa2", "ba1", "wa1"))
+        _normalised_rows.disable_compile()
+        _NORMALISED = _normalised_rows
+    return _NORMALISED

@@ -5,8 +5,10 @@ Three ways to the minimum distance
 interface, :func:`min_distance`:
 
 ``method="fast"`` (default)
-    An exact kernel in vectorised numpy (:func:`distances`; the mathematics
-    and the rounding-error analysis are in :mod:`optformation._kernels`).  By
+    An exact kernel (:func:`distances`; the mathematics and the
+    rounding-error analysis are in :mod:`optformation._kernels`): a scalar
+    kernel compiled by numba for single pairs and batches of up to a few
+    thousand, vectorised numpy beyond (and wherever numba is absent).  By
     convex duality (separating hyperplanes),
 
     .. math::
@@ -294,9 +296,12 @@ def distances(e1, e2) -> DistanceBatch:
     The fast kernel described in the module docstring: each pair normalised,
     a Perram-Wertheim start, a certified sign, then safeguarded Newton ascent
     of the support-function dual
-    :math:`g(n) = n\cdot(c_2 - c_1) - h_1(n) - h_2(n)`.  Pure vectorised
-    numpy, processed in cache-sized chunks; the few pairs that the
-    vectorised certificates do not settle take a scalar exhaustive path.
+    :math:`g(n) = n\cdot(c_2 - c_1) - h_1(n) - h_2(n)`.  Batches of up to
+    :data:`~optformation._kernels.COMPILED_BELOW` pairs go pair by pair
+    through the scalar kernel compiled by numba (about a microsecond per
+    pair); longer ones through vectorised numpy in cache-sized chunks, where
+    the few pairs that the vectorised certificates do not settle take the
+    scalar exhaustive path.
 
     Examples
     --------

@@ -21,8 +21,13 @@ reproducers are parametrised tests.
 
 from __future__ import annotations
 
+import contextlib
+import json
 import math
+import os
 import re
+import subprocess
+import sys
 
 import mpmath as mp
 import numpy as np
@@ -30,6 +35,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from optformation import _kernels
 from optformation._kernels import EPS, RATIO_LIMIT
 from optformation.errors import ValidationError
 from optformation.geometry import Circle, Ellipse, EllipseArray
@@ -391,6 +397,165 @@ def test_qp_bracket_contains_the_exact_distance(pair):
     else:
         # a common point up to the solver's tolerance: the exact distance is below it
         assert d <= q.info["upper"] * (1 + 1e-12) + 1e-300
+
+
+# ---------------------------------------------------------------------------
+# the three paths of the kernel: compiled scalar, vectorised, interpreted
+# ---------------------------------------------------------------------------
+
+@contextlib.contextmanager
+def vectorised_path():
+    """Batches longer than the interpreted scalar cut-off take the vectorised path even with numba."""
+    keep = _kernels.COMPILED_BELOW
+    _kernels.COMPILED_BELOW = 0
+    try:
+        yield
+    finally:
+        _kernels.COMPILED_BELOW = keep
+
+
+def assert_paths_agree(b, c):
+    """Two answers for the same pairs: the same signs (up to touching), distances within the resolutions."""
+    for arr in (b.distance, b.point1, b.point2, b.normal, b.resolution):
+        assert not np.isnan(arr).any()
+    differ = b.overlap != c.overlap
+    # only at the edge of the round-off band: the path that says overlap says touching
+    assert np.all(~differ | np.where(b.overlap, b.touching, c.touching))
+    assert np.all(np.abs(b.distance - c.distance) <= b.resolution + c.resolution)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.lists(scaled_pairs(), min_size=4, max_size=4), st.integers(0, 3))
+def test_vectorised_path_against_the_compiled_one_and_the_reference(pairs, pick):
+    """The vectorised path (forced, 52 pairs) agrees with the default path of the same batch (the
+    compiled scalar kernel when numba is there) on every sign, and its answer for one pair is true."""
+    reps = 13  # 52 pairs: above the interpreted scalar cut-off
+    assert 4 * reps > _kernels.SCALAR_BELOW
+    A = EllipseArray.from_ellipses([p[0] for p in pairs] * reps)
+    B = EllipseArray.from_ellipses([p[1] for p in pairs] * reps)
+    try:
+        with vectorised_path():
+            b = distances(A, B)
+    except ValidationError as err:
+        k = int(re.search(r"pair (\d+)", str(err)).group(1)) % 4
+        check_rejection(*pairs[k], err)
+        with pytest.raises(ValidationError):
+            distances(A, B)
+        return
+    c = distances(A, B)
+    assert_paths_agree(b, c)
+    e1, e2 = pairs[pick]
+    check_claim(e1, e2, b.distance[pick], b.overlap[pick], b.touching[pick], b.resolution[pick], b.point1[pick],
+                b.normal[pick])
+
+
+def _path_test_pairs():
+    """Ordinary pairs (aspect <= 30, gaps 1e-3..10 x size, some overlapping) and hard ones
+    (aspect to 1e5, gaps of 1e-9 x the thinnest semi-axis, touching within round-off, scales
+    1e-100..1e100), built with the test's own construction."""
+    rng = np.random.default_rng(11)
+    pairs = []
+    for k in range(90):
+        hard = k >= 60
+        shape = []
+        for _ in range(2):
+            size = 10 ** rng.uniform(-1, 0.5)
+            aspect = 10 ** rng.uniform(0, 5 if hard else math.log10(30))
+            shape += [size, size / aspect] if rng.random() < 0.5 else [size / aspect, size]
+            shape.append(rng.uniform(-3, 3))
+        (a1, b1, h1, a2, b2, h2) = shape
+        if hard:
+            gap = [1e-9 * min(a1, b1, a2, b2), 4 * EPS * (max(a1, b1) + max(a2, b2) + 6),
+                   -1e-6 * min(a1, b1, a2, b2)][k % 3]
+        else:
+            gap = (-0.5 * min(a1, b1, a2, b2) ** 2 / max(a1, b1, a2, b2) if k % 5 == 0
+                   else 10 ** rng.uniform(-3, 1) * max(a1, b1, a2, b2))
+        e1, e2 = _pair_at_gap(rng.uniform(-6, 6, 2), a1, b1, h1, a2, b2, h2, rng.uniform(-math.pi, math.pi), gap)
+        scale = 10 ** rng.uniform(-100, 100) if hard else 1.0
+        pairs.append(tuple(Ellipse(e.center * scale, e.a * scale, e.b * scale, e.heading) for e in (e1, e2)))
+    return pairs + list(REPRODUCERS.values())
+
+
+_CHILD = r"""
+import json, sys
+sys.modules["numba"] = None  # as if numba were not installed
+import numpy as np
+from optformation import _kernels
+from optformation.geometry import EllipseArray
+from optformation.separation import distances, min_distance
+data = np.load(sys.argv[1])
+A = EllipseArray(data["c1"], data["a1"], data["b1"], data["h1"])
+B = EllipseArray(data["c2"], data["a2"], data["b2"], data["h2"])
+b = distances(A, B)  # vectorised, with the interpreted scalar fallback
+singles = [min_distance(A[k], B[k]) for k in range(len(A))]  # the interpreted scalar kernel
+np.savez(sys.argv[2], distance=b.distance, point1=b.point1, point2=b.point2, overlap=b.overlap, normal=b.normal,
+         touching=b.touching, resolution=b.resolution,
+         s_distance=[r.distance for r in singles], s_point1=[r.point1 for r in singles],
+         s_overlap=[r.overlap for r in singles], s_normal=[r.info["normal"] for r in singles],
+         s_touching=[r.info["touching"] for r in singles], s_resolution=[r.info["resolution"] for r in singles])
+print(json.dumps({"have_numba": _kernels.HAVE_NUMBA, "n": len(A)}))
+"""
+
+
+def test_interpreted_path_without_numba(tmp_path):
+    """Without numba (blocked in a subprocess) the kernel runs interpreted -- the vectorised path
+    and the scalar kernel -- and every answer agrees with this process's (compiled) answers;
+    a sample of the interpreted answers is checked against the exact reference."""
+    pairs = _path_test_pairs()
+    A = EllipseArray.from_ellipses([p[0] for p in pairs])
+    B = EllipseArray.from_ellipses([p[1] for p in pairs])
+    np.savez(tmp_path / "pairs.npz", c1=A.centers, a1=A.a, b1=A.b, h1=A.headings,
+             c2=B.centers, a2=B.a, b2=B.b, h2=B.headings)
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([os.getcwd(), env.get("PYTHONPATH", "")])
+    out = subprocess.run([sys.executable, "-c", _CHILD, str(tmp_path / "pairs.npz"), str(tmp_path / "out.npz")],
+                         capture_output=True, text=True, timeout=600, env=env)
+    assert out.returncode == 0, out.stderr
+    info = json.loads(out.stdout.strip().splitlines()[-1])
+    assert info == {"have_numba": False, "n": len(pairs)}
+    r = np.load(tmp_path / "out.npz")
+
+    class Answers:
+        def __init__(self, prefix):
+            for f in ("distance", "point1", "overlap", "normal", "touching", "resolution"):
+                setattr(self, f, np.asarray(r[prefix + f]))
+            self.point2 = self.point1 if prefix else np.asarray(r["point2"])
+
+    vector, scalar = Answers(""), Answers("s_")
+    compiled = distances(A, B)
+    assert_paths_agree(vector, scalar)
+    assert_paths_agree(vector, compiled)
+    assert_paths_agree(scalar, compiled)
+    # the ordinary pairs are far from the round-off band: the same signs on every path
+    ordinary = np.arange(60)
+    for x in (vector, scalar):
+        assert np.array_equal(x.overlap[ordinary], compiled.overlap[ordinary])
+        assert not x.touching[ordinary].any()
+    for k in (0, 5, 17, 61, 62, 64, 75, 89, len(pairs) - 1):
+        e1, e2 = pairs[k]
+        for x in (vector, scalar):
+            check_claim(e1, e2, float(x.distance[k]), bool(x.overlap[k]), bool(x.touching[k]),
+                        float(x.resolution[k]), x.point1[k], x.normal[k])
+
+
+def test_compiled_path_takes_any_array_layout():
+    """Read-only, writable, strided and Fortran-ordered inputs give the same answers (one compiled signature)."""
+    pairs = _path_test_pairs()[:20]
+    A = EllipseArray.from_ellipses([p[0] for p in pairs])
+    B = EllipseArray.from_ellipses([p[1] for p in pairs])
+    ref = _kernels.distance_kernel(A.centers, A.factors, B.centers, B.factors, details=True)
+    wide = np.zeros((20, 5))
+    wide[:, 1:3] = A.centers
+    variants = [
+        (np.array(A.centers), tuple(np.array(x) for x in A.factors)),  # writable copies
+        (np.asfortranarray(A.centers), A.factors),
+        (wide[:, 1:3], tuple(np.repeat(x, 2)[::2] for x in A.factors)),  # strided views
+        (A.centers.tolist(), tuple(x.tolist() for x in A.factors)),
+    ]
+    for c1, f1 in variants:
+        got = _kernels.distance_kernel(c1, f1, B.centers, B.factors, details=True)
+        for x, y in zip(got, ref):
+            assert np.array_equal(x, y)
 
 
 # ---------------------------------------------------------------------------

@@ -9,6 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from optformation import _kernels
 from optformation.errors import SolverError, ValidationError
 from optformation.geometry import Circle, Ellipse, EllipseArray
 from optformation.separation import (
@@ -354,12 +355,19 @@ def test_pairwise_distances_and_distance_matrix():
     assert pairwise_distances(E[:1]).shape == (1, 1)
 
 
-def test_scalar_path_matches_vectorised():
+def test_scalar_path_matches_vectorised(monkeypatch):
     rng = np.random.default_rng(6)
     n = 400
     A = EllipseArray(rng.uniform(-6, 6, (n, 2)), 10 ** rng.uniform(-1, 0.5, n), 10 ** rng.uniform(-1.5, 0.5, n), rng.uniform(-3, 3, n))
     B = EllipseArray(rng.uniform(-6, 6, (n, 2)), 10 ** rng.uniform(-1.5, 0.5, n), 10 ** rng.uniform(-1, 0.5, n), rng.uniform(-3, 3, n))
-    b = distances(A, B)
+    # the whole batch through the vectorised path (with numba, batches this short take the compiled
+    # scalar kernel, which min_distance below uses too)
+    with monkeypatch.context() as m:
+        m.setattr(_kernels, "COMPILED_BELOW", 0)
+        b = distances(A, B)
+    compiled = distances(A, B)
+    assert np.array_equal(compiled.overlap, b.overlap)
+    assert np.all(np.abs(compiled.distance - b.distance) <= 1e-12 * (1 + b.distance))
     assert len(b) == n
     for k in range(n):
         r = min_distance(A[k], B[k])
