@@ -92,17 +92,26 @@ def candidate_pairs(centers, radii, reach: float, *, tree=None) -> np.ndarray:
     """
     c = np.asarray(centers, dtype=float).reshape(-1, 2)
     r = np.asarray(radii, dtype=float).reshape(-1)
+    return _candidates(c, r, float(reach), tree, None)
+
+
+def _candidates(c: np.ndarray, r: np.ndarray, reach: float, tree, scale: float | None) -> np.ndarray:
+    """:func:`candidate_pairs` on validated arrays (``scale``: the tree's :func:`_tree_scale` if known)."""
     n = c.shape[0]
-    reach = float(reach)
     if n < 2:
         return _empty_pairs()
     rmax = float(r.max())
     radius = (reach + 2.0 * rmax) * (1.0 + 1e-12)
     if not math.isfinite(radius):
         i, j = np.triu_indices(n, 1)
-        pairs = np.stack([i, j], axis=1).astype(np.int64)
+        i = i.astype(np.int64)
+        j = j.astype(np.int64)
+        scale = 0.0
     else:
-        scale = _tree_scale(c, radius)
+        if scale is None:
+            scale = _tree_scale(c, radius)
+        elif scale == 1.0 and not radius < _TREE_LIMIT:
+            scale = _tree_scale(c, radius)
         if scale != 1.0:
             # the tree squares coordinate differences: scale by a power of two
             # (exact) into a range where that cannot overflow
@@ -113,13 +122,33 @@ def candidate_pairs(centers, radii, reach: float, *, tree=None) -> np.ndarray:
         pairs = tree.query_pairs(radius, output_type="ndarray")
         if len(pairs) == 0:
             return _empty_pairs()
-        pairs = _sorted_pairs(pairs)
-    i, j = pairs[:, 0], pairs[:, 1]
-    d = c[i] - c[j]
-    s = np.maximum(np.abs(d).max(axis=1), 1e-300)
-    cd = s * np.hypot(d[:, 0] / s, d[:, 1] / s)  # no overflow for |d| up to 1e308
-    keep = cd - r[i] - r[j] <= reach + 1e-12 * (np.abs(reach) + r[i] + r[j] + cd) if math.isfinite(reach) else np.ones(len(cd), bool)
-    return pairs[keep]
+        i = pairs[:, 0].astype(np.int64, copy=False)
+        j = pairs[:, 1].astype(np.int64, copy=False)
+    dx = c[i, 0] - c[j, 0]
+    dy = c[i, 1] - c[j, 1]
+    if scale == 1.0:
+        cd = np.hypot(dx, dy)  # |c| < 1e150: no overflow
+    else:
+        s = np.maximum(np.maximum(np.abs(dx), np.abs(dy)), 1e-300)
+        cd = s * np.hypot(dx / s, dy / s)  # no overflow for |d| up to 1e308
+    if math.isfinite(reach):
+        ri, rj = r[i], r[j]
+        keep = np.flatnonzero(cd - ri - rj <= reach + 1e-12 * (abs(reach) + ri + rj + cd))
+        i, j = i[keep], j[keep]
+    return _sorted_ij(i, j, n)
+
+
+def _sorted_ij(i: np.ndarray, j: np.ndarray, n: int) -> np.ndarray:
+    """Pairs ``(P, 2)`` with ``i < j`` in lexicographic order (one sort of the keys ``lo * n + hi``)."""
+    if i.size == 0:
+        return _empty_pairs()
+    lo = np.minimum(i, j)
+    key = lo * n + np.maximum(i, j)
+    key.sort()
+    out = np.empty((key.size, 2), dtype=np.int64)
+    np.floor_divide(key, n, out=out[:, 0])
+    np.subtract(key, out[:, 0] * n, out=out[:, 1])
+    return out
 
 
 def exact_pair_distances(centers, a, b, headings, i, j) -> "PairDistances":
@@ -136,6 +165,10 @@ def exact_pair_distances(centers, a, b, headings, i, j) -> "PairDistances":
     i = np.asarray(i, dtype=np.int64)
     j = np.asarray(j, dtype=np.int64)
     P = i.shape[0]
+    circ = (a == b)
+    cc = circ[i] & circ[j]
+    if P and cc.all():
+        return PairDistances(i, j, *_circle_pairs(centers, a, i, j))
     dist = np.empty(P)
     p1 = np.empty((P, 2))
     p2 = np.empty((P, 2))
@@ -143,23 +176,9 @@ def exact_pair_distances(centers, a, b, headings, i, j) -> "PairDistances":
     ov = np.zeros(P, dtype=bool)
     if P == 0:
         return PairDistances(i, j, dist, p1, p2, nrm, ov)
-    circ = (a == b)
-    cc = circ[i] & circ[j]
     k = np.flatnonzero(cc)
     if k.size:
-        ik, jk = i[k], j[k]
-        d = centers[jk] - centers[ik]
-        L = np.hypot(d[:, 0], d[:, 1])
-        ri, rj = a[ik], a[jk]
-        pos = L > 0
-        Ls = np.where(pos, L, 1.0)
-        n = np.where(pos[:, None], d / Ls[:, None], np.array([1.0, 0.0]))
-        gap = L - ri - rj
-        dist[k] = np.maximum(gap, 0.0)
-        ov[k] = gap < 0.0
-        nrm[k] = n
-        p1[k] = centers[ik] + ri[:, None] * n
-        p2[k] = centers[jk] - rj[:, None] * n
+        dist[k], p1[k], p2[k], nrm[k], ov[k] = _circle_pairs(centers, a, i[k], j[k])
     if k.size < P:
         g = np.flatnonzero(~cc)
         ig, jg = i[g], j[g]
@@ -167,6 +186,24 @@ def exact_pair_distances(centers, a, b, headings, i, j) -> "PairDistances":
                         EllipseArray(centers[jg], a[jg], b[jg], headings[jg]))
         dist[g], p1[g], p2[g], nrm[g], ov[g] = res.distance, res.point1, res.point2, res.normal, res.overlap
     return PairDistances(i, j, dist, p1, p2, nrm, ov)
+
+
+def _circle_pairs(centers: np.ndarray, r: np.ndarray, i: np.ndarray, j: np.ndarray):
+    r"""Closed form for circle pairs: ``(distance, point1, point2, normal, overlap)``
+    (:math:`\max(L - r_i - r_j, 0)`, :math:`n = (c_j - c_i)/L`, :math:`(1, 0)` for coincident centres)."""
+    ci = centers[i]
+    cj = centers[j]
+    d = cj - ci
+    L = np.hypot(d[:, 0], d[:, 1])
+    ri = r[i]
+    rj = r[j]
+    gap = L - ri - rj
+    zero = L == 0.0
+    if zero.any():
+        n = np.where(zero[:, None], np.array([1.0, 0.0]), d / np.where(zero, 1.0, L)[:, None])
+    else:
+        n = d / L[:, None]
+    return np.maximum(gap, 0.0), ci + ri[:, None] * n, cj - rj[:, None] * n, n, gap < 0.0
 
 
 def check_goal_separation(goals, b, d_safe: float, *, field: str = "goals") -> None:
@@ -309,17 +346,36 @@ class ProximityCache:
     kernel.  Every exact result computed for this state (distance, closest
     points, normal) is remembered and reused by :meth:`query`,
     :meth:`pair_data`, :meth:`pair_distance` and :meth:`nearest`, and parts
-    may hand in results they computed (:meth:`remember`).
+    may hand in results they computed (:meth:`remember`).  The candidate
+    pairs of the widest query are kept too: :meth:`swept_pairs` (the audit's
+    culling of the step from this state) and :meth:`nearest` reuse them
+    when they cover what is asked, so that the tree is searched once per
+    state.
     """
 
     #: neighbours (by centre distance) examined first by :meth:`nearest`
     K_NEAREST = 6
 
     def __init__(self, ellipses: EllipseArray):
-        self.ellipses = as_ellipse_array(ellipses)
-        self.n = len(self.ellipses)
-        self.centers = np.asarray(self.ellipses.centers, dtype=float)
-        self.radii = np.asarray(self.ellipses.bounding_radii, dtype=float)
+        E = as_ellipse_array(ellipses)
+        self._setup(np.asarray(E.centers, dtype=float), np.asarray(E.a, dtype=float), np.asarray(E.b, dtype=float),
+                    np.asarray(E.headings, dtype=float), E)
+
+    @classmethod
+    def from_arrays(cls, centers: np.ndarray, a: np.ndarray, b: np.ndarray, headings: np.ndarray, *,
+                    radii: np.ndarray | None = None, all_circles: bool | None = None) -> "ProximityCache":
+        """The cache of a state given as arrays that are already valid (the simulation loop's own state:
+        finite centres ``(N, 2)``, semi-axes > 0, headings ``(N,)``); :attr:`ellipses` is built on first use."""
+        self = cls.__new__(cls)
+        self._setup(centers, a, b, headings, None, radii=radii, all_circles=all_circles)
+        return self
+
+    def _setup(self, centers, a, b, headings, E, *, radii=None, all_circles=None) -> None:
+        self._E = E
+        self.centers = centers
+        self._a, self._b, self._h = a, b, headings
+        self.n = centers.shape[0]
+        self.radii = np.maximum(a, b) if radii is None else radii
         self.rmax = float(self.radii.max()) if self.n else 0.0
         self._tree = None
         #: power of two (exact) that brings the centres into the k-d tree's safe range
@@ -329,10 +385,19 @@ class ProximityCache:
         self._memo = PairDistances.empty()
         self._keys = np.zeros(0, dtype=np.int64)
         self._nearest: tuple[np.ndarray, np.ndarray] | None = None
+        self._cand: np.ndarray | None = None
+        self._cand_reach = -math.inf
         #: every agent a circle: pair distances are closed form, cheaper than a memo look-up
-        self.all_circles = bool(np.all(np.asarray(self.ellipses.a) == np.asarray(self.ellipses.b)))
+        self.all_circles = bool(np.all(a == b)) if all_circles is None else bool(all_circles)
         #: number of exact pair distances evaluated for this state
         self.evaluations = 0
+
+    @property
+    def ellipses(self) -> EllipseArray:
+        """The agents as an :class:`~optformation.geometry.EllipseArray` (built on first use)."""
+        if self._E is None:
+            self._E = EllipseArray(self.centers, self._a, self._b, self._h)
+        return self._E
 
     @property
     def tree(self):
@@ -344,8 +409,42 @@ class ProximityCache:
     # -- culling -------------------------------------------------------------
     def candidate_pairs(self, reach: float) -> np.ndarray:
         """Pairs ``(P, 2)``, ``i < j``, whose bounding discs come within ``reach`` (:func:`candidate_pairs`)."""
+        reach = float(reach)
+        if self._cand is not None and reach == self._cand_reach:
+            return self._cand
         tree = self.tree if self.n >= 2 and self._scale == 1.0 else None
-        return candidate_pairs(self.centers, self.radii, reach, tree=tree)
+        pairs = _candidates(self.centers, self.radii, reach, tree, self._scale if tree is not None else None)
+        if reach > self._cand_reach:
+            self._cand, self._cand_reach = pairs, reach
+        return pairs
+
+    def swept_pairs(self, u: np.ndarray, dt: float, *, margin: float = 0.0) -> np.ndarray:
+        r"""The pairs of :func:`swept_pairs` for the step from this state with controls ``u`` (same result).
+
+        Every pair whose swept discs meet has :math:`|c_i - c_j| - r_i - r_j
+        \le m + \Delta t\,(|u_i| + |u_j|)` (the midpoints move by
+        :math:`\tfrac12\Delta t|u|`); when the kept candidate pairs cover that
+        reach (with a round-off allowance) they are filtered by the same test,
+        otherwise a k-d tree is built on the midpoints.
+        """
+        u = np.asarray(u, dtype=float)
+        sp = np.hypot(u[:, 0], u[:, 1])
+        mid = self.centers + 0.5 * dt * u
+        R = self.radii + 0.5 * dt * sp
+        if self._cand is not None and self.n >= 2 and self._scale == 1.0:
+            need = margin + 2.0 * dt * float(sp.max())
+            cmax = float(np.max(np.abs(mid)))
+            big = max(cmax, (margin + 2.0 * float(R.max())) * (1.0 + 1e-12))
+            if (self._cand_reach >= need + 1e-9 * (need + self.rmax) + 1e-13 * cmax
+                    and big < _TREE_LIMIT and math.isfinite(need)):
+                pairs = self._cand
+                if not len(pairs):
+                    return pairs
+                i, j = pairs[:, 0], pairs[:, 1]
+                cd = np.hypot(mid[i, 0] - mid[j, 0], mid[i, 1] - mid[j, 1])
+                Ri, Rj = R[i], R[j]
+                return pairs[cd - Ri - Rj <= margin + 1e-12 * (abs(margin) + Ri + Rj + cd)]
+        return candidate_pairs(mid, R, margin)
 
     # -- exact distances, memoised --------------------------------------------
     def remember(self, pd: PairDistances) -> None:
@@ -366,9 +465,8 @@ class ProximityCache:
         lo = np.minimum(pairs[:, 0], pairs[:, 1])
         hi = np.maximum(pairs[:, 0], pairs[:, 1])
         if self.all_circles:
-            E = self.ellipses
             self.evaluations += lo.size
-            return exact_pair_distances(self.centers, E.a, E.b, E.headings, lo, hi)
+            return PairDistances(lo, hi, *_circle_pairs(self.centers, self._a, lo, hi))
         keys = lo * self.n + hi
         if len(self._keys):
             pos = np.minimum(np.searchsorted(self._keys, keys), len(self._keys) - 1)
@@ -378,14 +476,19 @@ class ProximityCache:
         if not np.all(known):
             miss = np.unique(keys[~known])
             i, j = miss // self.n, miss % self.n
-            E = self.ellipses
             self.evaluations += miss.size
-            self.remember(exact_pair_distances(self.centers, E.a, E.b, E.headings, i, j))
+            self.remember(exact_pair_distances(self.centers, self._a, self._b, self._h, i, j))
         pos = np.searchsorted(self._keys, keys)
         return self._memo.subset(pos)
 
     def pair_distance(self, pairs: np.ndarray) -> np.ndarray:
         """Exact distances of pairs ``(P, 2)`` (``i != j``, either order)."""
+        pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+        if self.all_circles and len(pairs):
+            i, j = pairs[:, 0], pairs[:, 1]
+            self.evaluations += i.size
+            c = self.centers
+            return np.maximum(np.hypot(c[j, 0] - c[i, 0], c[j, 1] - c[i, 1]) - self._a[i] - self._a[j], 0.0)
         return self.pair_data(pairs).distance
 
     def query(self, reach: float) -> PairDistances:
@@ -402,12 +505,17 @@ class ProximityCache:
         r"""Exact distance of each agent to its nearest neighbour, and that neighbour.
 
         Returns ``(distance (N,), index (N,))``; ``inf`` and ``-1`` when there
-        is no other agent.  Exact: the distances to the :attr:`K_NEAREST`
-        agents with the nearest centres give an upper bound :math:`D_i`; an
-        agent :math:`j` not among them has :math:`|c_i - c_j| \ge \rho_i`
-        (the K-th centre distance), hence :math:`d_{ij} \ge \rho_i - r_i -
-        \max_k r_k`.  When that does not exceed :math:`D_i`, every agent with
-        :math:`|c_i - c_j| \le D_i + r_i + \max_k r_k` is examined too.
+        is no other agent; ties go to the lowest index.  Exact:
+
+        - an agent with a pair among those of the widest :meth:`query`
+          (reach :math:`R`: *every* pair with exact distance :math:`\le R`)
+          has its nearest neighbour among them;
+        - for the others, the distances to the :attr:`K_NEAREST` agents with
+          the nearest centres give an upper bound :math:`D_i`; an agent
+          :math:`j` not among them has :math:`|c_i - c_j| \ge \rho_i` (the
+          K-th centre distance), hence :math:`d_{ij} \ge \rho_i - r_i -
+          \max_k r_k`.  When that does not exceed :math:`D_i`, every agent
+          with :math:`|c_i - c_j| \le D_i + r_i + \max_k r_k` is examined too.
         """
         if self._nearest is not None:
             return self._nearest
@@ -415,42 +523,63 @@ class ProximityCache:
         dist = np.full(N, math.inf)
         idx = np.full(N, -1, dtype=np.int64)
         if N >= 2:
-            k = min(N, self.K_NEAREST + 1)
-            sc = self._scale
-            cd, nn = self.tree.query(self.centers * sc, k=k)
-            cd = cd / sc
-            agent = np.repeat(np.arange(N), k)
-            other = nn.ravel()
-            keep = other != agent
-            agent, other = agent[keep], other[keep]
-            d = self._distances_of(agent, other, cd.ravel()[keep])
-            self._scatter_min(dist, idx, agent, other, d)
-            if k < N:
-                rho = cd[:, -1]
-                unsure = np.flatnonzero(rho - self.radii - self.rmax <= dist)
-                if unsure.size:
-                    lists = self.tree.query_ball_point(self.centers[unsure] * sc,
-                                                       (dist[unsure] + self.radii[unsure] + self.rmax) * sc * (1 + 1e-12))
-                    sizes = np.fromiter((len(x) for x in lists), dtype=np.int64, count=len(lists))
-                    ag = np.repeat(unsure, sizes)
-                    ot = np.fromiter((v for x in lists for v in x), dtype=np.int64, count=int(sizes.sum()))
-                    keep = ot != ag
-                    ag, ot = ag[keep], ot[keep]
-                    d = self.pair_distance(np.stack([ag, ot], axis=1))
-                    self._scatter_min(dist, idx, ag, ot, d)
+            rest = None
+            if self._reach >= 0.0:
+                w = self._within
+                if len(w):
+                    agent = np.concatenate([w.i, w.j])
+                    self._scatter_min(dist, idx, agent, np.concatenate([w.j, w.i]),
+                                      np.concatenate([w.distance, w.distance]))
+                    rest = np.flatnonzero(idx < 0)
+            self._nearest_by_tree(dist, idx, rest)
         dist.setflags(write=False)
         idx.setflags(write=False)
         self._nearest = (dist, idx)
         return self._nearest
 
+    def _nearest_by_tree(self, dist: np.ndarray, idx: np.ndarray, agents: np.ndarray | None) -> None:
+        """The K-nearest search of :meth:`nearest` for ``agents`` (``None``: all)."""
+        N = self.n
+        if agents is not None and agents.size == 0:
+            return
+        k = min(N, self.K_NEAREST + 1)
+        sc = self._scale
+        sel = np.arange(N) if agents is None else agents
+        q = self.centers if agents is None else self.centers[agents]
+        cd, nn = self.tree.query(q * sc if sc != 1.0 else q, k=k)
+        if sc != 1.0:
+            cd = cd / sc
+        nn = nn.astype(np.int64, copy=False)
+        agent = np.broadcast_to(sel[:, None], nn.shape)
+        d = self._distances_of(agent.ravel(), nn.ravel(), cd.ravel()).reshape(nn.shape)
+        d = np.where(nn == agent, math.inf, d)
+        dm = d.min(axis=1)
+        im = np.where(d == dm[:, None], nn, np.iinfo(np.int64).max).min(axis=1)
+        finite = np.isfinite(dm)
+        dist[sel[finite]] = dm[finite]
+        idx[sel[finite]] = im[finite]
+        if k < N:
+            rho = cd[:, -1]
+            unsure = sel[rho - self.radii[sel] - self.rmax <= dist[sel]]
+            if unsure.size:
+                lists = self.tree.query_ball_point(self.centers[unsure] * sc,
+                                                   (dist[unsure] + self.radii[unsure] + self.rmax) * sc * (1 + 1e-12))
+                sizes = np.fromiter((len(x) for x in lists), dtype=np.int64, count=len(lists))
+                ag = np.repeat(unsure, sizes)
+                ot = np.fromiter((v for x in lists for v in x), dtype=np.int64, count=int(sizes.sum()))
+                keep = ot != ag
+                ag, ot = ag[keep], ot[keep]
+                d = self.pair_distance(np.stack([ag, ot], axis=1))
+                self._scatter_min(dist, idx, ag, ot, d)
+
     def _distances_of(self, agent: np.ndarray, other: np.ndarray, centre_dist: np.ndarray) -> np.ndarray:
         r"""Exact distances of pairs given with their centre distances: circle pairs in closed form
         (:math:`\max(|c_i - c_j| - r_i - r_j, 0)`, no memo needed), the others from the memo or the kernel."""
-        a = np.asarray(self.ellipses.a)
-        circ = a == np.asarray(self.ellipses.b)
-        cc = circ[agent] & circ[other]
-        if np.all(cc):
+        a = self._a
+        if self.all_circles:
             return np.maximum(centre_dist - a[agent] - a[other], 0.0)
+        circ = a == self._b
+        cc = circ[agent] & circ[other] | (agent == other)
         d = np.empty(agent.size)
         d[cc] = np.maximum(centre_dist[cc] - a[agent[cc]] - a[other[cc]], 0.0)
         g = ~cc
@@ -462,12 +591,14 @@ class ProximityCache:
         """``dist[a] = min(dist[a], d)`` over the entries of each agent (ties: lowest index)."""
         if len(d) == 0:
             return
-        order = np.lexsort((other, d, agent))
-        agent, other, dd = agent[order], other[order], d[order]
-        first = np.ones(agent.size, dtype=bool)
-        first[1:] = agent[1:] != agent[:-1]
-        a, o, v = agent[first], other[first], dd[first]
-        better = (v < dist[a]) | ((v == dist[a]) & (o < idx[a]))
+        best = np.full(dist.shape, math.inf)
+        np.minimum.at(best, agent, d)
+        tie = d == best[agent]
+        cand = np.full(idx.shape, np.iinfo(np.int64).max)
+        np.minimum.at(cand, agent[tie], other[tie])
+        a = np.flatnonzero(np.isfinite(best))
+        v, o = best[a], cand[a]
+        better = (v < dist[a]) | ((v == dist[a]) & ((o < idx[a]) | (idx[a] < 0)))
         dist[a[better]] = v[better]
         idx[a[better]] = o[better]
 

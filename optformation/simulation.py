@@ -139,7 +139,7 @@ from .control.base import AgentState, AvoidanceStep, Controller, RotationStep, S
 from .assignment import MappingContext
 from .errors import CollisionError, CollisionWarning, InitialOverlapError, UncertifiedStepWarning, ValidationError
 from .geometry import EllipseArray, as_ellipse_array
-from .proximity import CONTACT_TOL, ProximityCache, swept_pairs, sweep_min_distance
+from .proximity import CONTACT_TOL, ProximityCache, sweep_min_distance
 from ._deprecated import moved
 from ._json import jsonable as _jsonable
 
@@ -565,6 +565,26 @@ def _stack_info(rows: list[dict], length: int) -> dict[str, np.ndarray]:
     return out
 
 
+class _StepCache(dict):
+    """The per-step cache of :class:`~optformation.control.base.StepContext`: ``"ellipses"`` (the
+    :class:`~optformation.geometry.EllipseArray` of the state) is built from ``"proximity"`` on first use."""
+
+    def __missing__(self, key):
+        if key == "ellipses" and dict.__contains__(self, "proximity"):
+            E = dict.__getitem__(self, "proximity").ellipses
+            self[key] = E
+            return E
+        raise KeyError(key)
+
+    def get(self, key, default=None):
+        if key == "ellipses" and not dict.__contains__(self, key) and dict.__contains__(self, "proximity"):
+            return self[key]
+        return dict.get(self, key, default)
+
+    def __contains__(self, key) -> bool:
+        return dict.__contains__(self, key) or (key == "ellipses" and dict.__contains__(self, "proximity"))
+
+
 class Simulation:
     r"""The formation-simulation loop (see the module docstring).
 
@@ -735,6 +755,16 @@ class Simulation:
                 raise InitialOverlapError(a_, b_, float(d[i]), self.contact_tol)
         self._setup_time = time.perf_counter() - t0
 
+    @staticmethod
+    def _record_nearest(prox: ProximityCache, rec: dict, timing: dict) -> np.ndarray:
+        """Record the exact nearest-neighbour distances of the state of ``prox``; return them."""
+        t0 = time.perf_counter()
+        nd, ni = prox.nearest()
+        rec["min_distance"].append(nd)
+        rec["nearest"].append(ni)
+        timing["audit"] += time.perf_counter() - t0
+        return nd
+
     def _mapping_context(self, positions, cost, previous):
         return MappingContext(positions, self.formation, cost=cost, previous=previous)
 
@@ -747,6 +777,8 @@ class Simulation:
         a = np.array(self.agents.a, dtype=float)
         b = np.array(self.agents.b, dtype=float)
         radii = np.maximum(a, b)
+        radii.setflags(write=False)
+        all_circles = bool(np.all(a == b))
         F = self.formation
         F.setflags(write=False)
         p = np.array(self.agents.centers, dtype=float)
@@ -787,7 +819,7 @@ class Simulation:
             for k in range(self.max_steps + 1):
                 t = k * dt
                 state = AgentState(t, k, p, phi, a, b, v)
-                ctx = StepContext(state, F, perm, dt, rng, cache={"proximity": prox, "ellipses": prox.ellipses})
+                ctx = StepContext(state, F, perm, dt, rng, cache=_StepCache(proximity=prox))
                 # 1. mapping
                 changed = 0
                 remap = k == 0 or (self.remap_every is not None and k % self.remap_every == 0)
@@ -808,57 +840,46 @@ class Simulation:
                 done = bool(self.controller.converged(ctx, g))
                 timing["controller"] += time.perf_counter() - t0
                 t0 = time.perf_counter()
-                nd, ni = prox.nearest()
-                timing["audit"] += time.perf_counter() - t0
-                t0 = time.perf_counter()
                 dg = g - p
-                stop_err = float(np.hypot(dg[:, 0], dg[:, 1]).sum())
+                gap = np.hypot(dg[:, 0], dg[:, 1])
+                stop_err = float(gap.sum())
                 rec["t"].append(t)
                 rec["positions"].append(p)
                 rec["headings"].append(phi)
                 rec["mapping"].append(perm)
                 rec["desired"].append(g)
-                rec["min_distance"].append(nd)
-                rec["nearest"].append(ni)
                 rec["stop_error"].append(stop_err)
                 rec["communications"].append(changed)
                 timing["records"] += time.perf_counter() - t0
                 fe = float(_formation_errors(p[None], F, perm[None], self.displacement)[0])
+                stop = ""
                 if self.arrival_tol is not None:
-                    gap = np.hypot(dg[:, 0], dg[:, 1])
                     if float(gap.max()) <= self.arrival_tol:
                         converged = True
-                        stop_reason = "arrived"
-                        ctrl_info.append(dict(self.controller.info() or {}))
-                        break
-                    if self.deadlock_time is not None:
+                        stop = "arrived"
+                    elif self.deadlock_time is not None:
                         remaining.append(float(np.maximum(gap - self.arrival_tol, 0.0).sum()))
                         W = max(1, int(math.ceil(self.deadlock_time / dt - 1e-9)))
                         if len(remaining) > W and remaining[-1 - W] - remaining[-1] < self.arrival_tol:
                             deadlocked = True
                             stuck = np.flatnonzero(gap > self.arrival_tol)
-                            stop_reason = (f"deadlocked: the remaining distance to the goals fell by less than "
-                                           f"{self.arrival_tol:g} over the last {W * dt:g} time units, with "
-                                           f"{stuck.size} agent(s) not arrived (0-based: "
-                                           f"{', '.join(map(str, stuck[:10].tolist()))}{', ...' if stuck.size > 10 else ''})")
-                            ctrl_info.append(dict(self.controller.info() or {}))
-                            break
+                            stop = (f"deadlocked: the remaining distance to the goals fell by less than "
+                                    f"{self.arrival_tol:g} over the last {W * dt:g} time units, with "
+                                    f"{stuck.size} agent(s) not arrived (0-based: "
+                                    f"{', '.join(map(str, stuck[:10].tolist()))}{', ...' if stuck.size > 10 else ''})")
                 elif done or fe <= self.tol:
                     converged = True
-                    stop_reason = "converged"
-                    ctrl_info.append(dict(self.controller.info() or {}))
-                    break
-                if self.max_wall_s is not None and time.perf_counter() - t_start >= self.max_wall_s:
-                    stop_reason = f"wall-clock limit: stopped after {time.perf_counter() - t_start:.3g} s (max_wall_s = {self.max_wall_s:g})"
-                    ctrl_info.append(dict(self.controller.info() or {}))
-                    break
-                if self.arrival_tol is None and stop_err <= self.stall_tol:
+                    stop = "converged"
+                if not stop and self.max_wall_s is not None and time.perf_counter() - t_start >= self.max_wall_s:
+                    stop = f"wall-clock limit: stopped after {time.perf_counter() - t_start:.3g} s (max_wall_s = {self.max_wall_s:g})"
+                if not stop and self.arrival_tol is None and stop_err <= self.stall_tol:
                     stalled = True  # g = p: a fixed point of the controller short of the formation
-                    stop_reason = "stalled"
-                    ctrl_info.append(dict(self.controller.info() or {}))
-                    break
-                if k == self.max_steps or (self.max_time is not None and t >= self.max_time * (1 - 1e-12)):
-                    stop_reason = "max_steps" if k == self.max_steps else "max_time"
+                    stop = "stalled"
+                if not stop and (k == self.max_steps or (self.max_time is not None and t >= self.max_time * (1 - 1e-12))):
+                    stop = "max_steps" if k == self.max_steps else "max_time"
+                if stop:
+                    stop_reason = stop
+                    nd = self._record_nearest(prox, rec, timing)
                     ctrl_info.append(dict(self.controller.info() or {}))
                     break
                 # 3. controls
@@ -879,6 +900,8 @@ class Simulation:
                     w = np.array(w, dtype=float)
                     rot_info.append(dict(self.rotation.info() or {}))
                     timing["rotation"] += time.perf_counter() - t0
+                # the state's exact nearest distances, after the parts (which may have filled the cache)
+                nd = self._record_nearest(prox, rec, timing)
                 rec["controls"].append(u)
                 rec["heading_rates"].append(w)
                 rec["nominal_controls"].append(u_nom)
@@ -895,13 +918,13 @@ class Simulation:
                         f"floating-point range: the step is meaningless; use a smaller dt")
                 for arr in (p1, phi1, u):
                     arr.setflags(write=False)
-                new_prox = ProximityCache(EllipseArray(p1, a, b, phi1))
+                new_prox = ProximityCache.from_arrays(p1, a, b, phi1, radii=radii, all_circles=all_circles)
                 handed = ctx.cache.get("next_state")
                 if handed is not None and np.array_equal(handed["u"], u) and np.array_equal(handed["u_phi"], w):
                     new_prox.remember(handed["pairs"])
                 step_min = math.inf
                 if N >= 2:
-                    cands = swept_pairs(p, u, radii, dt, margin=self.contact_tol)
+                    cands = prox.swept_pairs(u, dt, margin=self.contact_tol)
                     if len(cands):
                         d0 = prox.pair_distance(cands)
                         d1 = new_prox.pair_distance(cands)

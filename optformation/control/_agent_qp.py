@@ -72,13 +72,12 @@ MAXCUTS = 32
 
 
 @_njit
-def _solve_one(G, c, k0, k1, zh0, zh1, zh2, s3, umax, vmax, Gk, ck, act, lam, z):
-    """One agent; returns 0 (solved) or 1 (infeasible / limit: z = 0)."""
-    tol = 1e-12
+def _rows(G, c, k0, k1, s3, umax, vmax, Gk, ck):
+    """The agent's rows normalised, then the bounds of z_3 and the boxes, into ``Gk, ck``.
+
+    Returns ``(m_rows, m, fixed3)`` (``m_rows = -1``: a zero row with ``c > 0``, infeasible)."""
     m = 0
     fixed3 = s3 <= 0.0
-    if fixed3:
-        zh2 = 0.0
     # the agent's rows, normalised
     for k in range(k0, k1):
         g0 = G[k, 0]
@@ -87,10 +86,7 @@ def _solve_one(G, c, k0, k1, zh0, zh1, zh2, s3, umax, vmax, Gk, ck, act, lam, z)
         nn = math.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
         if nn < 1e-300:
             if c[k] > 0.0:
-                z[0] = 0.0
-                z[1] = 0.0
-                z[2] = 0.0
-                return 1
+                return -1, 0, fixed3
             continue
         Gk[m, 0] = g0 / nn
         Gk[m, 1] = g1 / nn
@@ -121,13 +117,16 @@ def _solve_one(G, c, k0, k1, zh0, zh1, zh2, s3, umax, vmax, Gk, ck, act, lam, z)
             Gk[m, 2] = 0.0
             ck[m] = -umax
             m += 1
-    disc = vmax < math.inf
-    z[0] = zh0
-    z[1] = zh1
-    z[2] = zh2
+    return m_rows, m, fixed3
+
+
+@_njit
+def _active_set(Gk, ck, m, z, act, lam, scale, disc, vmax):
+    """The dual active-set method from ``z`` (the target) on rows ``Gk[:m] . z >= ck[:m]``; with ``disc``,
+    tangent cuts of the speed disc are added lazily (module docstring).  Returns ``(status, m)``."""
+    tol = 1e-12
     nA = 0
     cuts = 0
-    scale = 1.0 + abs(zh0) + abs(zh1) + abs(zh2)
     r = np.zeros(3)
     d = np.zeros(3)
     max_outer = 4 * (m + MAXCUTS) + 20
@@ -229,10 +228,7 @@ def _solve_one(G, c, k0, k1, zh0, zh1, zh2, s3, umax, vmax, Gk, ck, act, lam, z)
                         t1 = ratio
                         blk = q
             if t1 == math.inf and t2 == math.inf:
-                z[0] = 0.0
-                z[1] = 0.0
-                z[2] = 0.0
-                return 1  # infeasible
+                return 1, m  # infeasible
             if t2 <= t1:
                 for t in range(3):
                     z[t] += t2 * d[t]
@@ -256,20 +252,17 @@ def _solve_one(G, c, k0, k1, zh0, zh1, zh2, s3, umax, vmax, Gk, ck, act, lam, z)
                 lam[q] = lam[q + 1]
             nA -= 1
         if not added:
-            z[0] = 0.0
-            z[1] = 0.0
-            z[2] = 0.0
-            return 1
+            return 1, m
         if nA > 3:  # pragma: no cover - independence keeps at most 3
-            z[0] = 0.0
-            z[1] = 0.0
-            z[2] = 0.0
-            return 1
+            return 1, m
     if not converged:
-        z[0] = 0.0
-        z[1] = 0.0
-        z[2] = 0.0
-        return 1
+        return 1, m
+    return 0, m
+
+
+@_njit
+def _finish(Gk, ck, m_rows, z, disc, vmax, umax, fixed3, s3, scale):
+    """The exact bounds and the removal of a round-off violation of the rows; returns the status."""
     # exact bounds: the speed disc by a radial scaling, the boxes by clipping
     if disc:
         # a margin of a few ulps, so that |u| <= v_max whichever correctly rounded hypot checks it
@@ -307,6 +300,113 @@ def _solve_one(G, c, k0, k1, zh0, zh1, zh2, s3, umax, vmax, Gk, ck, act, lam, z)
         z[1] *= tfac
         z[2] *= tfac
     return 0
+
+
+
+
+@_njit
+def _feasible(Gk, ck, m, x0, x1, x2, tol):
+    """Whether ``(x0, x1, x2)`` satisfies the rows ``Gk[:m]`` to within ``tol``."""
+    for k in range(m):
+        if Gk[k, 0] * x0 + Gk[k, 1] * x1 + Gk[k, 2] * x2 - ck[k] < -tol:
+            return False
+    return True
+
+
+@_njit
+def _disc_candidates(Gk, ck, m, zh0, zh1, zh2, vmax, planar, tol, z):
+    r"""The optimum when the speed disc is active, by enumeration (module docstring); False if not found.
+
+    The optimum lies on the cylinder :math:`|u| = v_{max}` (the linear rows' optimum leaves the disc).
+    Tried first: the cylinder's closest point within the bounds of :math:`z_3` (:math:`u = v_{max}\hat
+    u/|\hat u|`, :math:`z_3 = \hat z_3` clipped), optimal when it satisfies the rows.  When the problem is planar (no row
+    couples :math:`z_3` with :math:`u`, so :math:`z_3` is settled by its own bounds), every point of the
+    circle :math:`|u| = v_{max}` that meets a row's line is a candidate too: on the circle the distance to
+    :math:`\hat u` grows with the angle from :math:`\hat u`, so the optimum over a feasible arc is
+    :math:`\hat u`'s direction or an end of the arc, which lies on a row's line.
+    """
+    # z_3 on the cylinder's closest point: its own bounds (the rows (0, 0, +-1))
+    x2 = zh2
+    for k in range(m):
+        if Gk[k, 0] == 0.0 and Gk[k, 1] == 0.0 and Gk[k, 2] != 0.0:
+            lim = ck[k] / Gk[k, 2]
+            if Gk[k, 2] > 0.0:
+                x2 = max(x2, lim)
+            else:
+                x2 = min(x2, lim)
+    sp = math.hypot(zh0, zh1)
+    if sp > 0.0:
+        x0 = vmax * (zh0 / sp)
+        x1 = vmax * (zh1 / sp)
+        if _feasible(Gk, ck, m, x0, x1, x2, tol):
+            z[0] = x0
+            z[1] = x1
+            z[2] = x2
+            return True
+    if not planar:
+        return False
+    best = math.inf
+    found = False
+    for k in range(m):
+        g0 = Gk[k, 0]
+        g1 = Gk[k, 1]
+        gn = math.hypot(g0, g1)
+        if gn == 0.0:
+            continue
+        n0 = g0 / gn
+        n1 = g1 / gn
+        cc = ck[k] / gn
+        if abs(cc) > vmax:
+            continue
+        h = math.sqrt(max(vmax * vmax - cc * cc, 0.0))
+        for sgn in (1.0, -1.0):
+            x0 = cc * n0 - sgn * h * n1
+            x1 = cc * n1 + sgn * h * n0
+            f = (x0 - zh0) ** 2 + (x1 - zh1) ** 2
+            if f < best and _feasible(Gk, ck, m, x0, x1, x2, tol):
+                best = f
+                z[0] = x0
+                z[1] = x1
+                z[2] = x2
+                found = True
+    return found
+
+
+@_njit
+def _solve_one(G, c, k0, k1, zh0, zh1, zh2, s3, umax, vmax, Gk, ck, act, lam, z):
+    """One agent; returns 0 (solved) or 1 (infeasible / limit: z = 0)."""
+    m_rows, m, fixed3 = _rows(G, c, k0, k1, s3, umax, vmax, Gk, ck)
+    if m_rows < 0:
+        z[0] = 0.0
+        z[1] = 0.0
+        z[2] = 0.0
+        return 1
+    if fixed3:
+        zh2 = 0.0
+    disc = vmax < math.inf
+    scale = 1.0 + abs(zh0) + abs(zh1) + abs(zh2)
+    # the linear rows first; the disc only if their optimum leaves it
+    z[0] = zh0
+    z[1] = zh1
+    z[2] = zh2
+    st, m2 = _active_set(Gk, ck, m, z, act, lam, scale, False, vmax)
+    if st == 0 and disc and math.hypot(z[0], z[1]) > vmax * (1.0 + 1e-13):
+        planar = True
+        for k in range(m_rows):
+            if Gk[k, 2] != 0.0:
+                planar = False
+        if not _disc_candidates(Gk, ck, m, zh0, zh1, zh2, vmax, planar, 1e-12 * scale, z):
+            # tangent cuts of the disc (the general case: a row couples z_3 with u)
+            z[0] = zh0
+            z[1] = zh1
+            z[2] = zh2
+            st, m2 = _active_set(Gk, ck, m, z, act, lam, scale, True, vmax)
+    if st != 0:
+        z[0] = 0.0
+        z[1] = 0.0
+        z[2] = 0.0
+        return 1
+    return _finish(Gk, ck, m_rows, z, disc, vmax, umax, fixed3, s3, scale)
 
 
 @_njit
