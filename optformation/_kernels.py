@@ -164,7 +164,8 @@ try:  # pragma: no cover - exercised by the environment
     import numba as _numba
     from numba.extending import register_jitable as _register_jitable
 
-    HAVE_NUMBA = True
+    # NUMBA_DISABLE_JIT=1 (numba's debugging switch) runs everything interpreted
+    HAVE_NUMBA = not _numba.config.DISABLE_JIT
     _njit = _numba.njit(cache=True, nogil=True)
     _jitable = _register_jitable
 except ImportError:  # pragma: no cover

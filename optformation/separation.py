@@ -186,7 +186,9 @@ class DistanceBatch:
     overlap : ndarray of bool, shape (n,)
     normal : ndarray, shape (n, 2)
         Unit normal of the optimal separating line (from ellipse 1 to
-        ellipse 2); for overlapping pairs, the contact-function normal.
+        ellipse 2); for overlapping pairs, a direction that separates them
+        soonest: the maximiser of the dual :math:`g` (the scalar kernel) or,
+        on the vectorised path, the contact-function normal.
     touching : ndarray of bool, shape (n,)
         Pairs certified neither separated nor overlapping: their gap lies
         within the round-off band ``resolution``; they are reported as
