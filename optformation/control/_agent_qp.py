@@ -24,11 +24,30 @@ unconstrained minimum :math:`z = \hat z`, add the most violated constraint
 space of the active normals (dropping an active constraint whose multiplier
 reaches zero first), until no constraint is violated; a constraint whose
 normal depends on the active ones with no multiplier that can decrease proves
-infeasibility.  The speed disc enters by lazily generated tangent cuts
-:math:`n\cdot u \le v_{max}` at the current direction
-:math:`n = u/|u|` (each a valid outer constraint, so the iterates are optima
-of outer relaxations and converge to the optimum), at most ``MAXCUTS`` per
-agent; a final radial scaling makes :math:`|u| \le v_{max}` hold exactly.
+infeasibility.  The speed disc is handled after the linear rows: if their
+optimum :math:`z_L` keeps :math:`|u| \le v_{max}` it is the answer;
+otherwise the disc is active at the optimum (were it inactive, the optimum
+would be a local, hence the global, minimum over the linear rows alone), so
+the optimum lies on the cylinder :math:`|u| = v_{max}`:
+
+- the cylinder's closest point to :math:`\hat z` within the bounds of
+  :math:`z_3` (:math:`u = v_{max}\hat u/|\hat u|`, :math:`z_3` clipped) is
+  the optimum whenever it satisfies the rows;
+- when no row couples :math:`z_3` with :math:`u` (circles, frozen or
+  non-turning agents: *planar*), the optimum is on the circle
+  :math:`|u| = v_{max}`, where the distance to :math:`\hat u` grows with
+  the angle from :math:`\hat u`'s direction; so on the feasible arc that
+  holds it, it is that direction or an end of the arc, a point where a
+  row's line meets the circle: the feasible candidate closest to
+  :math:`\hat z` among those (at most :math:`2m + 1`) is the optimum, in
+  :math:`O(m^2)` flops;
+- otherwise (a turning agent whose row couples :math:`z_3` with :math:`u`)
+  the disc enters the active-set method by lazily generated tangent cuts
+  :math:`n\cdot u \le v_{max}` at the current direction :math:`n = u/|u|`
+  (each a valid outer constraint, so the iterates are optima of outer
+  relaxations and converge to the optimum), at most ``MAXCUTS`` per agent.
+
+A final radial scaling makes :math:`|u| \le v_{max}` hold exactly.
 
 Scaling :math:`z \to t z` with :math:`t \in [0, 1]` keeps every constraint
 with :math:`c_k \le 0` and every box satisfied; this is how a last round-off
@@ -65,7 +84,8 @@ except ImportError:  # pragma: no cover
         return f
 
 
-__all__ = ["HAVE_NUMBA", "MAXCUTS", "bound_controls", "solve_agent_qps"]
+__all__ = ["HAVE_NUMBA", "MAXCUTS", "assemble_rows", "bound_controls", "main_blockers", "solve_agent_qps",
+           "solve_into"]
 
 #: tangent cuts of the speed disc per agent
 MAXCUTS = 32
@@ -467,6 +487,44 @@ def solve_agent_qps(agents, ptr, G, c, zhat, s3, u_max: float, v_max: float):
     return out, status
 
 
+@_njit
+def _bound_many(x, umax, vmax, om, mode):
+    """In place: ``x[:, 2]`` clipped to ``om``; ``u`` clipped (mode 0), scaled radially (1) or projected (2)."""
+    n = x.shape[0]
+    Gk = np.empty((6 + MAXCUTS + 1, 3))
+    ck = np.empty(6 + MAXCUTS + 1)
+    act = np.zeros(4, dtype=np.int64)
+    lam = np.zeros(4)
+    z = np.zeros(3)
+    G0 = np.zeros((0, 3))
+    c0 = np.zeros(0)
+    vin = vmax * (1.0 - 8e-16)
+    for a in range(n):
+        x[a, 2] = min(max(x[a, 2], -om[a]), om[a])
+        if mode == 0:
+            x[a, 0] = min(max(x[a, 0], -umax), umax)
+            x[a, 1] = min(max(x[a, 1], -umax), umax)
+        elif mode == 1:
+            # a margin of a few ulps, so that |u| <= v_max whichever correctly rounded hypot checks it
+            sp = math.hypot(x[a, 0], x[a, 1])
+            if sp > vin:
+                f = vin / sp
+                x[a, 0] *= f
+                x[a, 1] *= f
+        else:
+            st = _solve_one(G0, c0, 0, 0, x[a, 0], x[a, 1], 0.0, 0.0, umax, vmax, Gk, ck, act, lam, z)
+            if st == 0:
+                x[a, 0] = z[0]
+                x[a, 1] = z[1]
+            else:  # pragma: no cover - round-off only: clip, then scale into the disc (feasible, not optimal)
+                y0 = min(max(x[a, 0], -umax), umax)
+                y1 = min(max(x[a, 1], -umax), umax)
+                sp = math.hypot(y0, y1)
+                f = min(1.0, vin / max(sp, 1e-300))
+                x[a, 0] = y0 * f
+                x[a, 1] = y1 * f
+
+
 def bound_controls(xhat: np.ndarray, u_max: float, v_max: float, omega_max) -> np.ndarray:
     r"""The projection of controls ``(N, 3)`` = ``(u_x, u_y, omega)`` on the bounds.
 
@@ -475,31 +533,191 @@ def bound_controls(xhat: np.ndarray, u_max: float, v_max: float, omega_max) -> n
     a radial scaling when the disc lies inside the box (:math:`v_{max} \le
     u_{max}`), a clip when the box lies inside the disc (:math:`\sqrt2 u_{max}
     \le v_{max}`), otherwise the exact projection on their intersection by
-    :func:`solve_agent_qps` without rows.  The result satisfies the bounds
-    exactly.
+    the per-agent QP without rows.  The result satisfies the bounds exactly.
     """
-    x = np.array(xhat, dtype=float, copy=True)
-    om = np.broadcast_to(np.asarray(omega_max, dtype=float), x.shape[:1])
-    x[:, 2] = np.clip(x[:, 2], -om, om)
+    x = np.array(xhat, dtype=float, copy=True, order="C")
+    om = np.ascontiguousarray(np.broadcast_to(np.asarray(omega_max, dtype=float), x.shape[:1]))
     if v_max == math.inf or math.sqrt(2.0) * u_max <= v_max:
-        x[:, :2] = np.clip(x[:, :2], -u_max, u_max)
-        return x
-    if v_max <= u_max:
-        # a margin of a few ulps, so that |u| <= v_max whichever correctly rounded hypot checks it
-        vin = v_max * (1.0 - 8e-16)
-        sp = np.hypot(x[:, 0], x[:, 1])
-        over = sp > vin
-        if np.any(over):
-            x[over, :2] *= (vin / sp[over])[:, None]
-        return x
-    n = x.shape[0]
-    z, status = solve_agent_qps(np.arange(n), np.zeros(n + 1, dtype=np.int64), np.zeros((0, 3)), np.zeros(0),
-                           np.column_stack([x[:, :2], np.zeros(n)]), np.zeros(n), u_max, v_max)
-    x[:, :2] = z[:, :2]
-    bad = status != 0
-    if np.any(bad):  # pragma: no cover - round-off only: clip, then scale into the disc (feasible, not optimal)
-        y = np.clip(np.asarray(xhat, dtype=float)[bad, :2], -u_max, u_max)
-        sp = np.hypot(y[:, 0], y[:, 1])
-        f = np.minimum(1.0, v_max * (1.0 - 8e-16) / np.maximum(sp, 1e-300))
-        x[bad, :2] = y * f[:, None]
+        mode = 0
+    elif v_max <= u_max:
+        mode = 1
+    else:
+        mode = 2
+    if x.shape[0]:
+        _bound_many(x, float(u_max), float(v_max), om, mode)
     return x
+
+
+# ---------------------------------------------------------------------------
+# the decentralised filter's step, assembled in a few passes
+# ---------------------------------------------------------------------------
+
+@_njit
+def _assemble(N, centers, i, j, p1, p2, nrm, dist, circle, sig, x0, gamma, d_safe, margin,
+              Gi, Gj, half, ptr, owner, pair_of, other, G, G_other, viol_rows, viol_pair, need):
+    P = i.shape[0]
+    for p in range(P):
+        a = i[p]
+        b = j[p]
+        n0 = nrm[p, 0]
+        n1 = nrm[p, 1]
+        xi0 = p1[p, 0] - centers[a, 0]
+        xi1 = p1[p, 1] - centers[a, 1]
+        yj0 = p2[p, 0] - centers[b, 0]
+        yj1 = p2[p, 1] - centers[b, 1]
+        Gi[p, 0] = -n0
+        Gi[p, 1] = -n1
+        Gi[p, 2] = 0.0 if circle[a] else -(-n0 * xi1 + n1 * xi0)
+        Gj[p, 0] = n0
+        Gj[p, 1] = n1
+        Gj[p, 2] = 0.0 if circle[b] else -n0 * yj1 + n1 * yj0
+        h = -gamma * (dist[p] - d_safe - margin)
+        half[p] = min(0.5 * h, 0.0)
+    # rows grouped by agent: each agent's rows as pair members i first, then j, in pair order
+    for a in range(N + 1):
+        ptr[a] = 0
+    for p in range(P):
+        ptr[i[p] + 1] += 1
+        ptr[j[p] + 1] += 1
+    for a in range(N):
+        ptr[a + 1] += ptr[a]
+    fill = ptr[:N].copy()
+    for side in range(2):
+        for p in range(P):
+            a = i[p] if side == 0 else j[p]
+            o = j[p] if side == 0 else i[p]
+            r = fill[a]
+            fill[a] += 1
+            owner[r] = a
+            pair_of[r] = p
+            other[r] = o
+            for k in range(3):
+                G[r, k] = Gi[p, k] if side == 0 else Gj[p, k]
+                G_other[r, k] = Gj[p, k] if side == 0 else Gi[p, k]
+            G[r, 2] /= sig[a]
+    for p in range(P):
+        viol_pair[p] = False
+    for a in range(N):
+        need[a] = False
+    for r in range(2 * P):
+        a = owner[r]
+        v = G[r, 0] * x0[a, 0] + G[r, 1] * x0[a, 1] + G[r, 2] * x0[a, 2] * sig[a]
+        viol_rows[r] = v < half[pair_of[r]]
+        if viol_rows[r]:
+            viol_pair[pair_of[r]] = True
+            need[a] = True
+
+
+def assemble_rows(centers, i, j, point1, point2, normal, distance, circle, sig, x0, gamma, d_safe, margin):
+    r"""Rows of the decentralised filter's step, grouped by agent.
+
+    For each pair :math:`(i, j)`: the gradients ``Gi, Gj`` ``(P, 3)`` of
+    :func:`optformation.control.safety_filter.barrier_rows` (heading column 0
+    for circles) and the half budget :math:`\min(-\tfrac12\gamma(d - d_{safe}
+    - m), 0)`; the ``2P`` rows grouped by agent (agent ``a``'s are
+    ``ptr[a]:ptr[a + 1]``, as the first agent of its pairs, then as the second,
+    in pair order) with ``owner``, ``pair_of``, ``other``, ``G`` (heading
+    column divided by ``sig[owner]``: the scaled variables) and ``G_other``
+    (the other agent's gradient); the rows and pairs the controls ``x0``
+    violate and the agents that have such a row (``need``).  Returns a dict.
+    """
+    N = centers.shape[0]
+    P = i.shape[0]
+    out = {"Gi": np.empty((P, 3)), "Gj": np.empty((P, 3)), "half": np.empty(P), "ptr": np.zeros(N + 1, np.int64),
+           "owner": np.empty(2 * P, np.int64), "pair_of": np.empty(2 * P, np.int64),
+           "other": np.empty(2 * P, np.int64), "G": np.empty((2 * P, 3)), "G_other": np.empty((2 * P, 3)),
+           "viol_rows": np.empty(2 * P, np.bool_), "viol_pair": np.empty(P, np.bool_), "need": np.empty(N, np.bool_)}
+    c = np.ascontiguousarray
+    _assemble(N, c(centers, dtype=float), c(i, dtype=np.int64), c(j, dtype=np.int64), c(point1, dtype=float),
+              c(point2, dtype=float), c(normal, dtype=float), c(distance, dtype=float), c(circle, dtype=np.bool_),
+              c(sig, dtype=float), c(x0, dtype=float), float(gamma), float(d_safe), float(margin),
+              out["Gi"], out["Gj"], out["half"], out["ptr"], out["owner"], out["pair_of"], out["other"], out["G"],
+              out["G_other"], out["viol_rows"], out["viol_pair"], out["need"])
+    return out
+
+
+@_njit
+def _blockers(i, j, nrm, u, viol, blocker, push, toward):
+    for p in range(i.shape[0]):
+        if not viol[p]:
+            continue
+        for side in range(2):
+            a = i[p] if side == 0 else j[p]
+            o = j[p] if side == 0 else i[p]
+            s = 1.0 if side == 0 else -1.0
+            n0 = s * nrm[p, 0]
+            n1 = s * nrm[p, 1]
+            sp = n0 * u[a, 0] + n1 * u[a, 1]
+            if sp <= 0.0:
+                continue
+            if blocker[a] < 0 or sp > push[a] or (sp == push[a] and o < blocker[a]):
+                blocker[a] = o
+                push[a] = sp
+                toward[a, 0] = n0
+                toward[a, 1] = n1
+
+
+def main_blockers(n: int, i, j, normal, u, viol):
+    r"""The main blocker of every agent: ``(blocker (N,) int, push (N,), toward (N, 2))``.
+
+    Among the pairs ``viol`` (whose row the controls ``u`` violate), agent
+    :math:`i`'s blockers are the neighbours :math:`b` it pushes towards,
+    :math:`s_{ib} = n_{ib}\cdot u_i > 0` (:math:`n_{ib}` the unit normal from
+    :math:`E_i` to :math:`E_b`); the main one maximises :math:`s_{ib}` (ties:
+    the lowest index).  ``blocker`` is -1, ``push`` 0 and ``toward`` 0 for an
+    agent without blockers.
+    """
+    blocker = np.full(n, -1, dtype=np.int64)
+    push = np.zeros(n)
+    toward = np.zeros((n, 2))
+    if len(i):
+        c = np.ascontiguousarray
+        _blockers(c(i, dtype=np.int64), c(j, dtype=np.int64), c(normal, dtype=float), c(u, dtype=float),
+                  c(viol, dtype=np.bool_), blocker, push, toward)
+    return blocker, push, toward
+
+
+@_njit
+def _solve_into(agents, ptr, G, c, xhat, sig, s3, frozen, umax, vmax, omax, out, ok):
+    mmax = 0
+    for a in agents:
+        k = ptr[a + 1] - ptr[a]
+        if k > mmax:
+            mmax = k
+    cap = mmax + 6 + MAXCUTS + 1
+    Gk = np.empty((cap, 3))
+    ck = np.empty(cap)
+    act = np.zeros(4, dtype=np.int64)
+    lam = np.zeros(4)
+    z = np.zeros(3)
+    for a in agents:
+        fz = frozen[a]
+        st = _solve_one(G, c, ptr[a], ptr[a + 1], xhat[a, 0], xhat[a, 1], xhat[a, 2] * sig[a],
+                        0.0 if fz else s3[a], umax, vmax, Gk, ck, act, lam, z)
+        if st == 0:
+            out[a, 0] = z[0]
+            out[a, 1] = z[1]
+            out[a, 2] = 0.0 if fz else min(max(z[2] / sig[a], -omax), omax)
+            ok[a] = True
+        else:
+            out[a, 0] = 0.0
+            out[a, 1] = 0.0
+            out[a, 2] = 0.0
+            ok[a] = False
+
+
+def solve_into(agents, ptr, G, c, xhat, sig, s3, frozen, u_max: float, v_max: float, omega_max: float, out, ok) -> None:
+    r"""The per-agent QPs of ``agents`` in the filter's own variables, written into ``out`` (N, 3) and ``ok`` (N,).
+
+    Agent ``a`` has target :math:`\hat z = (\hat u, \sigma_a\hat\omega)`
+    (``xhat`` unscaled, ``sig`` the scales), rows ``G[ptr[a]:ptr[a+1]] . z >=
+    c[...]`` and :math:`|z_3| \le s_3` (0 when ``frozen``); ``out[a]`` gets
+    :math:`(u, z_3/\sigma_a)` with the heading rate clipped to
+    :math:`\pm\omega_{max}` (0 when frozen) and ``ok[a]`` True, or the stop
+    and False (see :func:`solve_agent_qps`).  Other rows are untouched.
+    """
+    if len(agents):
+        cc = np.ascontiguousarray
+        _solve_into(cc(agents, dtype=np.int64), cc(ptr, dtype=np.int64), cc(G, dtype=float), cc(c, dtype=float),
+                    cc(xhat, dtype=float), cc(sig, dtype=float), cc(s3, dtype=float), cc(frozen, dtype=np.bool_),
+                    float(u_max), float(v_max), float(omega_max), out, ok)

@@ -137,9 +137,9 @@ import numpy as np
 from ..errors import ValidationError
 from ..params import SafetyFilterParams
 from ..proximity import PairDistances, ProximityCache, exact_pair_distances, sweep_min_distance
-from ._agent_qp import HAVE_NUMBA, solve_agent_qps
+from ._agent_qp import HAVE_NUMBA, assemble_rows, main_blockers, solve_into
 from .base import StepContext
-from .safety_filter import SafetyFilter, barrier_rows
+from .safety_filter import SafetyFilter
 
 __all__ = ["DecentralisedFilter"]
 
@@ -203,6 +203,16 @@ class DecentralisedFilter(SafetyFilter):
         rmax = float(np.max(radii)) if len(radii) else 0.0
         return self.d_safe + self.margin + 2.0 * (self.speed_max + rmax * self.omega_max) / self.gamma
 
+    def _scales(self, radii: np.ndarray) -> np.ndarray:
+        """:math:`\\sigma_i = \\sqrt{w_i}`, the scales of the heading-rate variables (kept for the same radii)."""
+        key = getattr(self, "_sig_key", None)
+        if key is not None and key[0] is radii:
+            return key[1]
+        sig = np.sqrt(self._weights(radii)[:, 2])
+        if not radii.flags.writeable:  # the loop's radii, the same array at every step
+            self._sig_key = (radii, sig)
+        return sig
+
     # -- the step ------------------------------------------------------------
     def apply(self, ctx: StepContext, u: np.ndarray, u_phi: np.ndarray, desired: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Return the filtered ``(u, u_phi)`` (see the module docstring)."""
@@ -221,7 +231,9 @@ class DecentralisedFilter(SafetyFilter):
         circle = a == b
         centers = np.asarray(state.positions, dtype=float)
         phi = np.asarray(state.headings, dtype=float)
-        xhat = np.column_stack([np.asarray(u, dtype=float), np.asarray(u_phi, dtype=float)])
+        xhat = np.empty((N, 3))
+        xhat[:, :2] = u
+        xhat[:, 2] = u_phi
         x0 = self._bound(xhat)
         self.stats["steps"] += 1
         info = {"rows": 0, "violated": 0, "qp": 0, "active": 0, "frozen": 0, "backtracked": 0, "corrected": 0,
@@ -238,7 +250,9 @@ class DecentralisedFilter(SafetyFilter):
         if len(pd):
             s = self.speed_max + radii * self.omega_max
             lim = self.d_safe + self.margin + 2.0 * np.maximum(s[pd.i], s[pd.j]) / self.gamma
-            pd = pd.subset(pd.distance <= lim)
+            keep = pd.distance <= lim
+            if not keep.all():
+                pd = pd.subset(keep)
         P = len(pd)
         info["rows"] = P
         self.stats["rows"] += P
@@ -248,23 +262,14 @@ class DecentralisedFilter(SafetyFilter):
             detour[:] = False
             return x0[:, :2].copy(), x0[:, 2].copy()
         i, j = pd.i, pd.j
-        Gi, Gj = barrier_rows(centers, i, j, pd.point1, pd.point2, pd.normal)
-        # a circle's heading rate moves none of its points
-        Gi[circle[i], 2] = 0.0
-        Gj[circle[j], 2] = 0.0
-        h = -self.gamma * (pd.distance - self.d_safe - self.margin)
-        half = np.minimum(0.5 * h, 0.0)
-
-        # the agents' rows, grouped by agent (scaled variables z = (u, sigma * omega))
-        sig = np.sqrt(self._weights(radii)[:, 2])
-        owner = np.concatenate([i, j])
-        order = np.argsort(owner, kind="stable")
-        owner = owner[order]
-        pair_of = np.concatenate([np.arange(P), np.arange(P)])[order]
-        G = np.concatenate([Gi, Gj])[order]
-        G[:, 2] /= sig[owner]
-        ptr = np.zeros(N + 1, dtype=np.int64)
-        np.cumsum(np.bincount(owner, minlength=N), out=ptr[1:])
+        # the pairs' gradients (a circle's heading rate moves none of its points), the half budgets, and
+        # the agents' rows grouped by agent (scaled variables z = (u, sigma * omega))
+        sig = self._scales(radii)
+        rows = assemble_rows(centers, i, j, pd.point1, pd.point2, pd.normal, pd.distance, circle, sig, x0,
+                             self.gamma, self.d_safe, self.margin)
+        Gi, Gj, half, ptr = rows["Gi"], rows["Gj"], rows["half"], rows["ptr"]
+        owner, pair_of, G, other, G_other = rows["owner"], rows["pair_of"], rows["G"], rows["other"], rows["G_other"]
+        viol_rows, viol_pair, need = rows["viol_rows"], rows["viol_pair"], rows["need"]
         s3 = sig * self.omega_max
         frozen = np.zeros(N, dtype=bool)
         corr = np.zeros(P)
@@ -276,17 +281,13 @@ class DecentralisedFilter(SafetyFilter):
             z = x[owner]
             return G[:, 0] * z[:, 0] + G[:, 1] * z[:, 1] + G[:, 2] * z[:, 2] * sig[owner]
 
-        c = half_rows()
-        viol_rows = row_values(x0) < c
-        viol_pair = np.zeros(P, dtype=bool)
-        viol_pair[pair_of[viol_rows]] = True
         info["violated"] = int(np.count_nonzero(viol_pair))
         # liveness: agents stuck for a window of steps go round their main blocker
         u_unbiased = x0[:, :2].copy()
-        blocker, push, toward = self._blockers(N, i, j, pd.normal, u_unbiased, viol_pair)
+        blocker, push, toward = main_blockers(N, i, j, pd.normal, u_unbiased, viol_pair)
         blocked = blocker >= 0
         go_round = detour & blocked
-        if self.deadlock_bias > 0.0 and np.any(go_round):
+        if self.deadlock_bias > 0.0 and go_round.any():
             # go round: the nominal turned to the right (right-hand traffic) by deadlock_bias x 90 degrees
             k = np.flatnonzero(go_round)
             right = np.column_stack([xhat[k, 1], -xhat[k, 0]])
@@ -302,16 +303,14 @@ class DecentralisedFilter(SafetyFilter):
             xhat[k, :2] = math.cos(ang) * xhat[k, :2] + math.sin(ang) * right
             xhat[:, :2] += yield_v
             x0 = self._bound(xhat)
-            viol_rows = row_values(x0) < c
+            viol_rows = row_values(x0) < half_rows()
+            need = np.zeros(N, dtype=bool)
+            need[owner[viol_rows]] = True
             info["detour"] = int(k.size)
             self.stats["detours"] += int(k.size)
 
         x = x0.copy()
-        need = np.zeros(N, dtype=bool)
-        need[owner[viol_rows]] = True
         # rows of the plan exchange: the pair's whole budget less the other agent's announced contribution
-        other = np.concatenate([j, i])[order]
-        G_other = np.concatenate([Gj, Gi])[order]
 
         def plan_rows() -> np.ndarray:
             contrib = np.einsum("pk,pk->p", G_other, x0[other])
@@ -323,16 +322,9 @@ class DecentralisedFilter(SafetyFilter):
             ok = np.zeros(N, dtype=bool)
             if not ag.size:
                 return out, ok
-            zhat = np.column_stack([xhat[:, :2], xhat[:, 2] * sig])
-            s3f = np.where(frozen, 0.0, s3)
             t0 = time.perf_counter()
-            z, status = solve_agent_qps(ag, ptr, G, cons, zhat, s3f, self.u_max, self.v_max)
+            solve_into(ag, ptr, G, cons, xhat, sig, s3, frozen, self.u_max, self.v_max, self.omega_max, out, ok)
             self.stats["solve_seconds"] += time.perf_counter() - t0
-            out[ag, :2] = z[ag, :2]
-            out[ag, 2] = np.clip(z[ag, 2] / sig[ag], -self.omega_max, self.omega_max)
-            out[ag[frozen[ag]], 2] = 0.0
-            ok[ag] = status[ag] == 0
-            out[ag[~ok[ag]]] = 0.0
             info["qp"] = 1
             info["solved"] += int(ag.size)
             self.stats["qp_solves"] += 1
@@ -374,7 +366,7 @@ class DecentralisedFilter(SafetyFilter):
         # exact verification of the next state: correct, then freeze rotations, then backtrack
         d_now = pd.distance
         required = np.minimum(self.d_safe, d_now)
-        pairs = np.stack([i, j], axis=1)
+        pairs = None
         sigma = np.ones(N)
         halvings = np.zeros(N, dtype=np.int64)
         corrections = 0
@@ -399,8 +391,10 @@ class DecentralisedFilter(SafetyFilter):
                 d1[q], p1[q], p2[q], n1[q], ov1[q] = res.distance, res.point1, res.point2, res.normal, res.overlap
                 turning_q = (w_geo[i[q]] != 0.0) | (w_geo[j[q]] != 0.0)
                 swept_ok[q] = True
-                if np.any(turning_q):
+                if turning_q.any():
                     t = q[turning_q]
+                    if pairs is None:
+                        pairs = np.stack([i, j], axis=1)
                     sw = sweep_min_distance(centers, phi, a, b, y[:, :2], y[:, 2], dt, pairs[t], d_now[t], d1[t],
                                             tol=self.contact_tol)
                     swept_ok[t] = ~(sw["collided"] | sw["uncertified"])
