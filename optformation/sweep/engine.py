@@ -132,21 +132,24 @@ def local_cluster(workers: int | None = None, *, retries: int = 3, **kwargs):
 
     ``retries`` bounds how often a task may be re-run after its worker died
     (the scheduler's ``allowed_failures``).  No dashboard; dask's log
-    messages below ERROR are silenced (a killed worker is expected here); the
+    messages are silenced (the sweep reports failures in its rows); the
     workers ignore SIGINT (:mod:`optformation.sweep._preload`), so that
     Ctrl-C is handled by the client alone.
     """
     from distributed import LocalCluster
 
     n = (os.cpu_count() or 1) if workers is None else workers
-    kwargs.setdefault("silence_logs", logging.ERROR)
+    # dask's own log lines (a worker's heartbeat failing while Ctrl-C closes the cluster, a killed
+    # worker) would only repeat what the rows and the messages of the sweep say
+    kwargs.setdefault("silence_logs", logging.CRITICAL)
     kwargs.setdefault("preload", ["optformation.sweep._preload"])  # Ctrl-C is the client's
     return LocalCluster(
         n_workers=n,
         threads_per_worker=1,
         processes=True,
         dashboard_address=None,
-        scheduler_kwargs={"allowed_failures": int(retries)},
+        # no dashboard; the scheduler's small HTTP server (health, metrics) on a free local port, not 8787
+        scheduler_kwargs={"allowed_failures": int(retries), "dashboard_address": "127.0.0.1:0"},
         **kwargs,
     )
 
