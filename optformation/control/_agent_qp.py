@@ -84,7 +84,7 @@ except ImportError:  # pragma: no cover
         return f
 
 
-__all__ = ["HAVE_NUMBA", "MAXCUTS", "assemble_rows", "bound_controls", "main_blockers", "solve_agent_qps",
+__all__ = ["HAVE_NUMBA", "MAXCUTS", "assemble_rows", "bound_controls", "components", "main_blockers", "solve_agent_qps",
            "solve_into"]
 
 #: tangent cuts of the speed disc per agent
@@ -721,3 +721,37 @@ def solve_into(agents, ptr, G, c, xhat, sig, s3, frozen, u_max: float, v_max: fl
         _solve_into(cc(agents, dtype=np.int64), cc(ptr, dtype=np.int64), cc(G, dtype=float), cc(c, dtype=float),
                     cc(xhat, dtype=float), cc(sig, dtype=float), cc(s3, dtype=float), cc(frozen, dtype=np.bool_),
                     float(u_max), float(v_max), float(omega_max), out, ok)
+
+
+@_njit
+def _components(n, i, j, label):
+    for a in range(n):
+        label[a] = a
+    for p in range(i.shape[0]):
+        # union by the smaller root, with path halving
+        x = i[p]
+        while label[x] != x:
+            label[x] = label[label[x]]
+            x = label[x]
+        y = j[p]
+        while label[y] != y:
+            label[y] = label[label[y]]
+            y = label[y]
+        if x < y:
+            label[y] = x
+        elif y < x:
+            label[x] = y
+    for a in range(n):
+        r = a
+        while label[r] != r:
+            r = label[r]
+        label[a] = r
+
+
+def components(n: int, i, j) -> np.ndarray:
+    """Connected components of the graph on ``n`` nodes with edges ``(i[k], j[k])`` (union-find): ``label (n,)``,
+    the smallest node of each node's component."""
+    label = np.empty(n, dtype=np.int64)
+    if n:
+        _components(n, np.ascontiguousarray(i, dtype=np.int64), np.ascontiguousarray(j, dtype=np.int64), label)
+    return label

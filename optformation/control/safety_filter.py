@@ -197,7 +197,7 @@ from .._validate import as_choice, as_float, as_int
 from ..errors import SolverError, ValidationError
 from ..params import SafetyFilterParams
 from ..proximity import PairDistances, ProximityCache, exact_pair_distances, sweep_min_distance
-from ._agent_qp import bound_controls
+from ._agent_qp import bound_controls, components, main_blockers
 from .base import AgentState, AvoidanceStep, StepContext
 
 __all__ = ["SafetyFilter", "barrier_rows"]
@@ -282,36 +282,53 @@ class _DenseQP:
         return status, np.asarray(self.y.value, dtype=float)[:k].copy()
 
 
-def _sparse_solve(G, h: np.ndarray, yhat: np.ndarray, w: np.ndarray, ub: np.ndarray,
-                  v_max: float = math.inf) -> tuple[str, np.ndarray | None]:
-    """The same QP assembled as sparse matrices for clarabel (``G`` a scipy sparse matrix); with a finite
-    ``v_max``, one second-order cone :math:`(v_{max}, u_{i,x}, u_{i,y})` per agent."""
+def _sparse_solve(cols: np.ndarray, vals: np.ndarray, h: np.ndarray, yhat: np.ndarray, w: np.ndarray,
+                  ub: np.ndarray, v_max: float = math.inf) -> tuple[str, np.ndarray | None]:
+    r"""The same QP for clarabel, its matrices assembled directly in compressed-column form.
+
+    Rows ``cols, vals`` ``(p, 6)``: row :math:`r` is :math:`\sum_t` ``vals[r, t]``
+    :math:`x_{cols[r, t]} \ge h_r`.  Constraints :math:`s = b - Ax` in the
+    cones: the rows (:math:`-G x + s = -h`), the bounds :math:`\pm x \le
+    ub` (nonnegative cone), and with a finite ``v_max`` one second-order cone
+    :math:`(v_{max}, u_{i,x}, u_{i,y})` per agent.
+    """
     import clarabel
     import scipy.sparse as sp
 
     k = yhat.size
-    P = sp.diags(2.0 * w, format="csc")
-    q = -2.0 * w * yhat
-    I = sp.identity(k, format="csc")
-    blocks = [-G, I, -I]
+    p = h.size
+    soc = v_max < math.inf
+    n = k // 3
+    var = np.arange(k)
+    rows = [np.repeat(np.arange(p), 6), p + var, p + k + var]
+    colv = [cols.ravel(), var, var]
+    data = [-vals.ravel(), np.ones(k), -np.ones(k)]
     b = [-h, ub, ub]
-    cones = [clarabel.NonnegativeConeT(G.shape[0] + 2 * k)]
-    if v_max < math.inf:
-        n = k // 3
+    if soc:
         # s = b - A x = (v_max, u_x, u_y) for each agent
-        rows = np.arange(3 * n).reshape(n, 3)[:, 1:].ravel()
-        cols = (3 * np.arange(n)[:, None] + np.arange(2)).ravel()
-        blocks.append(sp.csc_matrix((-np.ones(2 * n), (rows, cols)), shape=(3 * n, k)))
+        uv = (3 * np.arange(n)[:, None] + np.arange(2)).ravel()
+        rows.append(p + 2 * k + uv + 1)
+        colv.append(uv)
+        data.append(-np.ones(2 * n))
         bs = np.zeros((n, 3))
         bs[:, 0] = v_max
         b.append(bs.ravel())
+    rows = np.concatenate(rows)
+    colv = np.concatenate(colv)
+    order = np.lexsort((rows, colv))  # by column, then row
+    indptr = np.zeros(k + 1, dtype=np.int64)
+    np.cumsum(np.bincount(colv, minlength=k), out=indptr[1:])
+    m = p + 2 * k + (3 * n if soc else 0)
+    A = sp.csc_matrix((np.concatenate(data)[order], rows[order], indptr), shape=(m, k))
+    P = sp.csc_matrix((2.0 * w, var, np.arange(k + 1)), shape=(k, k))
+    q = -2.0 * w * yhat
+    cones = [clarabel.NonnegativeConeT(p + 2 * k)]
+    if soc:
         cones += [clarabel.SecondOrderConeT(3)] * n
-    A = sp.vstack(blocks, format="csc")
-    b = np.concatenate(b)
     settings = clarabel.DefaultSettings()
     settings.verbose = False
     settings.max_iter = 200
-    solver = clarabel.DefaultSolver(P, q, A, b, cones, settings)
+    solver = clarabel.DefaultSolver(P, q, A, np.concatenate(b), cones, settings)
     sol = solver.solve()
     status = str(sol.status)
     if status not in ("Solved", "AlmostSolved"):
@@ -522,10 +539,7 @@ class SafetyFilter(AvoidanceStep):
             viol = self._row_values(x0, rows) < h
             info["detour"] = int(k.size)
             self.stats["detours"] += int(k.size)
-        import scipy.sparse as sp
-        from scipy.sparse.csgraph import connected_components
-
-        _, label = connected_components(sp.coo_matrix((np.ones(P), (i, j)), shape=(N, N)), directed=False)
+        label = components(N, i, j)  # the QP decouples over the components of the graph of rows
         in_qp = np.isin(label, label[i[viol]])
         frozen = np.zeros(N, dtype=bool)  # agents whose heading rate is held at 0
         x = self._solve(x0, xhat, radii, rows, in_qp, frozen, info) if np.any(in_qp) else x0
@@ -629,30 +643,11 @@ class SafetyFilter(AvoidanceStep):
         Among the pairs whose row the (clipped) nominal violates, agent :math:`i`'s
         blockers are the neighbours :math:`b` it pushes towards,
         :math:`s_{ib} = n_{ib}\cdot\hat u_i > 0` (:math:`n_{ib}` the unit normal from
-        :math:`E_i` to :math:`E_b`); the main one maximises :math:`s_{ib}`.  ``blocker`` is
-        -1, ``push`` 0 and ``toward`` 0 for an agent without blockers.
+        :math:`E_i` to :math:`E_b`); the main one maximises :math:`s_{ib}` (ties: the lowest
+        neighbour).  ``blocker`` is -1, ``push`` 0 and ``toward`` 0 for an agent without
+        blockers (:func:`optformation.control._agent_qp.main_blockers`).
         """
-        blocker = np.full(n, -1, dtype=np.int64)
-        push = np.zeros(n)
-        toward = np.zeros((n, 2))
-        k = np.flatnonzero(viol)
-        if k.size == 0:
-            return blocker, push, toward
-        agent = np.concatenate([i[k], j[k]])
-        other = np.concatenate([j[k], i[k]])
-        nrm = np.concatenate([normal[k], -normal[k]])
-        sp = np.einsum("pk,pk->p", nrm, u[agent])
-        keep = sp > 0.0
-        agent, other, nrm, sp = agent[keep], other[keep], nrm[keep], sp[keep]
-        if agent.size == 0:
-            return blocker, push, toward
-        order = np.lexsort((other, -sp, agent))  # per agent: largest push first (ties: lowest neighbour)
-        agent, other, nrm, sp = agent[order], other[order], nrm[order], sp[order]
-        first = np.ones(agent.size, dtype=bool)
-        first[1:] = agent[1:] != agent[:-1]
-        a = agent[first]
-        blocker[a], push[a], toward[a] = other[first], sp[first], nrm[first]
-        return blocker, push, toward
+        return main_blockers(n, i, j, normal, u, viol)
 
     @staticmethod
     def _row_values(x: np.ndarray, rows) -> np.ndarray:
@@ -714,8 +709,5 @@ class SafetyFilter(AvoidanceStep):
             G = np.zeros((p, 3 * n))
             np.put_along_axis(G, cols, vals, axis=1)
             return qp.solve(G, h, yhat, w, ub, self.v_max)
-        import scipy.sparse as sp
-
         self.stats["sparse_solves"] += 1
-        G = sp.csr_matrix((vals.ravel(), (np.repeat(np.arange(p), 6), cols.ravel())), shape=(p, 3 * n))
-        return _sparse_solve(G, h, yhat, w, ub, self.v_max)
+        return _sparse_solve(cols, vals, h, yhat, w, ub, self.v_max)
