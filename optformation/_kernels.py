@@ -1505,7 +1505,7 @@ def _pair_code(rx, ry, a1, b1, co1, si1, a2, b2, co2, si2, bc, ratio, shape_rati
         x, y = _best_point(cands, d)
         return (_OVERLAP, 0.0, x, y, x - rx, y - ry, pw[4], pw[5], tau)
 
-    out = _verdict(top, has_pw, pw[3], R1, R2, S, geo, tau, ratio, cands, d)
+    out = _verdict(top, has_pw, pw[3], R1, R2, S, geo, tau, ratio, cands, d, False)
     if out[0] >= 0:
         return out
     # -- no certificate and no bound yet: exhaustive dual starts (every local
@@ -1521,7 +1521,18 @@ def _pair_code(rx, ry, a1, b1, co1, si1, a2, b2, co2, si2, bc, ratio, shape_rati
     top = (top[0], top[1], top[2], upper)
     if top[0] > tau:
         return _separated(top, d, tau)
-    out = _verdict(top, has_pw, pw[3], R1, R2, S, geo, tau, ratio, cands, d)
+    # the last resort: the primal bounds of the candidate points and of the
+    # support points at the best dual direction.  Thin ellipses touching end
+    # to end or along their flat sides have a contact function whose bound
+    # (sqrt(F) - 1)(R1 + R2), and whose contact point, are far off; where
+    # the dual is not positive its local maximum bounds nothing
+    x1, y1 = _support_offset_scalar(top[1], top[2], a1, b1, co1, si1)
+    x2, y2 = _support_offset_scalar(-top[1], -top[2], a2, b2, co2, si2)
+    x2, y2 = x2 + rx, y2 + ry
+    cands.append((x1, y1, 2))
+    cands.append((x2, y2, 2))
+    cands.append((0.5 * (x1 + x2), 0.5 * (y1 + y2), 2))
+    out = _verdict(top, has_pw, pw[3], R1, R2, S, geo, tau, ratio, cands, d, True)
     if out[0] >= 0:
         return out
     if ratio > RATIO_LIMIT:
@@ -1530,8 +1541,14 @@ def _pair_code(rx, ry, a1, b1, co1, si1, a2, b2, co2, si2, bc, ratio, shape_rati
 
 
 @_jitable
-def _verdict(top, has_pw, F_up, R1, R2, S, geo, tau, ratio, cands, d):
-    """Touching (or unresolved) when the distance is proven to lie within the band; code -1 otherwise."""
+def _verdict(top, has_pw, F_up, R1, R2, S, geo, tau, ratio, cands, d, primal):
+    r"""Touching (or unresolved) when the distance is proven to lie within the band; code -1 otherwise.
+
+    The proven upper bounds on the distance: from the contact function
+    (:math:`\sqrt{F_{up}} E_1` and :math:`\sqrt{F_{up}} E_2` touch), from a
+    local maximum of the dual in the arc :math:`g > 0` (it is the global
+    one), and with ``primal`` from the candidate points (:func:`_point_reach`).
+    """
     rx, ry = d[0], d[1]
     reach = math.inf  # a proven upper bound on the distance
     if has_pw:
@@ -1539,12 +1556,74 @@ def _verdict(top, has_pw, F_up, R1, R2, S, geo, tau, ratio, cands, d):
     if top[0] > 0:
         # a local maximum in the arc g > 0 is the global one: the distance
         reach = min(reach, top[3] + geo)
+    if primal:
+        for x, y, _ in cands:
+            # 4 EPS S: the rounding of the offset from c2
+            reach = min(reach, _point_reach(x, y, d) + 4.0 * EPS * S + geo)
     if reach > _K_TOUCH * EPS * S:
         return (-1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     if ratio > RATIO_LIMIT:
         return (_UNRESOLVED, 0.0, 0.0, 0.0, 0.0, 0.0, top[1], top[2], max(tau, reach))
     x, y = _best_point(cands, d)
     return (_TOUCH, 0.0, x, y, x - rx, y - ry, top[1], top[2], max(tau, reach))
+
+
+@_jitable
+def _point_reach(x, y, d):
+    r"""An upper bound on the distance between the ellipses from one point (the offset ``(x, y)`` from :math:`c_1`).
+
+    :math:`d(E_1, E_2) \le d(x, E_1) + d(x, E_2)` (triangle inequality);
+    see :func:`_distance_bound`.
+    """
+    rx, ry, a1, b1, co1, si1, a2, b2, co2, si2 = d
+    return _distance_bound(x, y, a1, b1, co1, si1) + _distance_bound(x - rx, y - ry, a2, b2, co2, si2)
+
+
+@_jitable
+def _distance_bound(x, y, a, b, co, si):
+    r"""An upper bound on the distance from the offset ``p = (x, y)`` to the centred ellipse (floats).
+
+    A computed level :math:`\tilde\ell(q)` is, up to a relative
+    :math:`8\epsilon` (divisions, squares, sum), the exact level of a point
+    :math:`q'` within :math:`4\epsilon|q|_1` of :math:`q` (the rounding of
+    the rotation, as a displacement).  So a point :math:`q` with
+    :math:`\tilde\ell(q)(1 + 8\epsilon) \le 1` proves
+    :math:`d(p, E) \le |p - q| + 4\epsilon|q|_1` -- measured in distance, not
+    in level (across a thin ellipse a displacement :math:`\delta` changes
+    the level by :math:`\delta/\min(a, b)` but the distance by
+    :math:`\delta` only).  Two points :math:`q` are tried: :math:`p` scaled
+    radially to the level :math:`1 - 32\epsilon`, and :math:`p` moved along
+    the shorter axis onto that level (close to the nearest point when the
+    ellipse is thin and :math:`p` lies off its flat side).
+    """
+    lev = _levels1(x, y, a, b, co, si)
+    if not lev < math.inf:
+        return math.inf
+    if lev * (1.0 + 8.0 * EPS) <= 1.0:
+        return 4.0 * EPS * (abs(x) + abs(y))
+    if a == 0.0 or b == 0.0:
+        return math.inf
+    target = 1.0 - 32.0 * EPS
+    best = math.inf
+    # radially
+    t = math.sqrt(target / lev)
+    qx, qy = x * t, y * t
+    if _levels1(qx, qy, a, b, co, si) * (1.0 + 8.0 * EPS) <= 1.0:
+        best = math.hypot(x - qx, y - qy) * (1.0 + 4.0 * EPS) + 4.0 * EPS * (abs(qx) + abs(qy))
+    # along the shorter axis
+    A = (x * co + y * si) / a
+    B = (y * co - x * si) / b
+    if b <= a and A * A < target:
+        B = math.copysign(math.sqrt(target - A * A), B)
+    elif a < b and B * B < target:
+        A = math.copysign(math.sqrt(target - B * B), A)
+    else:
+        return best
+    u, v = a * A, b * B
+    qx, qy = u * co - v * si, u * si + v * co
+    if _levels1(qx, qy, a, b, co, si) * (1.0 + 8.0 * EPS) <= 1.0:
+        best = min(best, math.hypot(x - qx, y - qy) * (1.0 + 4.0 * EPS) + 4.0 * EPS * (abs(qx) + abs(qy)))
+    return best
 
 
 @_jitable

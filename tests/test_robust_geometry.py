@@ -173,6 +173,43 @@ def test_reproducers_are_answered_exactly(name):
     assert q.info["lower"] <= float(R.distance) * (1 + 1e-12) and float(R.distance) <= q.info["upper"] * (1 + 1e-12)
 
 
+#: thin ellipses touching to within round-off (from the benchmark's hard set, seeds 7 and 8), on
+#: which the kernel found no certificate and raised SolverError: nearly parallel needles side by
+#: side, and nearly collinear needles tip to tip (their contact function is off by 1e-13 relative,
+#: so its distance bound and contact point are too)
+UNCERTIFIED = {
+    "needles-side-by-side": (
+        Ellipse((4.242438999741695e+143, 3.1696929933023007e+143), 6.023294647042158e+138, 4.2738996732421637e+142,
+                0.8965911388414511),
+        Ellipse((2.784377916569516e+143, 4.337026474939544e+143), 5.139705029215309e+138, 1.4403922568661056e+143,
+                0.895416842379043)),
+    "needles-tip-to-tip": (
+        Ellipse((2.7583329092265463e+109, -3.1336298769364765e+109), 2.054988046079817e+109, 7.0758413694559355e+103,
+                -1.25001724926995),
+        Ellipse((-1.007315346059952e+109, 8.205186966667304e+109), 9.892768009215667e+109, 2.173945095203129e+105,
+                -1.2501824355265991)),
+}
+
+
+@pytest.mark.parametrize("name", list(UNCERTIFIED))
+def test_touching_thin_ellipses_are_answered(name):
+    """Every path answers these pairs (touching: the distance is proven within the band) and the
+    answer is true against the exact reference."""
+    e1, e2 = UNCERTIFIED[name]
+    assert _ratio(e1, e2) < RATIO_LIMIT  # inside the domain: an answer is owed
+    R = Reference(e1, e2)
+    r = min_distance(e1, e2)
+    check_claim(e1, e2, r.distance, r.overlap, r.info["touching"], r.info["resolution"], r.point1, r.info["normal"], R)
+    A, B = EllipseArray.from_ellipses([e1] * 60), EllipseArray.from_ellipses([e2] * 60)
+    with vectorised_path():
+        v = distances(A, B)
+    for b in (distances(A, B), v):
+        check_claim(e1, e2, b.distance[0], b.overlap[0], b.touching[0], b.resolution[0], b.point1[0], b.normal[0], R)
+    # and the band is a few units of round-off of the extent
+    extent = float(np.abs(e2.center - e1.center).sum()) + max(e1.a, e1.b) + max(e2.a, e2.b)
+    assert r.info["resolution"] <= 64 * EPS * extent
+
+
 def test_reproducer_values_in_closed_form():
     # circles: d = |c2 - c1| - r1 - r2 exactly (the doubles are exact)
     assert min_distance(*REPRODUCERS["circles-1e-27"]).distance == pytest.approx(1e-27, rel=4 * EPS)
@@ -507,7 +544,8 @@ def test_interpreted_path_without_numba(tmp_path):
     np.savez(tmp_path / "pairs.npz", c1=A.centers, a1=A.a, b1=A.b, h1=A.headings,
              c2=B.centers, a2=B.a, b2=B.b, h2=B.headings)
     env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join([os.getcwd(), env.get("PYTHONPATH", "")])
+    root = os.path.dirname(os.path.dirname(os.path.abspath(_kernels.__file__)))  # the tree under test
+    env["PYTHONPATH"] = os.pathsep.join([root, env.get("PYTHONPATH", "")])
     out = subprocess.run([sys.executable, "-c", _CHILD, str(tmp_path / "pairs.npz"), str(tmp_path / "out.npz")],
                          capture_output=True, text=True, timeout=600, env=env)
     assert out.returncode == 0, out.stderr
