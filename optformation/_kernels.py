@@ -72,8 +72,13 @@ The kernel claims separation only with a separating line, overlap only with
 a common point (or, on the slow path, a contact function below 1 by more than
 the data's round-off); a pair certified neither way is *touching*: its
 distance is at most ``resolution`` (from the contact function's upper
-bound), and it is reported as contact (distance 0, overlap) -- unless the
-pair is beyond double precision (:data:`RATIO_LIMIT`), which raises.
+bound, a bracket of the dual maximum on its positive arc, or a *primal
+bound* :math:`d \le d(x, E_1) + d(x, E_2)` at a candidate point :math:`x`,
+each term from a point of the ellipse whose computed level proves it inside
+-- the rounding charged as a distance, which keeps the bound tight across
+thin ellipses), and it is reported as contact (distance 0, overlap) --
+unless the pair is beyond double precision (:data:`RATIO_LIMIT`), which
+raises.
 
 Domain
 ------

@@ -442,6 +442,8 @@ class EllipseArray:
     __slots__ = ("_centers", "_a", "_b", "_headings", "_q", "_f")
 
     def __init__(self, centers: Any, a: Any, b: Any, headings: Any = 0.0):
+        if self._init_fast(centers, a, b, headings):
+            return
         # copy: freezing the caller's array (setflags below) would be a side effect
         c = np.array(_real_array("centers", centers), dtype=float, copy=True)
         if c.ndim == 1 and c.shape == (2,):
@@ -464,6 +466,39 @@ class EllipseArray:
         object.__setattr__(self, "_headings", hv)
         object.__setattr__(self, "_q", None)
         object.__setattr__(self, "_f", None)
+
+    def _init_fast(self, centers, a, b, headings) -> bool:
+        """The constructor for valid float64 arrays (what the package passes on every step), with
+        the validation in a few numpy calls; False (nothing set) for anything else, which the full
+        validation then handles and names."""
+        f8 = np.float64
+        if not (type(centers) is np.ndarray and centers.dtype == f8 and centers.ndim == 2 and centers.shape[1] == 2):
+            return False
+        n = centers.shape[0]
+        fields = []
+        for v in (a, b, headings):
+            if type(v) is np.ndarray and v.dtype == f8 and v.shape == (n,):
+                fields.append(np.array(v))
+            elif (type(v) is float or type(v) is int) and math.isfinite(v):
+                fields.append(np.full(n, float(v)))
+            else:
+                return False
+        av, bv, hv = fields
+        if n:
+            # finite everywhere (NaN fails every comparison) and a, b > 0
+            every = np.concatenate((centers.ravel(), av, bv, hv))
+            if not (np.abs(every).max() < np.inf and av.min() > 0 and bv.min() > 0):
+                return False
+        c = np.array(centers)
+        for arr in (c, av, bv, hv):
+            arr.setflags(write=False)
+        object.__setattr__(self, "_centers", c)
+        object.__setattr__(self, "_a", av)
+        object.__setattr__(self, "_b", bv)
+        object.__setattr__(self, "_headings", hv)
+        object.__setattr__(self, "_q", None)
+        object.__setattr__(self, "_f", None)
+        return True
 
     @staticmethod
     def _broadcast(name: str, value: Any, n: int) -> np.ndarray:

@@ -344,3 +344,38 @@ def test_moved_rotated_scaled(e, ang, dx, dy):
     assert np.allclose(E.rotated(ang).headings, [r.heading, r.heading])
     assert np.allclose(E.with_centers(np.zeros((2, 2))).centers, 0.0)
     assert np.allclose(E.with_headings([0.0, 1.0]).headings, [0.0, 1.0])
+
+
+def test_ellipse_array_float_arrays_validated_like_any_input():
+    """float64 arrays (the constructor's quick path) give what the same values as lists give, and
+    every invalid value is refused naming the same field."""
+    rng = np.random.default_rng(3)
+    c, a, b, h = rng.uniform(-5, 5, (6, 2)), rng.uniform(0.1, 2, 6), rng.uniform(0.1, 2, 6), rng.uniform(-3, 3, 6)
+    E = EllipseArray(c, a, b, h)
+    L = EllipseArray(c.tolist(), a.tolist(), b.tolist(), h.tolist())
+    assert E == L
+    for arr in (E.centers, E.a, E.b, E.headings):
+        assert not arr.flags.writeable
+    c[0, 0] = 99.0  # a copy: the caller's array stays writable and separate
+    assert c.flags.writeable and E.centers[0, 0] != 99.0
+    assert EllipseArray(c, 1, 2.0) == EllipseArray(c.tolist(), [1.0] * 6, [2.0] * 6, [0.0] * 6)
+    bad = []
+    for field, k in (("centers", 0), ("a", 1), ("b", 2), ("headings", 3)):
+        for value in (np.nan, np.inf, -np.inf) + ((0.0, -1.0) if field in ("a", "b") else ()):
+            args = [x.copy() for x in (c, a, b, h)]
+            args[k].flat[3] = value
+            bad.append((field, args))
+    bad.append(("a", [c, a[:5], b, h]))
+    bad.append(("headings", [c, a, b, h[:, None]]))
+    for field, args in bad:
+        errors = []
+        for form in (args, [x.tolist() if isinstance(x, np.ndarray) else x for x in args]):
+            with pytest.raises(ValidationError) as info:
+                EllipseArray(*form)
+            errors.append(info.value.field)
+        assert errors == [field, field], (field, args)
+    # no ellipses: the scalars are still checked
+    with pytest.raises(ValidationError) as info:
+        EllipseArray(np.zeros((0, 2)), float("nan"), 1.0)
+    assert info.value.field == "a"
+    assert len(EllipseArray(np.zeros((0, 2)), 1.0, 1.0)) == 0
