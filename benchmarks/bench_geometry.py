@@ -270,7 +270,7 @@ def main(argv=None) -> None:
 # -- the small-batch section (--small) --------------------------------------------
 
 SMALL_SIZES = (1, 2, 8, 32, 48, 100, 400)
-CROSS_SIZES = (400, 1000, 4000, 8192, 16384)
+CROSS_SIZES = (400, 1000, 4000, 8192, 16384, 65536)
 
 
 def ordinary_pairs(n: int, seed: int):
@@ -397,25 +397,33 @@ def small_section(seed: int, pool: int = 4000, rounds: int = 5) -> None:
           f"{float(np.max(np.abs(old_r[0] - new_r.distance))):.2e}; current max resolution "
           f"{float(new_r.resolution.max()):.2e}")
 
-    # where the vectorised path takes over
+    # where the vectorised path takes over: on the ordinary pairs, and on the
+    # random pairs of the main benchmark (mostly far apart: the vectorised
+    # path's best case)
     if _kernels.HAVE_NUMBA:
+        RA, RB = random_pairs(max(CROSS_SIZES), seed)
         print()
-        print(f"{'pairs/call':>10}{'compiled scalar':>18}{'vectorised':>13}   (COMPILED_BELOW = {_kernels.COMPILED_BELOW})")
+        print(f"compiled scalar path against the vectorised one, microseconds per pair "
+              f"(COMPILED_BELOW = {_kernels.COMPILED_BELOW})")
+        print(f"{'pairs/call':>10}{'ordinary: compiled':>21}{'vectorised':>13}{'random: compiled':>19}{'vectorised':>13}")
         keep = _kernels.COMPILED_BELOW
         try:
             for m in CROSS_SIZES:
-                new, _ = _batches(A, B, m, max(m, pool))
+                row = []
+                for X, Y in ((A, B), (RA, RB)):
+                    new, _ = _batches(X, Y, m, max(m, pool))
 
-                def path(limit, batches=new, m=m):
-                    def call():
-                        _kernels.COMPILED_BELOW = limit
-                        for b in batches:
-                            distance_kernel(*b)
-                        return len(batches) * m
-                    return call
+                    def path(limit, batches=new, m=m):
+                        def call():
+                            _kernels.COMPILED_BELOW = limit
+                            for b in batches:
+                                distance_kernel(*b)
+                            return len(batches) * m
+                        return call
 
-                t = _per_pair({"compiled": path(10**18), "vector": path(0)}, m, rounds)
-                print(f"{m:>10}{t['compiled']:>15.3f} us{t['vector']:>10.3f} us")
+                    t = _per_pair({"compiled": path(10**18), "vector": path(0)}, m, rounds)
+                    row += [t["compiled"], t["vector"]]
+                print(f"{m:>10}{row[0]:>18.3f} us{row[1]:>10.3f} us{row[2]:>16.3f} us{row[3]:>10.3f} us")
         finally:
             _kernels.COMPILED_BELOW = keep
 

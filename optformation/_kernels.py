@@ -1210,7 +1210,7 @@ def _scalar_rows(rows, P: Pairs, out):
     raise :class:`Unresolved` for the first unresolved pair."""
     dist, o1, o2, ov, normal, touch, res = out
     if HAVE_NUMBA:
-        code, i, ratio, band = _normalised_compiled()(rows, *P[:10], *P[11:], *out)
+        code, i, ratio, band = _normalised_compiled()(np.asarray(rows, dtype=np.int64), *P[:10], *P[11:], *out)
         if code == _UNRESOLVED:
             raise Unresolved(int(rows[i]), ratio, _ldexp_inf(band, int(P.e[i])))
         if code == _UNCERTIFIED:  # raises the SolverError with its message
