@@ -116,3 +116,19 @@ def test_every_registered_name_resolves():
             module = spec.partition(":")[0]
             assert module in MODULES, f"{kind}:{name} names a module outside the package: {spec}"
             assert registry.get(kind, name) is not None
+
+
+def test_defaults_written_in_signatures_agree_with_params():
+    """Where a public signature spells a default out (for readability), it must be the one of optformation.params."""
+    import inspect
+
+    from optformation import mapping_compare, navigation
+    from optformation import params as P
+
+    sig = inspect.signature(navigation.simulate).parameters
+    sf, goals = P.SafetyFilterParams(), P.GoalParams()
+    assert sig["d_safe"].default == sf.d_safe and sig["dt"].default == sf.dt
+    assert sig["arrival_tol"].default == goals.arrival_tol and sig["deadlock_time"].default == goals.deadlock_time
+    sig = inspect.signature(mapping_compare.compare_mapping).parameters
+    assert sig["kappa_adaptive"].default == P.MappingParams(name="adaptive").kappa
+    assert sig["kappa_ch5"].default == P.MappingParams(name="ch5-random").kappa
