@@ -28,11 +28,13 @@ import re
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Any, Iterable
 
 import numpy as np
 
 from . import params as P
+from ._files import MAX_DEPTH, MAX_FILE_BYTES, FileContext, nesting_depth as _depth, parse_toml, read_text
+from ._files import too_deep as _too_deep
 from ._validate import as_choice, as_float, as_int, as_permutation, as_rng, did_you_mean
 from .errors import ProblemFileError, ValidationError
 from ._deprecated import warn_renamed
@@ -71,12 +73,10 @@ SHAPES: tuple[str, ...] = ("ellipse", "circle", "point")
 #: Probabilities must sum to 1 within this tolerance.
 PROBABILITY_TOL = 1e-9
 
-#: Problem files larger than this are refused (read without loading more).
-MAX_FILE_BYTES = 64 * 1024 * 1024
-
-#: Deepest nesting of arrays and tables accepted in a problem file (the deepest
-#: legitimate one, ``[[formations]] points``, has depth 4).
-MAX_DEPTH = 32
+# Problem files larger than MAX_FILE_BYTES are refused (read without loading
+# more); arrays and tables nest at most MAX_DEPTH levels (the deepest legitimate
+# one, ``[[formations]] points``, has depth 4).  Both limits and the checks of
+# _Ctx are shared with sweep files (optformation._files).
 
 _NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")
 
@@ -338,60 +338,9 @@ class Problem:
 # low-level checks, all raising ProblemFileError
 # ---------------------------------------------------------------------------
 
-class _Ctx:
-    """Carries the path for error messages."""
-
-    def __init__(self, path: str):
-        self.path = str(path)
-
-    def fail(self, key: str, value: Any, reason: str):
-        raise ProblemFileError(self.path, key, value, reason)
-
-    # -- containers -------------------------------------------------------
-    def table(self, data: dict, key: str, *, required: bool) -> dict | None:
-        if key not in data:
-            if required:
-                self.fail(key, None, f"missing required table [{key}]")
-            return None
-        value = data[key]
-        if not isinstance(value, dict):
-            self.fail(key, value, f"must be a table ([{key}])")
-        return value
-
-    def keys(self, table: dict, where: str, allowed: Sequence[str]):
-        for k, v in table.items():
-            if k not in allowed:
-                self.fail(f"{where}.{k}", v, "unknown key" + did_you_mean(k, allowed) + "; allowed keys: " + ", ".join(allowed))
-
-    # -- scalars ----------------------------------------------------------
-    def string(self, table: dict, where: str, key: str, *, default: str | None = None, required: bool = False) -> str:
-        if key not in table:
-            if required:
-                self.fail(f"{where}.{key}", None, "missing required key")
-            return default
-        v = table[key]
-        if not isinstance(v, str):
-            self.fail(f"{where}.{key}", v, "must be a string")
-        return v
-
-    def number(self, key: str, v: Any, *, positive=False, nonnegative=False) -> float:
-        if isinstance(v, bool) or not isinstance(v, numbers.Real):
-            self.fail(key, v, "must be a number")
-        x = float(v)
-        if not math.isfinite(x):
-            self.fail(key, v, "must be finite")
-        if positive and not x > 0:
-            self.fail(key, v, "must be > 0")
-        if nonnegative and not x >= 0:
-            self.fail(key, v, "must be >= 0")
-        return x
-
-    def integer(self, key: str, v: Any, *, low: int | None = None) -> int:
-        if isinstance(v, bool) or not isinstance(v, numbers.Integral):
-            self.fail(key, v, "must be an integer")
-        if low is not None and v < low:
-            self.fail(key, v, f"must be >= {low}")
-        return int(v)
+class _Ctx(FileContext):
+    """Carries the path for error messages: the shared checks of :class:`~optformation._files.FileContext`
+    (``fail``, ``table``, ``keys``, ``string``, ``number``, ``integer``) and the arrays of problem files."""
 
     # -- arrays -----------------------------------------------------------
     def numbers(self, key: str, v: Any, *, n: int | None = None, positive=False, scalar_ok=False) -> np.ndarray:
@@ -469,73 +418,15 @@ def load_problem(path: str | Path, *, method: str | None = None, overrides: Iter
         syntax error (with the line) or any invalid content; the message
         names the file (once) and the key.
     """
-    from ._io import read_limited
-
     path_s = str(path)
-    try:
-        data = read_limited(path, MAX_FILE_BYTES)
-    except FileNotFoundError:
-        raise ProblemFileError(path_s, "file", path_s, "no such file") from None
-    except IsADirectoryError:
-        raise ProblemFileError(path_s, "file", path_s, "is a directory, not a problem file") from None
-    except OSError as exc:
-        raise ProblemFileError(path_s, "file", path_s, f"cannot be read ({exc.strerror or exc})") from None
-    if data is None:
-        raise ProblemFileError(path_s, "file", path_s,
-                               f"is larger than {MAX_FILE_BYTES // (1024 * 1024)} MB, the limit for problem files")
-    try:
-        text = data.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise ProblemFileError(path_s, "file", path_s, f"is not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+    text = read_text(path_s, what="problem file")
     return loads_problem(text, path=path_s, method=method, overrides=overrides, notes=notes)
-
-
-def _depth(data: Any) -> int:
-    """Nesting depth of a parsed document (iterative: no recursion on hostile input)."""
-    deepest = 0
-    stack = [(data, 1)]
-    while stack:
-        node, d = stack.pop()
-        if isinstance(node, dict):
-            items = node.values()
-        elif isinstance(node, list):
-            items = node
-        else:
-            continue
-        deepest = max(deepest, d)
-        if deepest > MAX_DEPTH:
-            return deepest
-        stack.extend((v, d + 1) for v in items if isinstance(v, (dict, list)))
-    return deepest
-
-
-def _toml_loads(text: str, path: str) -> dict:
-    """``tomllib.loads`` with one-line errors for syntax, excessive nesting and recursion."""
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise _syntax_error(path, exc) from None
-    except RecursionError:
-        raise ProblemFileError(path, "file", path, f"nests arrays or tables too deeply (the limit is {MAX_DEPTH} levels)") from None
-    if _depth(data) > MAX_DEPTH:
-        raise ProblemFileError(path, "file", path, f"nests arrays or tables too deeply (the limit is {MAX_DEPTH} levels)")
-    return data
-
-
-def _syntax_error(path: str, exc: tomllib.TOMLDecodeError) -> ProblemFileError:
-    msg = str(exc)
-    m = re.search(r"line (\d+)", msg)
-    err = ProblemFileError(path, "toml", int(m.group(1)) if m else None, f"invalid TOML: {msg}")
-    err.args = (f"{path}: invalid TOML: {msg}",)
-    return err
 
 
 def loads_problem(text: str, path: str = "<string>", *, method: str | None = None, overrides: Iterable[str] = (),
                   notes: list | None = None) -> Problem:
     """Parse and validate the text of a problem file (``path`` names it in errors; see :func:`load_problem`)."""
-    if len(text) > MAX_FILE_BYTES:
-        raise ProblemFileError(path, "file", path, f"is larger than {MAX_FILE_BYTES // (1024 * 1024)} MB, the limit for problem files")
-    data = _toml_loads(text, path)
+    data = parse_toml(text, path, what="problem file")
     data = apply_overrides(data, method=method, overrides=overrides, path=path, notes=notes)
     return problem_from_dict(data, path=path)
 
@@ -546,7 +437,7 @@ def problem_from_dict(data: dict, path: str = "<dict>") -> Problem:
     if not isinstance(data, dict):
         ctx.fail("file", data, "must be a TOML document")
     if _depth(data) > MAX_DEPTH:
-        ctx.fail("file", None, f"nests arrays or tables too deeply (the limit is {MAX_DEPTH} levels)")
+        ctx.fail("file", None, _too_deep())
 
     # -- [problem] ------------------------------------------------------------
     prob = ctx.table(data, "problem", required=True)
@@ -1005,7 +896,7 @@ def apply_overrides(data: dict, *, method: str | None = None, overrides: Iterabl
     import copy
 
     if _depth(data) > MAX_DEPTH:
-        raise ProblemFileError(path, "file", path, f"nests arrays or tables too deeply (the limit is {MAX_DEPTH} levels)")
+        raise ProblemFileError(path, "file", path, _too_deep())
     data = copy.deepcopy(data)
     overrides = list(overrides)
     if method is not None:

@@ -258,3 +258,39 @@ def test_shipped_sweep_files_load():
         sweep = load_sweep(f)
         assert sweep.n_tasks == len(expand(sweep)) >= 1
     json.dumps([f.name for f in files])
+
+
+def test_sweep_files_share_the_problem_files_reader_and_checks(tmp_path, monkeypatch):
+    """One reader and one set of checks (optformation._files) for problem and sweep files."""
+    from optformation import _files
+    from optformation.problem import load_problem
+
+    bad = tmp_path / "typo.toml"
+    bad.write_text(GOOD.replace("seeds = 3", "seds = 3"))
+    with pytest.raises(ProblemFileError, match=r"\[sweep.seds\].*unknown key \(did you mean 'seeds'\?\)"):
+        load_sweep(bad)
+    bad.write_text(GOOD.replace("[record]", "[recrd]", 1))
+    with pytest.raises(ProblemFileError, match=r"\[recrd\].*unknown table \(did you mean 'record'\?\)"):
+        load_sweep(bad)
+    deep = tmp_path / "deep.toml"
+    deep.write_text(GOOD + "\n[extra]\nv = " + "[" * 40 + "]" * 40 + "\n")
+    for loader in (load_sweep, load_problem):
+        with pytest.raises(ProblemFileError, match=r"too deeply \(the limit is 32 levels\)"):
+            loader(deep)
+    with pytest.raises(ProblemFileError, match="is a directory, not a sweep file"):
+        load_sweep(tmp_path)
+    with pytest.raises(ProblemFileError, match="is a directory, not a problem file"):
+        load_problem(tmp_path)
+    (tmp_path / "latin1.toml").write_bytes(GOOD.encode() + b"# caf\xe9\n")
+    with pytest.raises(ProblemFileError, match="is not UTF-8 text"):
+        load_sweep(tmp_path / "latin1.toml")
+    # the size limit: never read beyond it (the limit made small here)
+    monkeypatch.setattr(_files, "MAX_FILE_BYTES", 64)
+    path = tmp_path / "good.toml"
+    path.write_text(GOOD)
+    with pytest.raises(ProblemFileError, match="the limit for sweep files"):
+        load_sweep(path)
+    with pytest.raises(ProblemFileError, match="the limit for sweep files"):
+        loads_sweep(GOOD)
+    with pytest.raises(ProblemFileError, match="the limit for problem files"):
+        load_problem(ROOT / "problems" / "thesis" / "ch2-example1.toml")

@@ -28,8 +28,11 @@ A kind is a :class:`TaskKind`: its ``run`` is a module-level function
 ``run(**params, seed=seed) -> dict`` (importable on the workers), and its
 ``params`` are :class:`Param` entries built with the checks of this module
 (:func:`number`, :func:`integer`, :func:`boolean`, :func:`string`,
-:func:`choice`, :func:`anything`).  ``prepare(ctx, params, where)`` may turn
-the checked parameters into the payload (e.g. read a problem file so that its
+:func:`choice`, :func:`anything`).  A check is ``check(ctx, key, value) ->
+value`` with ``ctx`` the sweep file's
+:class:`~optformation.sweep.spec.SweepContext` (whose number and integer
+checks are those of problem files, :class:`optformation._files.FileContext`).
+``prepare(ctx, params, where)`` may turn the checked parameters into the payload (e.g. read a problem file so that its
 content, not its path, travels to the workers and enters the hash); it raises
 through ``ctx.fail(key, value, reason)``.
 """
@@ -37,8 +40,6 @@ through ``ctx.fail(key, value, reason)``.
 from __future__ import annotations
 
 import importlib
-import math
-import numbers
 from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping, Sequence
 
@@ -213,18 +214,8 @@ def number(*, low: float | None = None, high: float | None = None, positive: boo
     """A finite real number in ``[low, high]`` (``positive``: > 0), returned as a float."""
 
     def check(ctx, key, v):
-        if isinstance(v, bool) or not isinstance(v, numbers.Real):
-            ctx.fail(key, v, "must be a number")
-        x = float(v)
-        if not math.isfinite(x):
-            ctx.fail(key, v, "must be finite")
-        if positive and not x > 0:
-            ctx.fail(key, v, "must be > 0")
-        if low is not None and x < low:
-            ctx.fail(key, v, f"must be >= {low:g}")
-        if high is not None and x > high:
-            ctx.fail(key, v, f"must be <= {high:g}")
-        return x  # always a float: 1 and 1.0 are the same input (and the same hash)
+        # always a float: 1 and 1.0 are the same input (and the same hash)
+        return ctx.number(key, v, positive=positive, low=low, high=high)
 
     return check
 
@@ -233,13 +224,7 @@ def integer(*, low: int | None = None, high: int | None = None) -> Check:
     """An integer in ``[low, high]``."""
 
     def check(ctx, key, v):
-        if isinstance(v, bool) or not isinstance(v, numbers.Integral):
-            ctx.fail(key, v, "must be an integer")
-        if low is not None and v < low:
-            ctx.fail(key, v, f"must be >= {low}")
-        if high is not None and v > high:
-            ctx.fail(key, v, f"must be <= {high}")
-        return int(v)
+        return ctx.integer(key, v, low=low, high=high)
 
     return check
 

@@ -55,12 +55,12 @@ from __future__ import annotations
 import numbers
 import os
 import re
-import tomllib
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, Mapping, Sequence
 
-from ..errors import ProblemFileError, ValidationError
+from .._files import FileContext, parse_toml, read_text
+from .._validate import did_you_mean
+from ..errors import ValidationError
 from .kinds import REQUIRED, TaskKind, get_kind
 from .tasks import canonical, expand
 
@@ -76,21 +76,16 @@ _SWEEP_KEYS = ("name", "kind", "title", "description", "seeds", "retries")
 _RECORD_KEYS = ("metrics", "summary", "counts", "group_by", "plots", "plot_x", "plot_panels")
 
 
-class SweepContext:
-    """Carries the sweep file's path (for messages) and directory (for relative paths)."""
+class SweepContext(FileContext):
+    """Carries the sweep file's path (for messages) and directory (for relative paths).
+
+    The checks (``fail``, ``table``, ``keys``, ``string``, ``number``,
+    ``integer``, ``resolve``) are those of problem files
+    (:class:`optformation._files.FileContext`).
+    """
 
     def __init__(self, path: str, base_dir: str):
-        self.path = str(path)
-        self.base_dir = str(base_dir)
-
-    def fail(self, key: str, value: Any, reason: str):
-        """Raise :class:`ProblemFileError` for ``key``."""
-        raise ProblemFileError(self.path, key, value, reason)
-
-    def resolve(self, path: str) -> str:
-        """``path`` relative to the sweep file's directory (absolute paths unchanged)."""
-        p = Path(os.path.expanduser(path))
-        return str(p if p.is_absolute() else Path(self.base_dir) / p)
+        super().__init__(path, base_dir)
 
 
 @dataclass(frozen=True)
@@ -182,20 +177,12 @@ def load_sweep(path: str | os.PathLike) -> Sweep:
     Raises
     ------
     ProblemFileError
-        Unreadable file, TOML syntax error, or any invalid content; the
-        one-line message names the file and the key.
+        Unreadable, too large (more than :data:`optformation._files.MAX_FILE_BYTES`)
+        or too deeply nested file, TOML syntax error, or any invalid content;
+        the one-line message names the file and the key.
     """
     path_s = os.fspath(path)
-    try:
-        text = Path(path_s).read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ProblemFileError(path_s, "file", path_s, "no such file") from None
-    except IsADirectoryError:
-        raise ProblemFileError(path_s, "file", path_s, "is a directory, not a sweep file") from None
-    except UnicodeDecodeError as exc:
-        raise ProblemFileError(path_s, "file", path_s, f"is not UTF-8 text ({exc.reason})") from None
-    except OSError as exc:
-        raise ProblemFileError(path_s, "file", path_s, f"cannot be read ({exc.strerror})") from None
+    text = read_text(path_s, what="sweep file")
     return loads_sweep(text, path=path_s, base_dir=os.path.dirname(os.path.abspath(path_s)))
 
 
@@ -205,52 +192,11 @@ def loads_sweep(text: str, path: str = "<string>", *, base_dir: str | None = Non
     ``path`` names it in messages; relative paths inside it are taken from
     ``base_dir`` (default: the current directory).
     """
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        err = ProblemFileError(path, "toml", None, f"invalid TOML: {exc}")
-        err.args = (f"{path}: invalid TOML: {exc}",)
-        raise err from None
+    data = parse_toml(text, path, what="sweep file")
     ctx = SweepContext(path, base_dir if base_dir is not None else os.getcwd())
     sweep = _parse(ctx, data, text)
     expand(sweep)  # every task's input is validated now, before any cluster starts
     return sweep
-
-
-def _table(ctx: SweepContext, data: dict, key: str, *, required: bool) -> dict:
-    if key not in data:
-        if required:
-            ctx.fail(key, None, f"missing required table [{key}]")
-        return {}
-    v = data[key]
-    if not isinstance(v, dict):
-        ctx.fail(key, v, f"must be a table ([{key}])")
-    return v
-
-
-def _keys(ctx: SweepContext, table: dict, where: str, allowed: Sequence[str]):
-    for k, v in table.items():
-        if k not in allowed:
-            ctx.fail(f"{where}.{k}", v, "unknown key; allowed keys: " + ", ".join(allowed))
-
-
-def _string(ctx, table, where, key, *, required=False, default=""):
-    if key not in table:
-        if required:
-            ctx.fail(f"{where}.{key}", None, "missing required key")
-        return default
-    v = table[key]
-    if not isinstance(v, str):
-        ctx.fail(f"{where}.{key}", v, "must be a string")
-    return v
-
-
-def _int(ctx, key, v, *, low):
-    if isinstance(v, bool) or not isinstance(v, numbers.Integral):
-        ctx.fail(key, v, "must be an integer")
-    if v < low:
-        ctx.fail(key, v, f"must be >= {low}")
-    return int(v)
 
 
 def _seeds(ctx: SweepContext, v: Any) -> tuple[int, ...]:
@@ -261,13 +207,13 @@ def _seeds(ctx: SweepContext, v: Any) -> tuple[int, ...]:
                 ctx.fail(f"{key}.{k}", v[k], "unknown key; allowed keys: start, count")
         if "count" not in v:
             ctx.fail(f"{key}.count", None, "missing required key")
-        start = _int(ctx, f"{key}.start", v.get("start", 0), low=0)
-        count = _int(ctx, f"{key}.count", v["count"], low=1)
+        start = ctx.integer(f"{key}.start", v.get("start", 0), low=0)
+        count = ctx.integer(f"{key}.count", v["count"], low=1)
         return tuple(range(start, start + count))
     if isinstance(v, list):
         if not v:
             ctx.fail(key, v, "must not be empty")
-        seeds = tuple(_int(ctx, f"{key}[{k}]", s, low=0) for k, s in enumerate(v))
+        seeds = tuple(ctx.integer(f"{key}[{k}]", s, low=0) for k, s in enumerate(v))
         seen: dict[int, int] = {}
         for k, s in enumerate(seeds):
             if s in seen:
@@ -276,7 +222,7 @@ def _seeds(ctx: SweepContext, v: Any) -> tuple[int, ...]:
         return seeds
     if isinstance(v, bool) or not isinstance(v, numbers.Integral):
         ctx.fail(key, v, "must be a count (200 -> seeds 0..199), a list of seeds or {start, count}")
-    return tuple(range(_int(ctx, key, v, low=1)))
+    return tuple(range(ctx.integer(key, v, low=1)))
 
 
 def _labels(values: Sequence[Any]) -> tuple:
@@ -351,21 +297,23 @@ def _parse_axes(ctx: SweepContext, kind: TaskKind, where: str, table: dict) -> l
 def _parse(ctx: SweepContext, data: dict, text: str) -> Sweep:
     for k, v in data.items():
         if k not in _TABLES:
-            ctx.fail(k, v, "unknown table; allowed tables: " + ", ".join(f"[{t}]" for t in _TABLES))
-    head = _table(ctx, data, "sweep", required=True)
-    _keys(ctx, head, "sweep", _SWEEP_KEYS)
-    name = _string(ctx, head, "sweep", "name", required=True)
+            ctx.fail(k, v if not isinstance(v, (dict, list)) else None,
+                     "unknown table" + did_you_mean(k, _TABLES) + "; allowed tables: "
+                     + ", ".join(f"[{t}]" for t in _TABLES))
+    head = ctx.table(data, "sweep", required=True)
+    ctx.keys(head, "sweep", _SWEEP_KEYS)
+    name = ctx.string(head, "sweep", "name", required=True)
     if not _NAME_RE.match(name):
         ctx.fail("sweep.name", name, "must start with a letter or digit and contain only letters, digits, _ . + -")
-    kind_name = _string(ctx, head, "sweep", "kind", required=True)
+    kind_name = ctx.string(head, "sweep", "kind", required=True)
     try:
         kind = get_kind(kind_name)
     except ValidationError as exc:
         ctx.fail("sweep.kind", kind_name, exc.reason)
-    title = _string(ctx, head, "sweep", "title", default=name)
-    description = _string(ctx, head, "sweep", "description")
+    title = ctx.string(head, "sweep", "title", default=name)
+    description = ctx.string(head, "sweep", "description", default="")
     seeds = _seeds(ctx, head["seeds"]) if "seeds" in head else (0,)
-    retries = _int(ctx, "sweep.retries", head["retries"], low=0) if "retries" in head else DEFAULT_RETRIES
+    retries = ctx.integer("sweep.retries", head["retries"], low=0) if "retries" in head else DEFAULT_RETRIES
 
     params = kind.param_names
     allowed_params = ", ".join(params) or "(none)"
@@ -380,7 +328,7 @@ def _parse(ctx: SweepContext, data: dict, text: str) -> Sweep:
     blocks = [_parse_axes(ctx, kind, where, table) for where, table in raw_blocks]
     in_axes = {a.name for block in blocks for a in block}
 
-    fixed_t = _table(ctx, data, "fixed", required=False)
+    fixed_t = ctx.table(data, "fixed", required=False) or {}
     fixed: dict[str, Any] = {}
     for pname, v in fixed_t.items():
         key = f"fixed.{pname}"
@@ -396,8 +344,8 @@ def _parse(ctx: SweepContext, data: dict, text: str) -> Sweep:
                     ctx.fail(f"{where}.{p.name}", None,
                              f"kind {kind.name!r} needs parameter {p.name!r} (in [fixed] or in every axes block)")
 
-    record = _table(ctx, data, "record", required=False)
-    _keys(ctx, record, "record", _RECORD_KEYS)
+    record = ctx.table(data, "record", required=False) or {}
+    ctx.keys(record, "record", _RECORD_KEYS)
     metrics = _name_list(ctx, record, "metrics", kind.metrics, what="metric", default=kind.metrics)
     summary = _name_list(ctx, record, "summary", metrics, what="recorded metric",
                          default=[m for m in kind.summary if m in metrics])
