@@ -19,9 +19,15 @@ which are labelled as the thesis's: their rounds are control rounds of a whole
 formation simulation, their times include the whole simulation, on another
 machine.
 
-The command ``optformation compare-mapping`` (:func:`add_arguments`,
-:func:`run`) prints the Markdown table and writes ``compare-mapping.md``,
-``compare-mapping.csv`` and ``compare-mapping.png``.
+One run (a mapper on one instance) is :func:`run_record`; :func:`compare_mapping`
+runs them in this process, one after another, and
+:meth:`MappingComparison.from_records` aggregates them.  The command
+``optformation compare-mapping`` (:mod:`optformation.commands.compare_mapping`)
+runs the same records as tasks of the sweep engine (the ``mapping`` task kind,
+:mod:`optformation.sweep.kind_mapping`: in this process by default, or on a
+dask cluster with ``--workers``/``--scheduler``), aggregates them the same
+way, prints the Markdown table and writes ``compare-mapping.md``,
+``compare-mapping.csv``, ``compare-mapping-runs.csv`` and ``compare-mapping.png``.
 
 References
 ----------
@@ -60,6 +66,12 @@ __all__ = [
     "THESIS_TABLE_2_2",
     "random_instance",
     "compare_mapping",
+    "comparison_settings",
+    "mapper_runs",
+    "run_record",
+    "record",
+    "seeded_rng",
+    "warm_up",
     "MappingComparison",
 ]
 
@@ -106,8 +118,16 @@ THESIS_TABLE_2_2 = MappingProxyType(
 _T22_ETAS = (3, 5, 10, 20, 30)
 
 
-def _rng(*keys: int) -> np.random.Generator:
-    """A generator for a tuple of integer keys (independent streams per key)."""
+def seeded_rng(*keys: int) -> np.random.Generator:
+    """A generator for a tuple of integer keys (independent streams per key).
+
+    ``numpy.random.default_rng(SeedSequence(keys))`` through
+    :func:`~optformation._validate.as_rng`: the instances are
+    ``seeded_rng(seed, n, m)`` (:func:`random_instance`), the mapper of a run
+    ``seeded_rng(seed, n, HEURISTICS.index(mapper), 0 if eta is None else eta + 1)``
+    (:func:`run_record`), so every run's randomness depends on its own
+    inputs only (not on which other runs are made, nor where).
+    """
     return as_rng(np.random.default_rng(np.random.SeedSequence([int(k) for k in keys])))
 
 
@@ -123,7 +143,7 @@ def random_instance(n: int, *, seed: int = 0, m: int | None = None) -> tuple[np.
     n = as_int("n", n, low=1)
     seed = as_int("seed", seed, low=0)
     m = n if m is None else as_int("m", m, low=n)
-    rng = _rng(seed, n, m)
+    rng = seeded_rng(seed, n, m)
     side = 10.0 * math.sqrt(n)
     positions = rng.uniform(0.0, side, size=(n, 2))
     formation = rng.uniform(0.0, side, size=(m, 2))
@@ -159,6 +179,20 @@ class MappingComparison:
     rows: list[dict]
     records: list[dict]
     settings: dict = field(default_factory=dict)
+
+    @classmethod
+    def from_records(cls, records: Iterable[dict], settings: dict) -> "MappingComparison":
+        """The comparison of ``records`` (:func:`record` dicts, in any order) under ``settings``.
+
+        ``settings`` is :func:`comparison_settings`' dict.  The records are
+        put in the order :func:`compare_mapping` makes them (``n``, seed,
+        exact first then ``settings["mappers"]``, ``eta``) and aggregated
+        per (mapper, n, eta) into :attr:`rows`, so the result does not depend
+        on where or in which order the runs were made.
+        """
+        records = sorted(records, key=_record_order(settings))
+        return cls(rows=_aggregate(records, ["exact"] + list(settings["mappers"])), records=records,
+                   settings=dict(settings))
 
     # -- tables --------------------------------------------------------------
     def row(self, mapper: str, n: int, eta: int | None = None) -> dict | None:
@@ -338,6 +372,138 @@ def _int_list(name: str, values: Any, low: int) -> list[int]:
     return sorted(set(out))
 
 
+def comparison_settings(
+    ns: Sequence[int] = DEFAULT_NS,
+    etas: Sequence[int] = DEFAULT_ETAS,
+    seeds: int | Iterable[int] = DEFAULT_SEEDS,
+    cost: str = "sum",
+    patience: int = DEFAULT_PATIENCE,
+    max_rounds: int = DEFAULT_MAX_ROUNDS,
+    *,
+    mappers: Sequence[str] = HEURISTICS,
+    kappa_adaptive: int = 6,
+    kappa_ch5: int = 10,
+    r_min: int | None = None,
+) -> dict:
+    """The validated settings of a comparison (the arguments of :func:`compare_mapping`).
+
+    Returns the dict kept as :attr:`MappingComparison.settings`: ``ns`` and
+    ``etas`` sorted without repeats, ``seeds`` (their number), ``seed_list``,
+    ``cost``, ``patience``, ``max_rounds``, ``mappers``, ``kappa_adaptive``,
+    ``kappa_ch5``, ``r_min``.
+
+    Raises
+    ------
+    ValidationError
+        Naming the argument (``ns``, ``etas``, ``seeds``, ``cost``, ...).
+    """
+    ns_ = _int_list("ns", ns, 1)
+    etas_ = _int_list("etas", etas, 0)
+    seeds_ = _seed_list(seeds)
+    cost = as_choice("cost", cost, COSTS)
+    patience = as_int("patience", patience, low=1)
+    max_rounds = as_int("max_rounds", max_rounds, low=1)
+    if isinstance(mappers, str):
+        mappers = [mappers]
+    mappers_ = [as_choice("mappers", m, HEURISTICS) for m in mappers]
+    kappa_adaptive = as_int("kappa_adaptive", kappa_adaptive, low=1)
+    kappa_ch5 = as_int("kappa_ch5", kappa_ch5, low=1)
+    if r_min is not None:
+        r_min = as_int("r_min", r_min, low=1)
+    return {
+        "ns": ns_,
+        "etas": etas_,
+        "seeds": len(seeds_),
+        "seed_list": seeds_,
+        "cost": cost,
+        "patience": patience,
+        "max_rounds": max_rounds,
+        "mappers": mappers_,
+        "kappa_adaptive": kappa_adaptive,
+        "kappa_ch5": kappa_ch5,
+        "r_min": r_min,
+    }
+
+
+def mapper_runs(name: str, etas: Sequence[int]) -> list[int | None]:
+    r"""The values of ``eta`` a mapper runs with: ``[None]`` for those without one
+    (``nearest``, ``exact``), every ``eta`` for Algorithm 4 (``eta = 0`` keeps the
+    initial mapping), :math:`\eta \ge 1` for the adaptive and Chapter 5 mappers."""
+    if name in _ETA_FREE:
+        return [None]
+    if name == "random":
+        return list(etas)
+    return [e for e in etas if e >= 1]
+
+
+_WARM: set = set()
+
+
+def warm_up(cost: str = "sum") -> None:
+    """One exact assignment on a tiny instance, once per process and cost (lazy imports stay out of the timings)."""
+    if cost not in _WARM:
+        ExactMapper(cost=cost).solve(*random_instance(3, seed=0), patience=1, max_rounds=1)
+        _WARM.add(cost)
+
+
+def run_record(
+    mapper: str,
+    n: int,
+    eta: int | None,
+    seed: int,
+    *,
+    cost: str = "sum",
+    patience: int = DEFAULT_PATIENCE,
+    max_rounds: int = DEFAULT_MAX_ROUNDS,
+    kappa_adaptive: int = 6,
+    kappa_ch5: int = 10,
+    r_min: int | None = None,
+    instance: tuple[np.ndarray, np.ndarray] | None = None,
+    exact_cost: float | None = None,
+) -> dict:
+    r"""One run of the comparison: ``mapper`` on the instance ``(n, seed)``, as a :func:`record`.
+
+    The instance is :func:`random_instance` ``(n, seed=seed)`` (or
+    ``instance``).  The exact cost :math:`L_{exact}` comes from
+    :class:`~optformation.assignment.ExactMapper` (or ``exact_cost``, when
+    the caller computed it for this instance).  A heuristic starts from the
+    identity mapping with the generator
+    :func:`seeded_rng` ``(seed, n, HEURISTICS.index(mapper), 0 if eta is None else eta + 1)``
+    and stops when :math:`L` has not improved for ``patience`` rounds (or
+    after ``max_rounds``); ``mapper = "exact"`` records the exact run itself.
+    The time is the wall time of the mapper's run, its cost callable
+    (eqs. 2.22, 3.21, 5.9 under ``cost``) built inside the timing.
+
+    Both :func:`compare_mapping` and the sweep's ``mapping`` task kind (hence
+    ``optformation compare-mapping``) compute their records here, so a run
+    gives the same numbers wherever it is made.
+    """
+    if instance is None:
+        instance = random_instance(n, seed=seed)
+    P, F = instance
+    if mapper == "exact" or exact_cost is None:
+        # each run builds its own cost callable inside its timing (the callable
+        # caches the distance matrix for large batches)
+        t0 = time.perf_counter()
+        exact = ExactMapper(cost=cost).solve(P, F, cost=distance_cost(P, F, cost=cost), patience=1, max_rounds=1)
+        t_exact = time.perf_counter() - t0
+        if mapper == "exact":
+            return record("exact", n, None, seed, exact, exact.cost, t_exact)
+        exact_cost = exact.cost
+    opts: dict[str, Any] = {}
+    if mapper == "adaptive":
+        opts["kappa"] = kappa_adaptive
+    elif mapper == "ch5-random":
+        opts["kappa"] = kappa_ch5
+        opts["r_min"] = r_min
+    rng = seeded_rng(seed, n, HEURISTICS.index(mapper), 0 if eta is None else eta + 1)
+    m = make_mapper(mapper, eta=eta, seed=rng, **opts)
+    t0 = time.perf_counter()
+    res = m.solve(P, F, cost=distance_cost(P, F, cost=cost), patience=patience, max_rounds=max_rounds)
+    dt = time.perf_counter() - t0
+    return record(mapper, n, eta, seed, res, exact_cost, dt)
+
+
 def compare_mapping(
     ns: Sequence[int] = DEFAULT_NS,
     etas: Sequence[int] = DEFAULT_ETAS,
@@ -352,14 +518,17 @@ def compare_mapping(
     r_min: int | None = None,
     progress: bool = False,
 ) -> MappingComparison:
-    r"""Run the thesis's mappers and the exact assignment on the same instances.
+    r"""Run the thesis's mappers and the exact assignment on the same instances (in this process).
 
     For each ``n`` and seed an instance is drawn (:func:`random_instance`); the
     exact mapping is computed (:class:`~optformation.assignment.ExactMapper`)
     and each heuristic is run with :meth:`~optformation.assignment.Mapper.solve`
     from the identity mapping until its cost has not improved for ``patience``
-    rounds (or ``max_rounds``), for each ``eta`` where it takes one.  The
-    optimality gap of a run is :math:`L / L_{exact} - 1` under ``cost``.
+    rounds (or ``max_rounds``), for each ``eta`` where it takes one
+    (:func:`run_record`).  The optimality gap of a run is
+    :math:`L / L_{exact} - 1` under ``cost``.  ``optformation compare-mapping``
+    makes the same runs as tasks of the sweep engine (possibly on a cluster)
+    and gives the same result.
 
     Parameters
     ----------
@@ -381,6 +550,8 @@ def compare_mapping(
         Cap on the rounds of a run (reported as ``capped``).
     mappers : sequence of str
         Heuristics to run, from ``HEURISTICS``; the exact mapper always runs.
+        A heuristic's random stream depends on its name, ``n``, ``eta`` and
+        the seed only, so a subset gives the same runs as the full list.
     kappa_adaptive, kappa_ch5 : int
         :math:`\kappa` of Section 3.4 (thesis: 6) and Section 5.2 (thesis: 10).
     r_min : int, optional
@@ -392,77 +563,42 @@ def compare_mapping(
     -------
     MappingComparison
     """
-    ns_ = _int_list("ns", ns, 1)
-    etas_ = _int_list("etas", etas, 0)
-    seeds_ = _seed_list(seeds)
-    cost = as_choice("cost", cost, COSTS)
-    patience = as_int("patience", patience, low=1)
-    max_rounds = as_int("max_rounds", max_rounds, low=1)
-    if isinstance(mappers, str):
-        mappers = [mappers]
-    mappers_ = [as_choice("mappers", m, HEURISTICS) for m in mappers]
-    kappa_adaptive = as_int("kappa_adaptive", kappa_adaptive, low=1)
-    kappa_ch5 = as_int("kappa_ch5", kappa_ch5, low=1)
-    if r_min is not None:
-        r_min = as_int("r_min", r_min, low=1)
+    settings = comparison_settings(ns, etas, seeds, cost, patience, max_rounds, mappers=mappers,
+                                   kappa_adaptive=kappa_adaptive, kappa_ch5=kappa_ch5, r_min=r_min)
+    cost = settings["cost"]
+    opts = {k: settings[k] for k in ("cost", "patience", "max_rounds", "kappa_adaptive", "kappa_ch5", "r_min")}
 
     from .progress import progress as _progress
 
     # warm-up, so that the first timed run does not pay for lazy imports
-    ExactMapper(cost=cost).solve(*random_instance(3, seed=0), patience=1, max_rounds=1)
+    warm_up(cost)
 
     records: list[dict] = []
-    tasks = [(n, s) for n in ns_ for s in seeds_]
+    tasks = [(n, s) for n in settings["ns"] for s in settings["seed_list"]]
     bar = _progress(tasks, enabled=progress, desc="compare-mapping", unit="instance")
     for n, seed in bar:
         if hasattr(bar, "set_postfix"):
             bar.set_postfix(n=n)
-        P, F = random_instance(n, seed=seed)
-        # each run builds its own cost callable inside its timing (the callable
-        # caches the distance matrix for large batches)
-        t0 = time.perf_counter()
-        exact = ExactMapper(cost=cost).solve(P, F, cost=distance_cost(P, F, cost=cost), patience=1, max_rounds=1)
-        t_exact = time.perf_counter() - t0
-        exact_cost = exact.cost
-        records.append(_record("exact", n, None, seed, exact, exact_cost, t_exact))
-        for mi, name in enumerate(mappers_):
-            if name in _ETA_FREE:
-                runs = [None]
-            elif name == "random":
-                runs = etas_
-            else:
-                runs = [e for e in etas_ if e >= 1]
-            for eta in runs:
-                opts: dict[str, Any] = {}
-                if name == "adaptive":
-                    opts["kappa"] = kappa_adaptive
-                elif name == "ch5-random":
-                    opts["kappa"] = kappa_ch5
-                    opts["r_min"] = r_min
-                mapper = make_mapper(name, eta=eta, seed=_rng(seed, n, mi, 0 if eta is None else eta + 1), **opts)
-                t0 = time.perf_counter()
-                res = mapper.solve(P, F, cost=distance_cost(P, F, cost=cost), patience=patience, max_rounds=max_rounds)
-                dt = time.perf_counter() - t0
-                records.append(_record(name, n, eta, seed, res, exact_cost, dt))
-
-    rows = _aggregate(records, ["exact"] + mappers_)
-    settings = {
-        "ns": ns_,
-        "etas": etas_,
-        "seeds": len(seeds_),
-        "seed_list": seeds_,
-        "cost": cost,
-        "patience": patience,
-        "max_rounds": max_rounds,
-        "mappers": mappers_,
-        "kappa_adaptive": kappa_adaptive,
-        "kappa_ch5": kappa_ch5,
-        "r_min": r_min,
-    }
-    return MappingComparison(rows=rows, records=records, settings=settings)
+        instance = random_instance(n, seed=seed)
+        exact = run_record("exact", n, None, seed, instance=instance, **opts)
+        records.append(exact)
+        for name in settings["mappers"]:
+            for eta in mapper_runs(name, settings["etas"]):
+                records.append(run_record(name, n, eta, seed, instance=instance, exact_cost=exact["exact_cost"],
+                                          **opts))
+    return MappingComparison.from_records(records, settings)
 
 
-def _record(name, n, eta, seed, res, exact_cost, dt) -> dict:
+def record(name: str, n: int, eta: int | None, seed: int, res, exact_cost: float, dt: float) -> dict:
+    r"""The record of one run: the mapper's result ``res`` against ``exact_cost``, timed ``dt`` seconds.
+
+    Keys: ``mapper``, ``n``, ``eta``, ``seed``, ``cost`` (:math:`L` of the
+    mapper's answer), ``exact_cost``, ``gap`` :math:`= L / L_{exact} - 1`
+    (0 when both are 0, infinite when only :math:`L_{exact}` is),
+    ``rounds``, ``rounds_to_best``, ``changes`` (rounds in which the mapping
+    changed: the thesis's communication times), ``evaluations`` (cost
+    evaluations), ``time_s``, ``capped`` (stopped by ``max_rounds``).
+    """
     if exact_cost > 0:
         gap = res.cost / exact_cost - 1.0
     else:
@@ -482,6 +618,20 @@ def _record(name, n, eta, seed, res, exact_cost, dt) -> dict:
         "time_s": dt,
         "capped": res.capped,
     }
+
+
+def _record_order(settings: dict):
+    """Sort key of records in the order :func:`compare_mapping` makes them (n, seed, mapper, eta)."""
+    ns = {n: k for k, n in enumerate(settings["ns"])}
+    seeds = {s: k for k, s in enumerate(dict.fromkeys(settings["seed_list"]))}
+    mappers = {m: k + 1 for k, m in enumerate(settings["mappers"])}
+    mappers["exact"] = 0
+    etas = {e: k for k, e in enumerate(settings["etas"])}
+
+    def key(r):
+        return (ns[r["n"]], seeds[r["seed"]], mappers[r["mapper"]], -1 if r["eta"] is None else etas[r["eta"]])
+
+    return key
 
 
 def _aggregate(records: list[dict], order: list[str]) -> list[dict]:

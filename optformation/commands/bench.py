@@ -48,6 +48,18 @@ costs), and times each call:
     them, colliding steps; CPU ms per step.  A contender may skip an
     instance (``SkipInstance``: ORCA without the ``peers`` extra).
 
+Each (contender, instance) pair is one task of the sweep engine
+(:func:`optformation.sweep.run_sweep`, task kind ``bench``:
+:mod:`optformation.sweep.kind_bench`, which also holds the instances and the
+measurements), built in memory; all the requested tasks are one sweep.  By
+default the pairs run in this process, one after another (no cluster to
+start, and no two timings share the machine); ``--workers N`` spreads them
+over a dask ``LocalCluster`` of N processes and ``--scheduler ADDRESS`` over
+a running dask cluster (the timings are then those of each worker, with
+other pairs running at the same time).  A task measures its contender's
+answer; the gap to the best contender of an instance is computed here,
+after every task has returned.
+
 Writes ``bench-<task>.md``, ``bench-<task>.csv`` and ``bench-<task>.png`` to
 the output directory (checked before anything runs; an earlier run's files
 need ``--force``; ``outputs.json`` lists what was written) and prints the
@@ -61,19 +73,25 @@ import argparse
 import csv
 import importlib.util
 import math
-import time
-from dataclasses import dataclass
+import sys
 from pathlib import Path
 from types import ModuleType
-from typing import Callable
 
 import numpy as np
 
-from ..errors import ValidationError
+from ..errors import OptformationError, ValidationError
+from ..sweep.kind_bench import (
+    COLUMNS,
+    TASKS,
+    Contender,
+    contender_payload,
+    distance_instances,
+    error_metrics,
+    mapping_instances,
+)
+from .compare_mapping import add_engine_arguments, engine_options
 
-__all__ = ["TASKS", "discover_solvers", "run_bench", "add_arguments", "run"]
-
-TASKS = ("distance", "mapping", "special_formation", "avoidance", "navigation")
+__all__ = ["TASKS", "discover_solvers", "run_bench", "bench_sweep", "bench_rows", "add_arguments", "run"]
 
 
 def default_solvers_dir() -> Path:
@@ -88,15 +106,6 @@ def default_problems_dir() -> Path:
     from ..problem import examples_dir
 
     return examples_dir()
-
-
-@dataclass(frozen=True)
-class Contender:
-    name: str
-    task: str
-    role: str
-    solve: Callable
-    path: Path
 
 
 def discover_solvers(folder: str | Path | None = None, task: str | None = None, *,
@@ -157,58 +166,6 @@ def _load_folder(folder: Path, task: str | None, what: str, seen: dict[str, byte
 # Instances
 # ---------------------------------------------------------------------------
 
-def distance_instances(quick: bool, seed: int = 0):
-    """Named sets of ellipse pairs, one per regime."""
-    from ..geometry import EllipseArray
-
-    rng = np.random.default_rng(seed)
-    n = 60 if quick else 400
-
-    def rand(k, spread, lo=0.1, hi=3.0):
-        return EllipseArray(
-            rng.uniform(-spread, spread, (k, 2)),
-            10 ** rng.uniform(math.log10(lo), math.log10(hi), k),
-            10 ** rng.uniform(math.log10(lo), math.log10(hi), k),
-            rng.uniform(-math.pi, math.pi, k),
-        )
-
-    sets = {}
-    sets["random"] = (rand(n, 6), rand(n, 6))
-    a1 = rand(n, 2, 1.0, 3.0)
-    a2 = EllipseArray(rng.uniform(-20, 20, (n, 2)), 100 * rng.uniform(0.05, 0.1, n), rng.uniform(0.05, 0.1, n), rng.uniform(0, math.pi, n))
-    sets["aspect 100:1"] = (a1, a2)
-    # near-touching by construction: e2 placed at distance d along a normal of e1
-    e1 = rand(n, 1)
-    th = rng.uniform(0, 2 * math.pi, n)
-    pts = e1.boundary_points(th)
-    ct, st = np.cos(th), np.sin(th)
-    cp, sp = np.cos(e1.headings), np.sin(e1.headings)
-    nx = cp * ct / e1.a - sp * st / e1.b
-    ny = sp * ct / e1.a + cp * st / e1.b
-    nn = np.hypot(nx, ny)
-    nrm = np.stack([nx / nn, ny / nn], -1)
-    shape = rand(n, 0)
-    sup = shape.support_points(-nrm) - shape.centers
-    d = 10 ** rng.uniform(-9, -3, n)
-    e2 = EllipseArray(pts + d[:, None] * nrm - sup, shape.a, shape.b, shape.headings)
-    sets["near-touching"] = (e1, e2)
-    f1 = rand(n, 1)
-    f2 = rand(n, 1)
-    sets["1e4 apart"] = (f1, f2.moved(rng.normal(size=(n, 2)) * 1e4))
-    o1 = rand(n, 0.5, 1.0, 3.0)
-    sets["overlapping"] = (o1, rand(n, 0.5, 1.0, 3.0))
-    return sets
-
-
-def mapping_instances(quick: bool):
-    ns = (5, 10, 50, 100) if quick else (5, 10, 50, 100, 1000)
-    out = []
-    for n in ns:
-        rng = np.random.default_rng(1000 + n)
-        out.append((f"n={n}", rng.uniform(-10, 10, (n, 2)) * math.sqrt(n), rng.uniform(-10, 10, (n, 2)) * math.sqrt(n)))
-    return out
-
-
 def _problem_files(problems_dir: Path, kind: str, quick: bool, max_n: int) -> list[Path]:
     """The problem files of ``kind`` with at most ``max_n`` agents (20 with ``quick``)."""
     from ..problem import load_problem
@@ -220,125 +177,172 @@ def _problem_files(problems_dir: Path, kind: str, quick: bool, max_n: int) -> li
     return [f for f in files if (p := load_problem(f)).kind == kind and p.n <= limit]
 
 
+#: problem kind and size limit (agents; 20 with --quick) of the tasks that run on problem files
+_TASK_PROBLEMS = {"special_formation": ("special_formation", 200), "avoidance": ("formation", 100)}
+
+
+def _instances(task: str, quick: bool, problems_dir: Path | None) -> list[dict]:
+    """The ``instance`` values of ``task``'s tasks (``{"label": ...}``; problem files with path and text)."""
+    if task == "distance":
+        return [{"label": k} for k in distance_instances(quick)]
+    if task == "mapping":
+        return [{"label": label} for label, _, _ in mapping_instances(quick)]
+    if task == "navigation":
+        from ..navigation import navigation_instances
+
+        return [{"label": inst["name"]} for inst in navigation_instances(quick)]
+    from ..problem import load_problem
+
+    kind, max_n = _TASK_PROBLEMS[task]
+    out, seen = [], set()
+    # N = 500 takes minutes per contender: benchmarks/bench_formation.py covers it
+    for f in _problem_files(problems_dir, kind, quick, max_n):
+        label = load_problem(f).name
+        if label in seen:  # two files of one problem name: tell them apart by file
+            label = f"{label} [{f.name}]"
+        seen.add(label)
+        out.append({"label": label, "path": str(f), "text": f.read_text(encoding="utf-8")})
+    return out
+
+
+def _check_task(task: str, contenders: list, problems_dir: Path, quick: bool, shipped: bool, solvers_dir) -> None:
+    if not contenders:
+        where = ", ".join(str(d) for d in ([default_solvers_dir()] if shipped else []) + ([solvers_dir] if solvers_dir else []))
+        raise ValidationError("task", task, f"has no contenders (looked in {where})")
+    if task in _TASK_PROBLEMS:
+        if not problems_dir.is_dir():
+            raise ValidationError("--problems", str(problems_dir), "is not a directory")
+        kind, max_n = _TASK_PROBLEMS[task]
+        if not _problem_files(problems_dir, kind, quick, max_n):
+            limit = min(max_n, 20) if quick else max_n
+            raise ValidationError("--problems", str(problems_dir),
+                                  f"holds no problem file of kind {kind!r} with at most {limit} agents "
+                                  f"(looked in thesis/, generated/ and the folder itself) for task {task!r}")
+
+
 # ---------------------------------------------------------------------------
-# Task runners: each returns a list of row dicts
+# The bench as a sweep: one task per (contender, instance)
 # ---------------------------------------------------------------------------
 
-def _timed(fn, *args):
-    t0 = time.perf_counter()
-    out = fn(*args)
-    return out, time.perf_counter() - t0
+def bench_sweep(tasks, *, solvers_dir=None, problems_dir=None, quick: bool = False, shipped: bool = True,
+                contenders: dict | None = None):
+    """The in-memory sweep of the bench's ``tasks`` and their contenders: ``(sweep, {task: [Contender]})``.
+
+    One ``[[axes]]`` block per task (``bench_task``, ``instance``,
+    ``contender``; the contender fastest, as the bench's tables list them).
+    Everything is checked first (a task without contenders, or without a
+    problem file to run on, is an error before anything runs).
+    ``contenders`` gives a task's contenders instead of discovering them.
+    """
+    from ..sweep.spec import sweep_from_dict
+
+    for task in tasks:
+        if task not in TASKS:
+            raise ValidationError("task", task, "must be one of " + ", ".join(TASKS))
+    problems_dir = Path(problems_dir) if problems_dir is not None else default_problems_dir()
+    found, blocks = {}, []
+    for task in tasks:
+        cs = list(contenders[task]) if contenders is not None and task in contenders else \
+            discover_solvers(solvers_dir, task, shipped=shipped)
+        _check_task(task, cs, problems_dir, quick, shipped, solvers_dir)
+        instances = _instances(task, quick, problems_dir)
+        if not instances:
+            raise ValidationError("task", task, "measured nothing (no instance to run on)")
+        found[task] = cs
+        blocks.append({"bench_task": [task], "instance": instances, "contender": [contender_payload(c) for c in cs]})
+    sweep = sweep_from_dict({
+        "sweep": {"name": "bench", "kind": "bench", "title": "optformation bench"},
+        "axes": blocks,
+        "fixed": {"quick": bool(quick)},
+        "record": {"plots": False},
+    }, path="<bench>")
+    return sweep, found
+
+
+def bench_rows(done, task: str, contenders: list) -> list[dict]:
+    """The bench's table of ``task`` from a finished :func:`bench_sweep` (``done``: its :class:`~optformation.sweep.SweepRun`).
+
+    One row per (instance, contender): ``instance``, ``contender``, ``role``
+    and the task's columns (:data:`optformation.sweep.kind_bench.COLUMNS`).
+    A task the engine could not run (its worker died) is a row whose status
+    says so.  The gaps to the best contender of an instance (the cheapest
+    answer; for the special formation the cheapest without overlap) are
+    computed here from the measured costs.
+
+    Raises
+    ------
+    OptformationError
+        Some pairs have no row (lost by the cluster).
+    """
+    if done.missing:
+        lost = [t for t in done.missing if t.labels["bench_task"] == task]
+        if lost:
+            raise OptformationError(f"bench: {len(lost)} runs of task {task!r} have no result (lost by the cluster); "
+                                    "run the bench again")
+    role = {c.name: c.role for c in contenders}
+    cols = COLUMNS[task]
+    rows = []
+    for r in done.rows:
+        if r["bench_task"] != task:
+            continue
+        if r["status"] == "ok":
+            m = {k: r[k] for k in r if k not in ("status",)}
+        else:
+            m = error_metrics(task, f"error: {r['error']}"[:80])
+        row = {"instance": r["instance"], "contender": r["contender"], "role": role[r["contender"]]}
+        for c in cols:
+            row[c] = m["outcome"] if c == "status" else m.get(c)
+        rows.append(row)
+    if task == "mapping":
+        _gaps(rows, "cost (sum of distances)", "gap to best", lambda r: True)
+    elif task == "special_formation":
+        _gaps(rows, "expected cost (sum)", "gap to best feasible", lambda r: r["overlapping pairs"] == 0)
+    return rows
+
+
+def _gaps(rows: list[dict], cost: str, gap: str, feasible) -> None:
+    """``row[gap] = row[cost] / best - 1`` with ``best`` the least finite feasible cost of the row's instance."""
+    best: dict[str, float] = {}
+    for r in rows:
+        v = r[cost]
+        if v is not None and np.isfinite(v) and feasible(r):
+            best[r["instance"]] = min(best.get(r["instance"], math.inf), v)
+    for r in rows:
+        v = r[cost]
+        b = best.get(r["instance"], float("nan"))
+        r[gap] = v / b - 1.0 if v is not None and np.isfinite(v) else float("nan")
+
+
+def _run(sweep, *, quiet: bool, scheduler=None, workers=0):
+    from ..sweep.engine import run_sweep
+
+    return run_sweep(sweep, None, scheduler=scheduler, workers=workers, quiet=quiet,
+                     echo=lambda line: print(line, file=sys.stderr))
+
+
+def _task_rows(task: str, contenders, quick: bool, progress: bool, problems_dir=None) -> list[dict]:
+    sweep, found = bench_sweep([task], problems_dir=problems_dir, quick=quick, contenders={task: contenders})
+    return bench_rows(_run(sweep, quiet=not progress), task, found[task])
 
 
 def bench_distance(contenders, quick, progress):
-    from .._reference import reference_distances
-
-    rows = []
-    for label, (A, B) in distance_instances(quick).items():
-        ref = reference_distances(A, B)
-        for c in contenders:
-            limit = len(A) if c.role != "thesis baseline" else min(len(A), 20 if quick else 60)
-            try:
-                d, dt = _timed(c.solve, A[:limit], B[:limit])
-                d = np.asarray(d, dtype=float)
-                err = np.abs(d - ref[:limit])
-                mis = int(np.count_nonzero((d <= 0) != (ref[:limit] <= 0)))
-                rows.append({"instance": label, "contender": c.name, "role": c.role, "pairs": limit,
-                             "max error": float(err.max()), "misclassified overlaps": mis,
-                             "time per pair (us)": 1e6 * dt / limit, "status": "ok"})
-            except Exception as exc:  # a failing contender is a result, not a crash
-                rows.append({"instance": label, "contender": c.name, "role": c.role, "pairs": limit,
-                             "max error": float("nan"), "misclassified overlaps": -1,
-                             "time per pair (us)": float("nan"), "status": f"error: {exc}"[:80]})
-    return rows
+    """Rows of the ``distance`` task for ``contenders`` (through the sweep engine, in this process)."""
+    return _task_rows("distance", contenders, quick, progress)
 
 
 def bench_mapping(contenders, quick, progress):
-    from ..assignment import distance_cost
-
-    rows = []
-    for label, P, F in mapping_instances(quick):
-        cost = distance_cost(P, F, cost="sum")
-        results = []
-        for c in contenders:
-            try:
-                perm, dt = _timed(c.solve, P, F, 0)
-                perm = np.asarray(perm, dtype=int)
-                if perm.shape != (len(P),) or len(set(perm.tolist())) != len(perm) or perm.min() < 0 or perm.max() >= len(F):
-                    raise ValueError("not an injective mapping")
-                results.append((c, float(cost(perm[None, :])[0]), dt, "ok"))
-            except Exception as exc:
-                results.append((c, float("nan"), float("nan"), f"error: {exc}"[:80]))
-        best = min((r[1] for r in results if np.isfinite(r[1])), default=float("nan"))
-        for c, val, dt, status in results:
-            rows.append({"instance": label, "contender": c.name, "role": c.role, "cost (sum of distances)": val,
-                         "gap to best": val / best - 1.0 if np.isfinite(val) else float("nan"),
-                         "time (ms)": 1e3 * dt, "status": status})
-    return rows
+    """Rows of the ``mapping`` task for ``contenders`` (through the sweep engine, in this process)."""
+    return _task_rows("mapping", contenders, quick, progress)
 
 
 def bench_special_formation(contenders, quick, progress, problems_dir):
-    from ..problem import load_problem
-    from ..reconfiguration import expected_cost
-    from ..separation import pairwise_distances
-
-    rows = []
-    for f in _problem_files(problems_dir, "special_formation", quick, max_n=200):
-        prob = load_problem(f)
-        results = []
-        for c in contenders:
-            try:
-                (pos, head), dt = _timed(c.solve, prob)
-                pos = np.asarray(pos, dtype=float)
-                cost = float(expected_cost(pos, prob.formations, prob.probabilities, objective="sum"))
-                if prob.agents.shape == "point":
-                    clear, overl = float("nan"), 0
-                else:
-                    E = prob.agents.ellipses().with_centers(pos).with_headings(head)
-                    D = pairwise_distances(E)
-                    iu = np.triu_indices(len(E), 1)
-                    clear = float(D[iu].min())
-                    overl = int(np.count_nonzero(D[iu] <= 0))
-                results.append((c, cost, clear, overl, dt, "ok"))
-            except Exception as exc:
-                results.append((c, float("nan"), float("nan"), -1, float("nan"), f"error: {exc}"[:80]))
-        best = min((r[1] for r in results if np.isfinite(r[1]) and r[3] == 0), default=float("nan"))
-        for c, cost, clear, overl, dt, status in results:
-            rows.append({"instance": prob.name, "contender": c.name, "role": c.role,
-                         "expected cost (sum)": cost, "gap to best feasible": cost / best - 1.0 if np.isfinite(cost) else float("nan"),
-                         "min clearance": clear, "overlapping pairs": overl, "time (s)": dt, "status": status})
-    return rows
+    """Rows of the ``special_formation`` task for ``contenders`` (through the sweep engine, in this process)."""
+    return _task_rows("special_formation", contenders, quick, progress, problems_dir)
 
 
 def bench_avoidance(contenders, quick, progress, problems_dir):
-    from ..problem import load_problem
-    from ..separation import pairwise_distances
-
-    rows = []
-    # N = 500 takes minutes per contender: benchmarks/bench_formation.py covers it
-    for f in _problem_files(problems_dir, "formation", quick, max_n=100):
-        prob = load_problem(f)
-        for c in contenders:
-            try:
-                res, dt = _timed(c.solve, prob)
-                s = res.summary()
-                pos, head = res.positions, res.headings
-                E0 = prob.agents.ellipses()
-                clear = np.inf
-                for k in range(pos.shape[0]):
-                    D = pairwise_distances(E0.with_centers(pos[k]).with_headings(head[k]))
-                    iu = np.triu_indices(D.shape[0], 1)
-                    clear = min(clear, float(D[iu].min()))
-                path = float(np.linalg.norm(np.diff(pos, axis=0), axis=-1).sum())
-                rows.append({"instance": prob.name, "contender": c.name, "role": c.role,
-                             "converged": bool(s["converged"]), "steps": int(s["steps"]),
-                             "path length": path, "min clearance": clear, "collided": bool(clear <= 0),
-                             "time (s)": dt, "status": "ok"})
-            except Exception as exc:
-                rows.append({"instance": prob.name, "contender": c.name, "role": c.role, "converged": False,
-                             "steps": -1, "path length": float("nan"), "min clearance": float("nan"),
-                             "collided": False, "time (s)": float("nan"), "status": f"error: {exc}"[:80]})
-    return rows
+    """Rows of the ``avoidance`` task for ``contenders`` (through the sweep engine, in this process)."""
+    return _task_rows("avoidance", contenders, quick, progress, problems_dir)
 
 
 # ---------------------------------------------------------------------------
@@ -371,56 +375,12 @@ def _plot(task: str, rows: list[dict], path: Path) -> None:
     plot_bench(task, rows, path)
 
 
-#: problem kind and size limit (agents; 20 with --quick) of the tasks that run on problem files
-_TASK_PROBLEMS = {"special_formation": ("special_formation", 200), "avoidance": ("formation", 100)}
-
-
-def run_bench(task: str, *, solvers_dir=None, problems_dir=None, out_dir="optformation-out/bench",
-              quick: bool = False, progress: bool = True, verbose: bool = True, shipped: bool = True) -> list[dict]:
-    """Run the contenders of ``task``; write Markdown, CSV and a plot (atomically); return the rows.
-
-    The contenders are the shipped ones plus those of ``solvers_dir``
-    (:func:`discover_solvers`); the problems those of ``problems_dir``
-    (default: the shipped problem files).
-
-    Raises
-    ------
-    ValidationError
-        For an unknown task, a task without contenders, or a task that has no
-        problem to run on (never an empty table).
-    """
-    if task not in TASKS:
-        raise ValidationError("task", task, "must be one of " + ", ".join(TASKS))
-    contenders = discover_solvers(solvers_dir, task, shipped=shipped)
-    if not contenders:
-        where = ", ".join(str(d) for d in ([default_solvers_dir()] if shipped else []) + ([solvers_dir] if solvers_dir else []))
-        raise ValidationError("task", task, f"has no contenders (looked in {where})")
-    problems_dir = Path(problems_dir) if problems_dir is not None else default_problems_dir()
-    if task in _TASK_PROBLEMS:
-        if not problems_dir.is_dir():
-            raise ValidationError("--problems", str(problems_dir), "is not a directory")
-        kind, max_n = _TASK_PROBLEMS[task]
-        if not _problem_files(problems_dir, kind, quick, max_n):
-            limit = min(max_n, 20) if quick else max_n
-            raise ValidationError("--problems", str(problems_dir),
-                                  f"holds no problem file of kind {kind!r} with at most {limit} agents "
-                                  f"(looked in thesis/, generated/ and the folder itself) for task {task!r}")
-    if task == "distance":
-        rows = bench_distance(contenders, quick, progress)
-    elif task == "mapping":
-        rows = bench_mapping(contenders, quick, progress)
-    elif task == "special_formation":
-        rows = bench_special_formation(contenders, quick, progress, problems_dir)
-    elif task == "navigation":
-        from ..navigation import bench_navigation
-
-        rows = bench_navigation(contenders, quick, progress)
-    else:
-        rows = bench_avoidance(contenders, quick, progress, problems_dir)
-    if not rows:
-        raise ValidationError("task", task, "measured nothing (no instance and contender pair ran)")
+def write_outputs(task: str, rows: list[dict], out_dir, *, verbose: bool = True) -> None:
+    """Write ``bench-<task>.md``, ``.csv`` and ``.png`` (atomically) and, with ``verbose``, print the table."""
     from .._io import atomic_open, figures_or_warn, write_text
 
+    if not rows:
+        raise ValidationError("task", task, "measured nothing (no instance and contender pair ran)")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     md = to_markdown(rows)
@@ -433,6 +393,30 @@ def run_bench(task: str, *, solvers_dir=None, problems_dir=None, out_dir="optfor
     if verbose:
         print(f"\n## {task}\n\n{md}")
         print(f"written: {out / f'bench-{task}.md'}, .csv, .png")
+
+
+def run_bench(task: str, *, solvers_dir=None, problems_dir=None, out_dir="optformation-out/bench",
+              quick: bool = False, progress: bool = True, verbose: bool = True, shipped: bool = True,
+              scheduler: str | None = None, workers: int | None = 0) -> list[dict]:
+    """Run the contenders of ``task``; write Markdown, CSV and a plot (atomically); return the rows.
+
+    The contenders are the shipped ones plus those of ``solvers_dir``
+    (:func:`discover_solvers`); the problems those of ``problems_dir``
+    (default: the shipped problem files).  The (contender, instance) pairs
+    run on the sweep engine: in this process (``workers=0``, the default),
+    on a LocalCluster of ``workers`` processes, or on the dask scheduler at
+    ``scheduler``.
+
+    Raises
+    ------
+    ValidationError
+        For an unknown task, a task without contenders, or a task that has no
+        problem to run on (never an empty table).
+    """
+    sweep, found = bench_sweep([task], solvers_dir=solvers_dir, problems_dir=problems_dir, quick=quick,
+                               shipped=shipped)
+    rows = bench_rows(_run(sweep, quiet=not progress, scheduler=scheduler, workers=workers), task, found[task])
+    write_outputs(task, rows, out_dir, verbose=verbose)
     return rows
 
 
@@ -449,10 +433,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="replace the outputs of an earlier bench in DIR (only the files its outputs.json lists)")
     parser.add_argument("--quick", action="store_true", help="small instances only (a minute or so)")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
+    add_engine_arguments(parser, "(contender, instance) runs")
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the tasks into one output directory (checked first, listed in ``outputs.json``)."""
+    """Run the tasks as one sweep, then write each task's files into one output directory.
+
+    The options, the contenders and the problems of every task and the
+    output directory are checked before anything runs; the directory's
+    files are listed in ``outputs.json``.
+    """
     from .._io import OutputDir
 
     tasks = list(dict.fromkeys(args.task or TASKS))
@@ -461,9 +451,11 @@ def run(args: argparse.Namespace) -> int:
         raise ValidationError("--solvers", args.solvers, "is not a directory")
     if args.problems is not None and not Path(args.problems).is_dir():
         raise ValidationError("--problems", args.problems, "is not a directory")
+    where = engine_options(args)
     odir = OutputDir(args.out, command="bench").prepare(force=bool(args.force))
+    sweep, found = bench_sweep(tasks, solvers_dir=args.solvers, problems_dir=args.problems, quick=args.quick)
+    done = _run(sweep, quiet=bool(args.quiet), **where)
     with odir:
         for task in tasks:
-            run_bench(task, solvers_dir=args.solvers, problems_dir=args.problems, out_dir=args.out,
-                      quick=args.quick, progress=not args.quiet)
+            write_outputs(task, bench_rows(done, task, found[task]), args.out, verbose=True)
     return 0

@@ -7,6 +7,7 @@
     optformation sweep SWEEP.toml --limit 20           # try the first 20 tasks
     optformation sweep SWEEP.toml --resume             # skip tasks whose rows exist
     optformation sweep SWEEP.toml --scheduler tcp://HOST:8786
+    optformation sweep SWEEP.toml --workers 0          # in this process, no cluster (debugging)
     optformation sweep --kinds                         # the task kinds and their parameters
 
 Writes ``DIR/rows/<hash>.parquet`` as tasks finish, then ``DIR/results.parquet``,
@@ -37,7 +38,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     where.add_argument("--scheduler", default=None, metavar="ADDRESS",
                        help="address of a running dask scheduler, e.g. tcp://HOST:8786 (default: a LocalCluster)")
     where.add_argument("--workers", type=int, default=None, metavar="N",
-                       help="worker processes of the LocalCluster, one thread each (default: number of cores)")
+                       help="worker processes of the LocalCluster, one thread each (default: number of cores; "
+                            "0: run the tasks in this process, one after another, no cluster)")
     parser.add_argument("--resume", action="store_true", help="skip tasks whose rows exist in DIR/rows")
     parser.add_argument("--retry-failed", action="store_true", help="with --resume, run failed tasks again")
     parser.add_argument("--limit", type=int, default=None, metavar="K",
@@ -100,8 +102,8 @@ def run(args: argparse.Namespace) -> int:
         raise ValidationError("SWEEP", None, "give a sweep file (or --kinds)")
     if args.limit is not None and args.limit < 1:
         raise ValidationError("--limit", args.limit, "must be >= 1")
-    if args.workers is not None and args.workers < 1:
-        raise ValidationError("--workers", args.workers, "must be >= 1")
+    if args.workers is not None and args.workers < 0:
+        raise ValidationError("--workers", args.workers, "must be >= 0 (0: in this process)")
     if args.retry_failed and not args.resume:
         raise ValidationError("--retry-failed", True, "only makes sense with --resume")
     sweep = load_sweep(args.sweep)

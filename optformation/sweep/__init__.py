@@ -32,7 +32,7 @@ https://dask.org (dask.distributed: https://distributed.dask.org).
 
 from .engine import SweepRun, columns, local_cluster, plan, run_sweep
 from .kinds import KINDS, Param, TaskKind, get_kind, kind_names
-from .spec import Axis, Sweep, load_sweep, loads_sweep
+from .spec import Axis, Sweep, load_sweep, loads_sweep, sweep_from_dict
 from .summary import mean_ci, summarise, write_summary
 from .tasks import Task, expand, task_hash
 
@@ -55,6 +55,7 @@ __all__ = [
     "plan",
     "run_sweep",
     "summarise",
+    "sweep_from_dict",
     "task_hash",
     "write_summary",
 ]

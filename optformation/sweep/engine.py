@@ -9,7 +9,16 @@ per task, in task order), the Markdown summary and the plots.
 The cluster is a :class:`distributed.LocalCluster` of ``workers`` processes
 with one thread each (default: one per core), or the scheduler at
 ``scheduler`` (``tcp://HOST:8786``, started with ``dask-scheduler`` and
-``dask-worker``, or by dask-jobqueue).
+``dask-worker``, or by dask-jobqueue).  ``workers=0`` runs the tasks in the
+calling process, one after another, through the same worker wrapper, rows and
+table (no cluster to start: what ``compare-mapping`` and ``bench`` do by
+default).  ``out_dir=None`` keeps the rows in memory only (the commands that
+write their own files from the table).
+
+The same engine serves every command that runs many tasks: ``optformation
+sweep`` (a sweep file), ``compare-mapping`` (the ``mapping`` kind, an
+in-memory sweep from :func:`optformation.sweep.kind_mapping.comparison_sweep`)
+and ``bench`` (the ``bench`` kind, :mod:`optformation.sweep.kind_bench`).
 
 Faults
 ------
@@ -38,7 +47,7 @@ from typing import Any, Callable, Sequence
 from .._io import write_text
 from ..errors import ValidationError
 from . import _worker
-from .rows import ROWS_DIR, assemble, existing_rows, write_row, write_table
+from .rows import ROWS_DIR, collect, existing_rows, to_table, write_row, write_table
 from .spec import Sweep
 from .tasks import Task, expand
 
@@ -54,7 +63,8 @@ class SweepRun:
     Attributes
     ----------
     sweep : Sweep
-    out_dir : Path
+    out_dir : Path or None
+        None: the rows were kept in memory only.
     tasks : list of Task
         The tasks of this run (after ``limit``), in order.
     submitted : int
@@ -67,6 +77,9 @@ class SweepRun:
         Tasks without a row at the end (lost when the cluster went away).
     table : pyarrow.Table
         The final table (one row per task that has one).
+    rows : list of dict
+        The same rows as dicts, in task order, each value with the type its
+        task gave it (the table gives a column one type).
     files : dict
         ``"results.parquet"``, ``"results.csv"``, ``"summary.md"``, ... -> path.
     wall_time_s : float
@@ -74,7 +87,7 @@ class SweepRun:
     """
 
     sweep: Sweep
-    out_dir: Path
+    out_dir: Path | None
     tasks: list
     submitted: int
     skipped: int
@@ -82,6 +95,7 @@ class SweepRun:
     missing: list
     table: Any
     files: dict = field(default_factory=dict)
+    rows: list = field(default_factory=list)
     wall_time_s: float = 0.0
 
 
@@ -105,13 +119,13 @@ def make_row(task: Task, result: dict | None, *, error: str | None = None) -> di
     return row
 
 
-def plan(sweep: Sweep, out_dir: str | os.PathLike, *, resume: bool = False, retry_failed: bool = False,
+def plan(sweep: Sweep, out_dir: str | os.PathLike | None, *, resume: bool = False, retry_failed: bool = False,
          limit: int | None = None) -> tuple[list[Task], list[Task], dict[str, dict]]:
     """``(selected, todo, done)``: the tasks of this run, those to submit, and the rows kept (by hash).
 
     ``limit`` keeps the first ``limit`` tasks of the stable order; with
     ``resume`` the tasks whose rows exist are not run again (failed ones too,
-    unless ``retry_failed``).
+    unless ``retry_failed``); ``resume`` needs an ``out_dir``.
     """
     tasks = expand(sweep)
     if limit is not None:
@@ -120,6 +134,8 @@ def plan(sweep: Sweep, out_dir: str | os.PathLike, *, resume: bool = False, retr
         tasks = tasks[:limit]
     done: dict[str, dict] = {}
     if resume:
+        if out_dir is None:
+            raise ValidationError("--resume", True, "needs an output directory (the rows on disk)")
         done = existing_rows(Path(out_dir) / ROWS_DIR, [t.hash for t in tasks])
         if retry_failed:
             done = {h: r for h, r in done.items() if r.get("status") == "ok"}
@@ -168,15 +184,13 @@ def _client(scheduler: str | None, workers: int | None, retries: int):
         finally:
             client.close()
         return
-    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
-        raise ValidationError("--workers", workers, "must be an integer >= 1")
     with local_cluster(workers, retries=retries) as cluster, Client(cluster) as client:
         yield client, f"LocalCluster({len(cluster.workers)} worker processes)"
 
 
 def run_sweep(
     sweep: Sweep,
-    out_dir: str | os.PathLike,
+    out_dir: str | os.PathLike | None,
     *,
     scheduler: str | None = None,
     workers: int | None = None,
@@ -193,13 +207,16 @@ def run_sweep(
     ----------
     sweep : Sweep
         From :func:`~optformation.sweep.spec.load_sweep` (already validated).
-    out_dir : path
+    out_dir : path or None
         ``out_dir/rows/<hash>.parquet`` per task, then ``results.parquet``,
-        ``results.csv``, ``summary.md``, ``summary.csv``, ``plots/``.
+        ``results.csv``, ``summary.md``, ``summary.csv``, ``plots/``.  None:
+        nothing is written, the rows stay in memory (``SweepRun.table``).
     scheduler : str, optional
         Address of a running dask scheduler; default: a LocalCluster.
     workers : int, optional
-        Worker processes of the LocalCluster (default: number of cores).
+        Worker processes of the LocalCluster (default: number of cores);
+        0 runs the tasks in this process, one after another, without dask
+        (same rows, same table).
     resume : bool
         Skip tasks whose rows exist.
     retry_failed : bool
@@ -226,83 +243,120 @@ def run_sweep(
     from .summary import write_summary
 
     say = (lambda s: None) if quiet else (echo or print)
-    out = Path(out_dir)
-    rows_dir = out / ROWS_DIR
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 0):
+        raise ValidationError("--workers", workers, "must be an integer >= 0 (0: in this process)")
+    out = None if out_dir is None else Path(out_dir)
+    rows_dir = None if out is None else out / ROWS_DIR
     tasks, todo, done = plan(sweep, out, resume=resume, retry_failed=retry_failed, limit=limit)
-    rows_dir.mkdir(parents=True, exist_ok=True)
-    if sweep.text:
-        write_text(out / "sweep.toml", sweep.text)
+    if out is not None:
+        rows_dir.mkdir(parents=True, exist_ok=True)
+        if sweep.text:
+            write_text(out / "sweep.toml", sweep.text)
     cols = columns(sweep)
     t_start = time.perf_counter()
     say(f"sweep {sweep.name}: {len(tasks)} tasks, {len(done)} with rows already, {len(todo)} to run")
     rows = dict(done)
     if todo:
-        _submit_and_collect(sweep, todo, rows_dir, scheduler=scheduler, workers=workers, quiet=quiet,
-                            on_row=on_row, say=say, written=rows)
+        keep = _Keeper(sweep, rows_dir, rows, quiet=quiet, on_row=on_row, total=len(todo))
+        if scheduler is None and workers == 0:
+            _run_in_process(sweep, todo, keep, say=say)
+        else:
+            _submit_and_collect(sweep, todo, keep, scheduler=scheduler, workers=workers, say=say)
     wall = time.perf_counter() - t_start
-    table, missing = assemble(rows_dir, tasks, cols, known=rows)
-    files = dict(zip(("results.parquet", "results.csv"), write_table(table, out)))
-    files.update(write_summary(sweep, table, out, expected=len(tasks), missing=len(missing)))
+    row_list, missing = collect(rows_dir, tasks, known=rows)
+    table = to_table(row_list, cols)
+    files: dict = {}
+    if out is not None:
+        files.update(zip(("results.parquet", "results.csv"), write_table(table, out)))
+        files.update(write_summary(sweep, table, out, expected=len(tasks), missing=len(missing)))
     failed = sum(1 for s in table.column("status").to_pylist() if s != "ok") if table.num_rows else 0
-    say(f"sweep {sweep.name}: {table.num_rows} rows ({failed} failed, {len(missing)} missing) in {out}")
+    where = f" in {out}" if out is not None else ""
+    say(f"sweep {sweep.name}: {table.num_rows} rows ({failed} failed, {len(missing)} missing){where}")
     return SweepRun(sweep=sweep, out_dir=out, tasks=tasks, submitted=len(todo), skipped=len(done), failed=failed,
-                    missing=missing, table=table, files=files, wall_time_s=wall)
+                    missing=missing, table=table, files=files, wall_time_s=wall, rows=row_list)
 
 
-def _submit_and_collect(sweep: Sweep, todo: Sequence[Task], rows_dir: Path, *, scheduler, workers, quiet, on_row,
-                        say, written: dict) -> None:
-    """Submit ``todo``, write each row as it arrives and keep it in ``written`` (hash -> row)."""
+class _Keeper:
+    """Where each finished task's row goes: its row file (unless in memory), ``written``, the bar, ``on_row``."""
+
+    def __init__(self, sweep: Sweep, rows_dir: Path | None, written: dict, *, quiet: bool, on_row, total: int):
+        from ..progress import progress
+
+        self.rows_dir = rows_dir
+        self.written = written
+        self.on_row = on_row
+        self.failed = 0
+        self.bar = progress(total=total, enabled=not quiet, desc=f"sweep {sweep.name}", unit="task")
+
+    def __call__(self, task: Task, row: dict, client=None) -> None:
+        if self.rows_dir is not None:
+            write_row(self.rows_dir, row)
+        self.written[task.hash] = row
+        if row["status"] != "ok":
+            self.failed += 1
+            self.bar.set_postfix(failed=self.failed)
+        self.bar.update(1)
+        if self.on_row is not None:
+            self.on_row(row, client)
+
+    def close(self) -> None:
+        self.bar.close()
+
+
+def _run_in_process(sweep: Sweep, todo: Sequence[Task], keep: _Keeper, *, say) -> None:
+    """Run ``todo`` here, one after another, through the worker wrapper (``workers=0``)."""
+    say("running in this process")
+    metrics = tuple(sweep.metrics)
+    try:
+        for task in todo:
+            keep(task, make_row(task, _worker.execute(task.kind, dict(task.payload), task.seed, metrics)))
+    finally:
+        keep.close()
+
+
+def _submit_and_collect(sweep: Sweep, todo: Sequence[Task], keep: _Keeper, *, scheduler, workers, say) -> None:
+    """Submit ``todo`` to the cluster and hand each row to ``keep`` as it arrives."""
     from distributed import as_completed
-
-    from ..progress import progress
 
     version = _worker.package_version()
     nonce = f"{os.getpid():x}{time.monotonic_ns():x}"  # keys unique per run: a cancelled key is never resubmitted
-    with _client(scheduler, workers, sweep.retries) as (client, where):
-        say(f"running on {where}")
-        keys = [f"sweep-{sweep.name}-{t.hash}-{nonce}" for t in todo]
-        by_key = dict(zip(keys, todo))
-        futures = client.map(
-            _worker.execute,
-            [t.kind for t in todo],
-            [dict(t.payload) for t in todo],
-            [t.seed for t in todo],
-            key=keys,
-            retries=sweep.retries,
-            pure=False,
-            metrics=tuple(sweep.metrics),
-        )
-        n_failed = 0
-        bar = progress(total=len(todo), enabled=not quiet, desc=f"sweep {sweep.name}", unit="task")
-        try:
-            # results are gathered on the client's event loop and handed over in batches: no
-            # round trip per task between this thread and the loop
-            finished = as_completed(futures, with_results=True, raise_errors=False)
-            for batch in finished.batches():
-                for fut, result in batch:
-                    task = by_key[fut.key]
-                    status = fut.status
-                    fut.release()
-                    if status == "cancelled":
-                        continue  # lost with the cluster: no row, --resume runs it again
-                    if status == "error":  # KilledWorker and the like: result is (type, exception, traceback)
-                        row = make_row(task, None, error=f"not run: {_worker.one_line(result[1])}")
-                    else:
-                        row = make_row(task, result)
-                        worker_version = result.get("version", version)
-                        if worker_version != version:
-                            row = make_row(task, None,
-                                           error=f"worker runs optformation {worker_version}, client {version}")
-                    write_row(rows_dir, row)
-                    written[task.hash] = row
-                    if row["status"] != "ok":
-                        n_failed += 1
-                        bar.set_postfix(failed=n_failed)
-                    bar.update(1)
-                    if on_row is not None:
-                        on_row(row, client)
-        except KeyboardInterrupt:
-            client.cancel([f for f in futures if not f.done()])
-            raise
-        finally:
-            bar.close()
+    try:
+        with _client(scheduler, workers, sweep.retries) as (client, where):
+            say(f"running on {where}")
+            keys = [f"sweep-{sweep.name}-{t.hash}-{nonce}" for t in todo]
+            by_key = dict(zip(keys, todo))
+            futures = client.map(
+                _worker.execute,
+                [t.kind for t in todo],
+                [dict(t.payload) for t in todo],
+                [t.seed for t in todo],
+                key=keys,
+                retries=sweep.retries,
+                pure=False,
+                metrics=tuple(sweep.metrics),
+            )
+            try:
+                # results are gathered on the client's event loop and handed over in batches: no
+                # round trip per task between this thread and the loop
+                finished = as_completed(futures, with_results=True, raise_errors=False)
+                for batch in finished.batches():
+                    for fut, result in batch:
+                        task = by_key[fut.key]
+                        status = fut.status
+                        fut.release()
+                        if status == "cancelled":
+                            continue  # lost with the cluster: no row, --resume runs it again
+                        if status == "error":  # KilledWorker and the like: result is (type, exception, traceback)
+                            row = make_row(task, None, error=f"not run: {_worker.one_line(result[1])}")
+                        else:
+                            row = make_row(task, result)
+                            worker_version = result.get("version", version)
+                            if worker_version != version:
+                                row = make_row(task, None,
+                                               error=f"worker runs optformation {worker_version}, client {version}")
+                        keep(task, row, client)
+            except KeyboardInterrupt:
+                client.cancel([f for f in futures if not f.done()])
+                raise
+    finally:
+        keep.close()

@@ -12,10 +12,14 @@ has not improved for ``patience`` rounds (or after ``max_rounds``); the
 optimality gap is :math:`L_{mapper}/L_{exact} - 1` against the exact linear
 assignment (:class:`optformation.assignment.ExactMapper`).
 
-The run is exactly one record of :func:`optformation.mapping_compare.compare_mapping`
-(same instance, same mapper seed: the mapper's stream is keyed by its index in
-``HEURISTICS``, as ``compare_mapping`` keys it with its default mapper list),
-so a sweep and ``optformation compare-mapping`` give the same numbers.
+The run is exactly one record of :func:`optformation.mapping_compare.compare_mapping`,
+made by the same function (:func:`optformation.mapping_compare.run_record`:
+same instance, same mapper stream, keyed by the mapper's name, ``n``, ``eta``
+and the seed), so a sweep, :func:`~optformation.mapping_compare.compare_mapping`
+and ``optformation compare-mapping`` give the same numbers.
+``optformation compare-mapping`` itself is a sweep of this kind built in memory
+(:func:`comparison_sweep`) and aggregated from its table
+(:func:`comparison_from_table`).
 
 Parameters: ``n``, ``mapper`` (``random`` Algorithm 4, ``adaptive`` Section
 3.4, ``ch5-random`` Section 5.2, ``nearest`` Algorithm 8, ``exact``), ``eta``
@@ -37,11 +41,9 @@ Algorithm 8, Section 5.2, Tables 2.1-2.2.
 
 from __future__ import annotations
 
-import time
-
 from .kinds import Param, TaskKind, choice, integer
 
-__all__ = ["MAPPING", "run_mapping", "MAPPERS"]
+__all__ = ["MAPPING", "run_mapping", "MAPPERS", "comparison_sweep", "comparison_from_table"]
 
 #: The mappers a task can run: the thesis's heuristics and the exact assignment.
 MAPPERS: tuple[str, ...] = ("random", "adaptive", "ch5-random", "nearest", "exact")
@@ -67,28 +69,12 @@ def _prepare(ctx, params: dict, where) -> dict:
 
 def run_mapping(*, n: int, mapper: str, eta, cost: str, patience, max_rounds, kappa_adaptive, kappa_ch5, r_min,
                 seed: int) -> dict:
-    """One record of :func:`~optformation.mapping_compare.compare_mapping` (see the module docstring)."""
-    from ..assignment import ExactMapper, distance_cost, make_mapper
-    from ..mapping_compare import HEURISTICS, _record, _rng, random_instance
+    """One record of :func:`~optformation.mapping_compare.compare_mapping`: :func:`~optformation.mapping_compare.run_record`."""
+    from ..mapping_compare import run_record, warm_up
 
-    P, F = random_instance(n, seed=seed)
-    t0 = time.perf_counter()
-    exact = ExactMapper(cost=cost).solve(P, F, cost=distance_cost(P, F, cost=cost), patience=1, max_rounds=1)
-    t_exact = time.perf_counter() - t0
-    if mapper == "exact":
-        rec = _record("exact", n, None, seed, exact, exact.cost, t_exact)
-    else:
-        opts = {}
-        if mapper == "adaptive":
-            opts["kappa"] = kappa_adaptive
-        elif mapper == "ch5-random":
-            opts["kappa"] = kappa_ch5
-            opts["r_min"] = r_min or None
-        mi = HEURISTICS.index(mapper)
-        m = make_mapper(mapper, eta=eta, seed=_rng(seed, n, mi, 0 if eta is None else eta + 1), **opts)
-        t0 = time.perf_counter()
-        res = m.solve(P, F, cost=distance_cost(P, F, cost=cost), patience=patience, max_rounds=max_rounds)
-        rec = _record(mapper, n, eta, seed, res, exact.cost, time.perf_counter() - t0)
+    warm_up(cost)  # once per worker process: the first task's time does not include lazy imports
+    rec = run_record(mapper, n, eta, seed, cost=cost, patience=patience, max_rounds=max_rounds,
+                     kappa_adaptive=kappa_adaptive, kappa_ch5=kappa_ch5, r_min=r_min or None)
     return {
         "mapper_cost": rec["cost"],
         "exact_cost": rec["exact_cost"],
@@ -101,6 +87,86 @@ def run_mapping(*, n: int, mapper: str, eta, cost: str, patience, max_rounds, ka
         "capped": bool(rec["capped"]),
         "time_s": rec["time_s"],
     }
+
+
+def comparison_sweep(settings: dict, *, name: str = "compare-mapping"):
+    """The in-memory sweep of ``optformation compare-mapping``: one ``mapping`` task per run of the comparison.
+
+    ``settings`` is :func:`optformation.mapping_compare.comparison_settings`'
+    dict.  The tasks are exactly the runs of
+    :func:`~optformation.mapping_compare.compare_mapping` with those settings:
+    per seed and ``n``, the exact assignment and every mapper of
+    ``settings["mappers"]`` at each of its ``eta``
+    (:func:`~optformation.mapping_compare.mapper_runs`), as three ``[[axes]]``
+    blocks (Algorithm 4 with every ``eta``; the adaptive and Chapter 5
+    mappers with ``eta >= 1``; the nearest mapping and the exact assignment
+    without ``eta``).
+
+    Raises
+    ------
+    ValidationError
+        ``seeds`` repeated (a sweep runs each task once).
+    """
+    from ..errors import ValidationError
+    from ..mapping_compare import mapper_runs
+    from .spec import sweep_from_dict
+
+    seeds = list(settings["seed_list"])
+    if len(set(seeds)) != len(seeds):
+        raise ValidationError("seeds", seeds, "must not repeat a seed")
+    ns, etas, mappers = list(settings["ns"]), list(settings["etas"]), list(settings["mappers"])
+    blocks = []
+    if "random" in mappers:
+        blocks.append({"mapper": ["random"], "n": ns, "eta": mapper_runs("random", etas)})
+    with_eta = [m for m in mappers if m in ("adaptive", "ch5-random")]
+    if with_eta and mapper_runs("adaptive", etas):
+        blocks.append({"mapper": with_eta, "n": ns, "eta": mapper_runs("adaptive", etas)})
+    blocks.append({"mapper": [m for m in mappers if m == "nearest"] + ["exact"], "n": ns})
+    fixed = {k: settings[k] for k in ("cost", "patience", "max_rounds", "kappa_adaptive", "kappa_ch5")}
+    fixed["r_min"] = settings["r_min"] or 0
+    return sweep_from_dict({
+        "sweep": {"name": name, "kind": "mapping", "seeds": seeds,
+                  "title": "the thesis's mappers against exact assignment"},
+        "axes": blocks,
+        "fixed": fixed,
+        "record": {"plots": False},
+    }, path=f"<{name}>")
+
+
+def comparison_from_table(table, settings: dict, *, what: str = "compare-mapping"):
+    """The :class:`~optformation.mapping_compare.MappingComparison` of a finished :func:`comparison_sweep`.
+
+    ``table`` is the sweep's table (:attr:`optformation.sweep.SweepRun.table`,
+    or ``results.parquet`` read back); its rows become
+    :func:`~optformation.mapping_compare.record` dicts and are aggregated by
+    :meth:`~optformation.mapping_compare.MappingComparison.from_records`,
+    as :func:`~optformation.mapping_compare.compare_mapping` does.
+
+    Raises
+    ------
+    RuntimeError
+        A task failed (a mapper raised: a bug), naming the run and its error.
+    OptformationError
+        Some runs of ``settings`` have no row (lost by the cluster).
+    """
+    from ..errors import OptformationError
+    from ..mapping_compare import MappingComparison, mapper_runs
+
+    records = []
+    for r in table.to_pylist():
+        if r["status"] != "ok":
+            raise RuntimeError(f"{what}: the run of {r['mapper']} (n = {r['n']}, eta = {r['eta']}, seed {r['seed']}) "
+                               f"failed: {r['error']}")
+        records.append({"mapper": r["mapper"], "n": r["n"], "eta": r["eta"], "seed": r["seed"],
+                        "cost": r["mapper_cost"], "exact_cost": r["exact_cost"], "gap": r["gap"],
+                        "rounds": r["rounds"], "rounds_to_best": r["rounds_to_best"], "changes": r["changes"],
+                        "evaluations": r["evaluations"], "time_s": r["time_s"], "capped": r["capped"]})
+    expected = len(settings["ns"]) * len(settings["seed_list"]) * sum(
+        len(mapper_runs(m, settings["etas"])) for m in ["exact", *settings["mappers"]])
+    if len(records) != expected:
+        raise OptformationError(f"{what}: {expected - len(records)} of {expected} runs have no result "
+                                "(lost by the cluster); run the command again")
+    return MappingComparison.from_records(records, settings)
 
 
 MAPPING = TaskKind(

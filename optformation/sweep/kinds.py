@@ -20,6 +20,7 @@ kind                    what a task does
 ``problem``             a problem file or generated family, by :func:`optformation.runs.solve`
 ``mapping``             a thesis mapper against exact assignment (Tables 2.1-2.2 analogue)
 ``special_formation``   Section 5.5 under a random perturbation: thesis heuristic vs NLP
+``bench``               one contender of ``optformation bench`` on one instance, measured
 ======================  ====================================================================
 
 Writing a kind
@@ -70,6 +71,7 @@ KINDS: dict[str, str] = {
     "problem": "optformation.sweep.kind_problem:PROBLEM",
     "mapping": "optformation.sweep.kind_mapping:MAPPING",
     "special_formation": "optformation.sweep.kind_special:SPECIAL",
+    "bench": "optformation.sweep.kind_bench:BENCH",
 }
 
 #: Columns every row has, before the axis labels and the metrics.

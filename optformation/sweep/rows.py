@@ -23,7 +23,7 @@ import pyarrow as pa
 import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
-__all__ = ["ROWS_DIR", "row_path", "write_row", "read_row", "existing_rows", "assemble", "write_table", "to_table", "clean_value"]
+__all__ = ["ROWS_DIR", "row_path", "write_row", "read_row", "existing_rows", "collect", "assemble", "write_table", "to_table", "clean_value"]
 
 ROWS_DIR = "rows"
 _SUFFIX = ".parquet"
@@ -134,19 +134,20 @@ def existing_rows(rows_dir: str | os.PathLike, hashes: Iterable[str]) -> dict[st
     return {h: r for h, r in zip(hashes, found) if r is not None}
 
 
-def assemble(rows_dir: str | os.PathLike, tasks: Sequence[Any], columns: Sequence[str],
-             known: Mapping[str, Mapping[str, Any]] | None = None) -> tuple[pa.Table, list]:
-    """The table of one row per task of ``tasks`` that has a row, in task order.
+def collect(rows_dir: str | os.PathLike | None, tasks: Sequence[Any],
+            known: Mapping[str, Mapping[str, Any]] | None = None) -> tuple[list[dict], list]:
+    """The rows of ``tasks`` that have one, in task order, as dicts; and the tasks without one.
 
     ``known`` maps hashes to rows already in memory (those just written, or
-    read by ``--resume``); the other tasks' rows are read from ``rows_dir``.
-    Returns ``(table, missing)`` with ``missing`` the tasks without a row.
-    The row's ``index`` is set to the task's index (its position in the
-    current expansion, which ``--limit`` does not change).
+    read by ``--resume``); the other tasks' rows are read from ``rows_dir``
+    (None: rows in memory only).  Each row's ``index`` is set to its task's
+    index (its position in the current expansion, which ``--limit`` does not
+    change).  The values keep their Python types (one row file holds one
+    row, typed by itself).
     """
     known = dict(known or {})
     rest = [t.hash for t in tasks if t.hash not in known]
-    if rest:
+    if rest and rows_dir is not None:
         known.update(existing_rows(rows_dir, rest))
     rows, missing = [], []
     for t in tasks:
@@ -157,6 +158,16 @@ def assemble(rows_dir: str | os.PathLike, tasks: Sequence[Any], columns: Sequenc
         r = dict(r)
         r["index"] = t.index
         rows.append(r)
+    return rows, missing
+
+
+def assemble(rows_dir: str | os.PathLike | None, tasks: Sequence[Any], columns: Sequence[str],
+             known: Mapping[str, Mapping[str, Any]] | None = None) -> tuple[pa.Table, list]:
+    """The table of one row per task of ``tasks`` that has a row, in task order (:func:`collect`).
+
+    Returns ``(table, missing)`` with ``missing`` the tasks without a row.
+    """
+    rows, missing = collect(rows_dir, tasks, known)
     return to_table(rows, columns), missing
 
 

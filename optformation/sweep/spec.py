@@ -64,7 +64,7 @@ from ..errors import ValidationError
 from .kinds import REQUIRED, TaskKind, get_kind
 from .tasks import canonical, expand
 
-__all__ = ["Axis", "Sweep", "SweepContext", "load_sweep", "loads_sweep", "DEFAULT_RETRIES"]
+__all__ = ["Axis", "Sweep", "SweepContext", "load_sweep", "loads_sweep", "sweep_from_dict", "DEFAULT_RETRIES"]
 
 #: Default bound on re-runs of a task after its worker died (dask's
 #: ``allowed-failures``) or it raised outside the kind's function (``retries=``).
@@ -223,6 +223,24 @@ def _seeds(ctx: SweepContext, v: Any) -> tuple[int, ...]:
     if isinstance(v, bool) or not isinstance(v, numbers.Integral):
         ctx.fail(key, v, "must be a count (200 -> seeds 0..199), a list of seeds or {start, count}")
     return tuple(range(ctx.integer(key, v, low=1)))
+
+
+def sweep_from_dict(data: Mapping[str, Any], *, path: str = "<in-memory sweep>", base_dir: str | None = None) -> Sweep:
+    """A validated :class:`Sweep` from the tables of a sweep file given as a dict (no TOML file).
+
+    What the commands that run on the sweep engine build in memory
+    (``compare-mapping``: :func:`optformation.sweep.kind_mapping.comparison_sweep`;
+    ``bench``: :func:`optformation.sweep.kind_bench.bench_sweep`).  The same
+    checks as :func:`loads_sweep`, every task's input included; ``path``
+    names the sweep in messages.  The sweep has no text (``run_sweep`` writes
+    no ``sweep.toml`` for it).
+    """
+    ctx = SweepContext(path, base_dir if base_dir is not None else os.getcwd())
+    if not isinstance(data, Mapping):
+        ctx.fail("file", None, "must be a mapping of the sweep file's tables")
+    sweep = _parse(ctx, dict(data), "")
+    expand(sweep)
+    return sweep
 
 
 def _labels(values: Sequence[Any]) -> tuple:
