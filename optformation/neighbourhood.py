@@ -32,7 +32,15 @@ Cost: a :class:`scipy.spatial.cKDTree` on the centres culls the pairs whose
 centres are farther apart than :math:`R` plus the two bounding radii (such
 pairs can be neither), and only the remaining candidates go through the
 exact batched kernel of :mod:`optformation.separation`; for agents of
-bounded size and density this is about :math:`N\log N`.
+bounded size and density this is about :math:`N\log N`.  The ovals are
+tested by inscribed discs first (a pair whose inscribed discs overlap meets
+for certain), and only the others by the kernel.
+
+:func:`neighbour_edges` gives the same relations as directed edge arrays
+(``rows``, ``cols``), without a graph: the form the simulation loop's parts
+use each step (:mod:`optformation.control.displacement`), reading the step's
+:class:`~optformation.proximity.ProximityCache` (exact distances and
+candidate pairs shared with the audit).
 
 References
 ----------
@@ -56,6 +64,7 @@ from .separation import distances
 __all__ = [
     "proximity_pairs",
     "candidate_pairs",
+    "neighbour_edges",
     "sensing_graph",
     "avoidance_graph",
     "groups",
@@ -111,10 +120,103 @@ def proximity_pairs(ellipses, R: float) -> tuple[np.ndarray, np.ndarray, np.ndar
     return i[keep], j[keep], d[keep]
 
 
+#: Relative margin of the inscribed-disc test of :func:`_oval_meets` (pairs nearer to touching go to the kernel).
+_SURE_MARGIN = 1e-6
+
+
 def _oval_meets(E: EllipseArray, i: np.ndarray, j: np.ndarray, R: float) -> np.ndarray:
-    """Whether ``E[j]`` meets the oval of ``E[i]`` (axes ``a_i + R``, ``b_i + R``)."""
-    ov = EllipseArray(E.centers[i], E.a[i] + R, E.b[i] + R, E.headings[i])
-    return distances(ov, E[j]).overlap
+    r"""Whether ``E[j]`` meets the oval of ``E[i]`` (axes ``a_i + R``, ``b_i + R``), vectorised.
+
+    The oval contains the disc of radius :math:`b_i + R` about :math:`c_i`
+    and :math:`E_j` the disc of radius :math:`b_j` about :math:`c_j` (with
+    :math:`b` the smaller semi-axis), so the two meet when
+    :math:`|c_i - c_j| < (\min(a_i, b_i) + R + \min(a_j, b_j))(1 - 10^{-6})`;
+    only the other pairs go through the exact kernel
+    (:func:`optformation.separation.distances`, whose ``overlap`` is a
+    certified verdict).  Circles are decided by the disc test except within
+    the relative margin of touching.
+    """
+    i = np.asarray(i, dtype=np.int64)
+    j = np.asarray(j, dtype=np.int64)
+    out = np.zeros(i.shape[0], dtype=bool)
+    if i.size == 0:
+        return out
+    c = E.centers
+    inner = np.minimum(E.a, E.b)
+    cd = np.hypot(c[i, 0] - c[j, 0], c[i, 1] - c[j, 1])
+    sure = cd < (inner[i] + R + inner[j]) * (1.0 - _SURE_MARGIN)
+    out[sure] = True
+    k = np.flatnonzero(~sure)
+    if k.size:
+        ik, jk = i[k], j[k]
+        ov = EllipseArray(c[ik], E.a[ik] + R, E.b[ik] + R, E.headings[ik])
+        out[k] = distances(ov, E[jk]).overlap
+    return out
+
+
+def _lexsorted(rows: np.ndarray, cols: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    order = np.lexsort((cols, rows))
+    return rows[order], cols[order]
+
+
+def neighbour_edges(ellipses, R: float, *, model: str = "edge", proximity=None) -> tuple[np.ndarray, np.ndarray]:
+    r"""The sensing (or avoidance) relation as directed edge arrays, without building a graph.
+
+    ``cols[k]`` is a neighbour of ``rows[k]``: for ``model="edge"``
+    (Assumption 2, eq. 2.8) both directions of every pair with exact
+    distance :math:`d(E_i, E_j) \le R`; for ``model="oval"`` (eq. 3.4) the
+    edge ``i -> j`` when :math:`E_j` meets the oval of :math:`E_i` (axes
+    :math:`a_i + R, b_i + R`).  The edges are sorted by ``(row, col)``, with
+    no self-loops: the order of :func:`sensing_graph`'s edges after
+    ``numpy.unique``, so that sums over them are evaluated in one order.
+
+    Parameters
+    ----------
+    ellipses : EllipseArray or sequence of Ellipse
+    R : float
+        Range, > 0.
+    model : {"edge", "oval"}
+    proximity : optformation.proximity.ProximityCache, optional
+        The cache of the same state (the simulation's ``ctx.cache["proximity"]``):
+        the edge model reads :meth:`~optformation.proximity.ProximityCache.query`
+        (exact distances shared with the audit), the oval model its
+        candidate pairs (:meth:`~optformation.proximity.ProximityCache.candidate_pairs`).
+
+    Returns
+    -------
+    rows, cols : ndarray of int
+
+    Notes
+    -----
+    Cost: the k-d tree's candidate pairs (bounding discs within :math:`R`),
+    then the exact kernel on them (edge model); for the oval model each
+    candidate pair is tested in both directions, first by inscribed discs
+    (:func:`_oval_meets`), then by the kernel.
+    """
+    E = as_ellipse_array(ellipses)
+    R = as_float("R", R, positive=True)
+    model = as_choice("model", model, ("edge", "oval"))
+    if model == "edge":
+        if proximity is not None:
+            pd = proximity.query(R)
+            i, j = pd.i, pd.j
+        else:
+            i, j, _ = proximity_pairs(E, R)
+        i = np.asarray(i, dtype=np.int64)
+        j = np.asarray(j, dtype=np.int64)
+        return _lexsorted(np.concatenate([i, j]), np.concatenate([j, i]))
+    if proximity is not None:
+        pairs = proximity.candidate_pairs(R)
+        i = np.asarray(pairs[:, 0], dtype=np.int64)
+        j = np.asarray(pairs[:, 1], dtype=np.int64)
+    else:
+        i, j = candidate_pairs(E, R)
+    if i.size == 0:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    meets = _oval_meets(E, np.concatenate([i, j]), np.concatenate([j, i]), R)
+    m = i.size
+    fwd, bwd = meets[:m], meets[m:]  # E_j meets the oval of E_i: i -> j; E_i meets that of E_j: j -> i
+    return _lexsorted(np.concatenate([i[fwd], j[bwd]]), np.concatenate([j[fwd], i[bwd]]))
 
 
 def _graph(ellipses, R: float, model: str, field: str):
@@ -122,21 +224,20 @@ def _graph(ellipses, R: float, model: str, field: str):
     R = as_float(field, R, positive=True)
     model = as_choice("model", model, ("edge", "oval"))
     n = len(E)
-    i, j = candidate_pairs(E, R)
-    d, _ = _exact(E, i, j) if i.size else (np.zeros(0), None)
     if model == "edge":
         G = nx.Graph()
         G.add_nodes_from(range(n))
-        keep = d <= R
-        G.add_edges_from((int(a), int(b), {"distance": float(x)}) for a, b, x in zip(i[keep], j[keep], d[keep]))
+        i, j, d = proximity_pairs(E, R)
+        G.add_edges_from((int(a), int(b), {"distance": float(x)}) for a, b, x in zip(i, j, d))
         return G
     G = nx.DiGraph()
     G.add_nodes_from(range(n))
-    if i.size:
-        fwd = _oval_meets(E, i, j, R)  # E_j meets the oval of E_i: i -> j
-        bwd = _oval_meets(E, j, i, R)  # E_i meets the oval of E_j: j -> i
-        G.add_edges_from((int(a), int(b), {"distance": float(x)}) for a, b, x in zip(i[fwd], j[fwd], d[fwd]))
-        G.add_edges_from((int(b), int(a), {"distance": float(x)}) for a, b, x in zip(i[bwd], j[bwd], d[bwd]))
+    rows, cols = neighbour_edges(E, R, model="oval")
+    if rows.size:
+        # the exact distance of each unordered pair once
+        key, inv = np.unique(np.minimum(rows, cols) * n + np.maximum(rows, cols), return_inverse=True)
+        d, _ = _exact(E, key // n, key % n)
+        G.add_edges_from((int(a), int(b), {"distance": float(x)}) for a, b, x in zip(rows, cols, d[inv]))
     return G
 
 

@@ -175,3 +175,53 @@ def test_ch2_dt_one_collides_at_once():
     assert {(c[1], c[2]) for c in result.collisions} == {(0, 1)}
     step = np.hypot(*result.controls[0, 0])
     assert step > D[0].max() and result.controls[0, 0] == pytest.approx(result.nominal_controls[0, 0])
+
+
+# ---------------------------------------------------------------------------
+# the vectorised steps give the trajectories of the code before (issue 13)
+# ---------------------------------------------------------------------------
+
+def _recorded():
+    """The case definitions and the arrays of tests/data/thesis_trajectories_make.py (see its docstring)."""
+    import importlib.util
+
+    path = Path(__file__).resolve().parent / "data" / "thesis_trajectories_make.py"
+    spec = importlib.util.spec_from_file_location("thesis_trajectories_make", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+_REC = _recorded()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", list(_REC.CASES))
+def test_trajectories_as_before_vectorisation(name):
+    """Each case re-run with the current code against the arrays recorded from the code before the
+    vectorisation (commit d20cbe4; Python loops over agents, networkx graphs each step): the same
+    positions, mappings, avoidance decisions (corrected, partner, tangent) and rotations.
+
+    Circles are the one intended difference: the old rotation compared three exact distances that
+    differ only by round-off (a rotated circle is the same set) and turned circles at random; now a
+    circle keeps its heading.  There the recorded headings differ from the initial ones by whole
+    multiples of gamma (the noise turns), and the positions are still the recorded ones."""
+    rec = np.load(_REC.DATA)
+    result = _REC.run_case(name)
+    circles = np.asarray(result.a == result.b)
+    for field in ("positions", "mapping"):
+        old = rec[f"{name}/{field}"]
+        assert getattr(result, field).shape == old.shape, field
+        np.testing.assert_allclose(getattr(result, field), old, rtol=0, atol=1e-12, err_msg=field)
+    for key in ("avoidance.corrected", "avoidance.partner", "avoidance.tangent"):
+        np.testing.assert_array_equal(result.info[key], rec[f"{name}/{key}"], err_msg=key)
+    old_h, old_rot = rec[f"{name}/headings"], rec[f"{name}/rotation.rotated"]
+    np.testing.assert_allclose(result.headings[:, ~circles], old_h[:, ~circles], rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(result.info["rotation.rotated"][:, ~circles], old_rot[:, ~circles])
+    if circles.any():
+        assert np.all(result.headings[:, circles] == result.headings[0, circles])
+        assert np.all(result.info["rotation.rotated"][:, circles] == 0)
+        gamma = build_components(_REC.load(*_REC.CASES[name][:2]))["rotation"].params.gamma
+        turns = (old_h[:, circles] - old_h[0, circles]) / gamma
+        np.testing.assert_allclose(turns, np.round(turns), atol=1e-6)
+        np.testing.assert_array_equal(np.round(turns[1:] - turns[:-1]), old_rot[:, circles])

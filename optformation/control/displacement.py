@@ -33,10 +33,12 @@ eqs. (2.22)/(3.21) for a batch of candidate mappings, and
 :meth:`~Ch2Controller.converged`, the termination test of Algorithm 6
 (:func:`displacement_error`).
 
-The neighbourhood graphs come from :mod:`optformation.neighbourhood` and are
-shared through the step's ``cache`` (keys ``"sensing_graph"`` and
-``"avoidance_graph"``), so that the avoidance steps of
-:mod:`optformation.thesis.avoidance` reuse them.
+The neighbourhoods come from :mod:`optformation.neighbourhood` as directed
+edge arrays (:func:`neighbourhood_edges`; no graph is built in a step) read
+off the step's proximity cache, and are shared through the step's ``cache``
+(keys ``("sensing_edges", R, model)`` and ``("avoidance_edges", R, model)``),
+so that the avoidance steps of :mod:`optformation.thesis.avoidance` reuse
+them; :func:`neighbourhood_graph` gives them as networkx graphs.
 
 References
 ----------
@@ -69,6 +71,8 @@ __all__ = [
     "neighbourhood_weights",
     "neighbourhood_desired",
     "neighbourhood_graph",
+    "neighbourhood_edges",
+    "closed_neighbourhood_weights",
     "PreviousDesired",
     "ISOLATED_RULES",
 ]
@@ -81,6 +85,45 @@ ISOLATED_RULES: tuple[str, ...] = ("group", "slot", "hold")
 # neighbourhoods
 # ---------------------------------------------------------------------------
 
+def _step_ellipses(ctx: StepContext):
+    """The state's :class:`~optformation.geometry.EllipseArray`, built once per step (``ctx.cache["ellipses"]``)."""
+    E = ctx.cache.get("ellipses")
+    if E is None:
+        E = ctx.state.ellipses()
+        ctx.cache["ellipses"] = E
+    return E
+
+
+def _step_proximity(ctx: StepContext):
+    prox = ctx.cache.get("proximity")
+    return prox if prox is not None and hasattr(prox, "query") else None
+
+
+def neighbourhood_edges(ctx: StepContext, kind: str, R: float, model: str) -> tuple[np.ndarray, np.ndarray]:
+    r"""The sensing (``kind="sensing"``) or avoidance (``"avoidance"``) relation of the step as edge arrays.
+
+    ``(rows, cols)``: ``cols[k]`` is a neighbour of ``rows[k]`` (directed;
+    the edge model of Assumption 2 gives both directions of each pair, the
+    ovals of eq. (3.4) ``i -> j`` when :math:`E_i` senses :math:`E_j`),
+    sorted by ``(row, col)``, read-only
+    (:func:`optformation.neighbourhood.neighbour_edges`).  Computed once per
+    step and kept in ``ctx.cache`` under ``(kind + "_edges", R, model)``;
+    the exact distances and candidate pairs come from the step's proximity
+    cache (``ctx.cache["proximity"]``, shared with the audit) when there is
+    one.
+    """
+    key = (f"{kind}_edges", float(R), model)
+    out = ctx.cache.get(key)
+    if out is None:
+        from ..neighbourhood import neighbour_edges
+
+        out = neighbour_edges(_step_ellipses(ctx), R, model=model, proximity=_step_proximity(ctx))
+        for arr in out:
+            arr.setflags(write=False)
+        ctx.cache[key] = out
+    return out
+
+
 def neighbourhood_graph(ctx: StepContext, kind: str, R: float, model: str):
     r"""The sensing (``kind="sensing"``) or avoidance (``"avoidance"``) graph of the step.
 
@@ -89,40 +132,46 @@ def neighbourhood_graph(ctx: StepContext, kind: str, R: float, model: str):
     eq. (3.4) (a :class:`networkx.DiGraph` with the edge ``i -> j`` when
     :math:`E_i` senses :math:`E_j`).  Edges carry ``"distance"``.
 
-    Built once per step and kept in ``ctx.cache`` under ``(kind + "_graph",
-    R, model)``; the plain key ``"sensing_graph"`` / ``"avoidance_graph"`` is
-    also set when free, for the other parts of the step.  The edge model is
-    read off the step's proximity cache (``ctx.cache["proximity"]`` of
-    :mod:`optformation.simulation`, exact distances shared with the audit)
-    when there is one; otherwise, and for the oval model,
-    :func:`optformation.neighbourhood.sensing_graph` /
-    :func:`~optformation.neighbourhood.avoidance_graph` build it.
+    The graph of :func:`neighbourhood_edges` (which the controllers and the
+    avoidance steps use; they build no graph), for inspection and for graph
+    algorithms; kept in ``ctx.cache`` under ``(kind + "_graph", R, model)``,
+    and under the plain key ``"sensing_graph"`` / ``"avoidance_graph"`` when
+    free.
     """
     key = (f"{kind}_graph", float(R), model)
     graph = ctx.cache.get(key)
     if graph is None:
-        prox = ctx.cache.get("proximity")
-        if model == "edge" and prox is not None and hasattr(prox, "query"):
-            import networkx as nx
+        import networkx as nx
 
-            pd = prox.query(R)
-            graph = nx.Graph()
-            graph.add_nodes_from(range(ctx.state.n))
-            graph.add_edges_from((int(i), int(j), {"distance": float(d)}) for i, j, d in zip(pd.i, pd.j, pd.distance))
-        else:
-            from .. import neighbourhood as nb
+        rows, cols = neighbourhood_edges(ctx, kind, R, model)
+        n = ctx.state.n
+        if model == "edge":
+            keep = rows < cols
+            rows, cols = rows[keep], cols[keep]
+        graph = nx.DiGraph() if model == "oval" else nx.Graph()
+        graph.add_nodes_from(range(n))
+        if rows.size:
+            lo, hi = np.minimum(rows, cols), np.maximum(rows, cols)
+            prox = _step_proximity(ctx)
+            if prox is not None:
+                d = prox.pair_distance(np.stack([lo, hi], 1))
+            else:
+                from ..separation import distances
 
-            build = nb.sensing_graph if kind == "sensing" else nb.avoidance_graph
-            graph = build(ctx.state.ellipses(), R, model=model)
+                E = _step_ellipses(ctx)
+                res = distances(E[lo], E[hi])
+                d = np.where(res.overlap, 0.0, res.distance)
+            graph.add_edges_from((int(i), int(j), {"distance": float(x)}) for i, j, x in zip(rows, cols, d))
         ctx.cache[key] = graph
         ctx.cache.setdefault(f"{kind}_graph", graph)
     return graph
 
 
 def _edges(graph, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """Directed edge arrays ``(rows, cols)``: ``cols[k]`` is a neighbour of ``rows[k]``.
+    """Directed edge arrays ``(rows, cols)`` of a graph: ``cols[k]`` is a neighbour of ``rows[k]``.
 
-    An undirected graph gives both directions.  Self-loops are dropped.
+    An undirected graph gives both directions.  Self-loops are dropped; the
+    edges are sorted by ``(row, col)`` (the order of :func:`neighbourhood_edges`).
     """
     edges = np.array([(int(i), int(j)) for i, j in graph.edges()], dtype=np.int64).reshape(-1, 2)
     if edges.size and (edges.min() < 0 or edges.max() >= n):
@@ -135,15 +184,17 @@ def _edges(graph, n: int) -> tuple[np.ndarray, np.ndarray]:
     return edges[:, 0], edges[:, 1]
 
 
-def neighbourhood_weights(graph, n: int) -> tuple[sp.csr_matrix, np.ndarray]:
-    r"""The averaging matrix of the closed neighbourhoods and the isolated agents.
+def closed_neighbourhood_weights(rows: np.ndarray, cols: np.ndarray, n: int) -> tuple[sp.csr_matrix, np.ndarray]:
+    r"""The averaging matrix of the closed neighbourhoods from directed edge arrays.
 
     .. math::
 
         W_{ij} = \frac{1}{m_i + 1}\quad (j \in \{i\}\cup H_i),\qquad 0 \text{ otherwise},
 
-    where :math:`m_i = |H_i|` is the number of neighbours of agent :math:`i`
-    in ``graph`` (for a directed graph, the agents :math:`i` senses).
+    with ``cols[k]`` a neighbour of ``rows[k]`` (distinct edges, no
+    self-loops) and :math:`m_i` the number of edges leaving :math:`i`.  The
+    CSR arrays are written directly, each row's columns in increasing order
+    (the canonical form of :func:`neighbourhood_weights`).
 
     Returns
     -------
@@ -152,12 +203,37 @@ def neighbourhood_weights(graph, n: int) -> tuple[sp.csr_matrix, np.ndarray]:
     isolated : ndarray of bool, shape (n,)
         Agents with :math:`m_i = 0`.
     """
-    rows, cols = _edges(graph, n)
-    rows = np.concatenate([np.arange(n), rows])
-    cols = np.concatenate([np.arange(n), cols])
-    deg = np.bincount(rows, minlength=n).astype(float)
-    W = sp.csr_matrix((1.0 / deg[rows], (rows, cols)), shape=(n, n))
-    return W, deg == 1.0
+    r = np.concatenate([np.arange(n, dtype=np.int64), np.asarray(rows, dtype=np.int64)])
+    c = np.concatenate([np.arange(n, dtype=np.int64), np.asarray(cols, dtype=np.int64)])
+    order = np.lexsort((c, r))
+    r, c = r[order], c[order]
+    count = np.bincount(r, minlength=n)
+    indptr = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(count, out=indptr[1:])
+    deg = count.astype(float)
+    W = sp.csr_matrix((1.0 / deg[r], c, indptr), shape=(n, n))
+    return W, count == 1
+
+
+def neighbourhood_weights(graph, n: int) -> tuple[sp.csr_matrix, np.ndarray]:
+    r"""The averaging matrix of the closed neighbourhoods and the isolated agents.
+
+    .. math::
+
+        W_{ij} = \frac{1}{m_i + 1}\quad (j \in \{i\}\cup H_i),\qquad 0 \text{ otherwise},
+
+    where :math:`m_i = |H_i|` is the number of neighbours of agent :math:`i`
+    in ``graph`` (for a directed graph, the agents :math:`i` senses); the
+    graph form of :func:`closed_neighbourhood_weights`.
+
+    Returns
+    -------
+    W : scipy.sparse.csr_matrix, shape (n, n)
+        Row-stochastic.
+    isolated : ndarray of bool, shape (n,)
+        Agents with :math:`m_i = 0`.
+    """
+    return closed_neighbourhood_weights(*_edges(graph, n), n)
 
 
 def neighbourhood_desired(
@@ -438,12 +514,16 @@ class Ch2Controller(Controller):
         """The neighbourhood graph :math:`H` of this step (cached in ``ctx.cache``)."""
         return neighbourhood_graph(ctx, "sensing", self.params.R_sen, self._model)
 
+    def sensing_edges(self, ctx: StepContext) -> tuple[np.ndarray, np.ndarray]:
+        """The neighbourhoods :math:`H` of this step as edge arrays (:func:`neighbourhood_edges`, cached)."""
+        return neighbourhood_edges(ctx, "sensing", self.params.R_sen, self._model)
+
     def weights(self, ctx: StepContext) -> tuple[sp.csr_matrix, np.ndarray]:
-        """``(W, isolated)`` of :func:`neighbourhood_weights` for this step (cached)."""
+        """``(W, isolated)`` of :func:`closed_neighbourhood_weights` for this step (cached)."""
         key = ("sensing_weights", float(self.params.R_sen), self._model)
         out = ctx.cache.get(key)
         if out is None:
-            out = neighbourhood_weights(self.sensing_graph(ctx), ctx.state.n)
+            out = closed_neighbourhood_weights(*self.sensing_edges(ctx), ctx.state.n)
             ctx.cache[key] = out
         return out
 
@@ -453,7 +533,7 @@ class Ch2Controller(Controller):
         W, isolated = self.weights(ctx)
         g = neighbourhood_desired(ctx.state.positions, ctx.formation, ctx.mapping[None, :], W, isolated, self.isolated)[0]
         self._info = {
-            "neighbours": np.asarray(W.getnnz(axis=1) - 1, dtype=np.int64),
+            "neighbours": np.diff(W.indptr).astype(np.int64) - 1,
             "isolated": int(np.count_nonzero(isolated)),
         }
         return g
@@ -556,7 +636,7 @@ class Ch3Controller(Ch2Controller):
         d = self._previous.distance(ctx, g)
         bound = math.inf
         if n >= 2:
-            rows, cols = _edges(neighbourhood_graph(ctx, "avoidance", prm.R_avo, self._model), n)
+            rows, cols = neighbourhood_edges(ctx, "avoidance", prm.R_avo, self._model)
             if rows.size:
                 bound = float(np.min(theorem1_bound(n, prm.R_avo, prm.d_stop, prm.epsilon, d[rows], d[cols])))
         self._info.update({"sigma": prm.sigma, "lam": prm.lam, "theorem1_bound": bound, "lam_within_bound": bool(prm.lam < bound)})

@@ -80,7 +80,7 @@ import numpy as np
 
 from .._validate import as_choice
 from ..control.base import AvoidanceStep, StepContext
-from ..control.displacement import PreviousDesired, _edges, neighbourhood_graph, theorem1_bound
+from ..control.displacement import PreviousDesired, neighbourhood_edges, theorem1_bound
 from ..errors import ValidationError
 from ..params import Ch2Params, Ch3Params
 from ..separation import distances
@@ -154,62 +154,145 @@ class PairGeometry:
         return self.rows.shape[0]
 
 
-def pair_geometry(ctx: StepContext, rows: np.ndarray, cols: np.ndarray, *, distance: str, delta: float) -> PairGeometry:
+class _PairTable:
+    """Distances and inner tangents of unordered pairs ``a < b`` of one state, sorted by the key ``a * n + b``.
+
+    Distances, normals and overlap flags are filled for every pair added;
+    the tangent points only where ``has_t`` (computed on demand).
+    """
+
+    def __init__(self, n: int):
+        self.n = n
+        self.keys = np.zeros(0, dtype=np.int64)
+        self.distance = np.zeros(0)
+        self.normal = np.zeros((0, 2))
+        self.overlap = np.zeros(0, dtype=bool)
+        self.has_t = np.zeros(0, dtype=bool)
+        self.tvalid = np.zeros(0, dtype=bool)
+        self.p1 = np.zeros((0, 2, 2))
+        self.p2 = np.zeros((0, 2, 2))
+
+    def find(self, keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Positions of ``keys`` in the table and whether each is there."""
+        if self.keys.size == 0:
+            return np.zeros(keys.shape[0], dtype=np.int64), np.zeros(keys.shape[0], dtype=bool)
+        pos = np.minimum(np.searchsorted(self.keys, keys), self.keys.size - 1)
+        return pos, self.keys[pos] == keys
+
+    def add(self, keys, distance, normal, overlap, *, p1=None, p2=None, tvalid=None) -> None:
+        """Add rows for new (sorted, distinct) ``keys``; with ``p1, p2, tvalid`` their tangents too."""
+        m = keys.shape[0]
+        has = p1 is not None
+        if not has:
+            p1 = p2 = np.full((m, 2, 2), np.nan)
+            tvalid = np.zeros(m, dtype=bool)
+        allkeys = np.concatenate([self.keys, keys])
+        order = np.argsort(allkeys, kind="stable")
+        self.keys = allkeys[order]
+        for name, new in (("distance", distance), ("normal", normal), ("overlap", overlap), ("has_t", np.full(m, has)),
+                          ("tvalid", tvalid), ("p1", p1), ("p2", p2)):
+            setattr(self, name, np.concatenate([getattr(self, name), new])[order])
+
+
+#: Distance above which a pair is clear for certain (the exact kernels agree that it has tangents),
+#: so that its tangents may be left uncomputed when no decision needs them.
+_CLEAR = 1e-6
+
+
+def pair_geometry(ctx: StepContext, rows: np.ndarray, cols: np.ndarray, *, distance: str, delta: float,
+                  tangents: Any = True) -> PairGeometry:
     """Tangents and distances of the directed pairs, each unordered pair computed once.
 
     ``distance="fast"``/``"qp"``: one call of
     :func:`optformation.tangency.tangents_batch` (exact tangents and exact
     distances); ``"search"``: the thesis's Algorithms 1-3 per pair, with
-    ``delta`` and the run's random stream ``ctx.rng``.  For the exact methods
+    ``delta`` and the run's random stream ``ctx.rng`` (the pairs in
+    increasing order of ``(min(i, j), max(i, j))``).  For the exact methods
     the distances and the separating normals come from the step's proximity
     cache (``ctx.cache["proximity"]``, shared with the audit) or
     :func:`optformation.separation.distances`; for the search, from its
-    closest points.  Results are kept in ``ctx.cache["tangents"]`` (a
-    dict ``(a, b, method) -> (inner points on E_a (2, 2), on E_b (2, 2),
-    distance, valid, unit normal from E_a to E_b)`` with ``a < b``) for the
-    other parts of the step.
+    closest points.  Results are kept in ``ctx.cache["tangents"]`` (a dict
+    ``method -> table`` of the unordered pairs ``a < b`` seen in the step:
+    distance, unit normal from :math:`E_a` to :math:`E_b`, overlap, and the
+    inner tangent points on :math:`E_a` and on :math:`E_b` where computed),
+    so that a later call computes only what it has not seen.  Vectorised over
+    the pairs (the search excepted).
+
+    ``tangents``: ``True`` (all pairs), ``False`` (none) or a boolean mask
+    of the pairs whose tangents are wanted (exact methods; the search always
+    gives both).  A pair without computed tangents has ``valid`` False and
+    NaN ``vectors``; its ``normal`` is given when its distance exceeds
+    ``_CLEAR`` (then the tangents exist), NaN otherwise.
     """
-    E = ctx.state.ellipses()
+    rows = np.asarray(rows, dtype=np.int64)
+    cols = np.asarray(cols, dtype=np.int64)
+    P = rows.shape[0]
+    if P == 0:
+        return PairGeometry(rows, cols, np.full((0, 2, 2), np.nan), np.zeros(0), np.zeros(0, dtype=bool), np.full((0, 2), np.nan))
+    n = ctx.state.n
     a = np.minimum(rows, cols)
     b = np.maximum(rows, cols)
-    P = rows.shape[0]
-    vectors = np.full((P, 2, 2), np.nan)
-    dist = np.zeros(P)
-    valid = np.zeros(P, dtype=bool)
-    normal = np.full((P, 2), np.nan)
-    if P == 0:
-        return PairGeometry(rows, cols, vectors, dist, valid, normal)
+    keys = a * n + b
     method = "search" if distance == "search" else "exact"
     store = ctx.cache.setdefault("tangents", {})
-    pairs = np.unique(np.stack([a, b], 1), axis=0)
-    missing = [(int(x), int(y)) for x, y in pairs if (int(x), int(y), method) not in store]
-    if missing:
-        ma = np.array([m[0] for m in missing])
-        mb = np.array([m[1] for m in missing])
+    table = store.get(method)
+    if table is None or table.n != n:
+        table = store[method] = _PairTable(n)
+    pos, known = table.find(keys)
+    E = None
+    if not np.all(known):
+        miss = np.unique(keys[~known])  # increasing keys: lexicographic (a, b)
+        ma, mb = miss // n, miss % n
+        E = _ellipses(ctx)
         if method == "exact":
-            from ..tangency import tangents_batch
-
-            tb = tangents_batch(E[ma], E[mb])
             prox = ctx.cache.get("proximity")
             if prox is not None and hasattr(prox, "pair_data"):
                 db = prox.pair_data(np.stack([ma, mb], 1))  # shared with the audit
             else:
                 db = distances(E[ma], E[mb])
-            for k, key in enumerate(missing):
-                ok = bool(tb.valid[k]) and not bool(db.overlap[k])
-                store[key + (method,)] = (tb.inner_point1[k], tb.inner_point2[k], float(db.distance[k]), ok, np.array(db.normal[k]))
+            table.add(miss, np.asarray(db.distance, dtype=float), np.asarray(db.normal, dtype=float).reshape(-1, 2),
+                      np.asarray(db.overlap, dtype=bool))
         else:
-            for key in missing:
-                store[key + (method,)] = _search_pair(E[key[0]], E[key[1]], ctx.rng, delta)
-    for k in range(P):
-        pa, pb, d, ok, w = store[(int(a[k]), int(b[k]), method)]
-        dist[k] = d
-        valid[k] = ok
-        if ok:
-            forward = rows[k] == a[k]
-            vectors[k] = (pb - pa) if forward else (pa - pb)
-            normal[k] = w if forward else -w
-    return PairGeometry(rows, cols, vectors, dist, valid, normal)
+            found = [_search_pair(E[int(x)], E[int(y)], ctx.rng, delta) for x, y in zip(ma, mb)]
+            table.add(miss, np.array([f[2] for f in found], dtype=float), np.array([f[4] for f in found], dtype=float).reshape(-1, 2),
+                      np.zeros(miss.size, dtype=bool), p1=np.array([f[0] for f in found]).reshape(-1, 2, 2),
+                      p2=np.array([f[1] for f in found]).reshape(-1, 2, 2), tvalid=np.array([f[3] for f in found], dtype=bool))
+        pos, known = table.find(keys)
+    if method == "exact":
+        want = np.ones(P, dtype=bool) if tangents is True else (np.zeros(P, dtype=bool) if tangents is False
+                                                                else np.asarray(tangents, dtype=bool))
+        need = want & ~table.has_t[pos]
+        if np.any(need):
+            from ..tangency import tangents_batch
+
+            mk = np.unique(keys[need])
+            mpos = table.find(mk)[0]
+            E = _ellipses(ctx) if E is None else E
+            tb = tangents_batch(E[mk // n], E[mk % n])
+            table.p1[mpos] = tb.inner_point1
+            table.p2[mpos] = tb.inner_point2
+            table.tvalid[mpos] = tb.valid
+            table.has_t[mpos] = True
+    has_t = table.has_t[pos]
+    valid = has_t & table.tvalid[pos] & ~table.overlap[pos]
+    dist = table.distance[pos]
+    forward = rows == a
+    pa, pb = table.p1[pos], table.p2[pos]
+    vectors = np.where(forward[:, None, None], pb - pa, pa - pb)
+    vectors[~valid] = np.nan
+    w = table.normal[pos]
+    normal = np.where(forward[:, None], w, -w)
+    normal[~(valid | (~has_t & ~table.overlap[pos] & (dist > _CLEAR)))] = np.nan
+    return PairGeometry(rows, cols, vectors, dist.copy(), valid, normal)
+
+
+def _ellipses(ctx: StepContext):
+    """The state's EllipseArray, built once per step (``ctx.cache["ellipses"]``)."""
+    E = ctx.cache.get("ellipses")
+    if E is None:
+        E = ctx.state.ellipses()
+        ctx.cache["ellipses"] = E
+    return E
 
 
 def _search_pair(e1, e2, rng, delta):
@@ -332,28 +415,54 @@ def _free_tangent(geom: PairGeometry, u: np.ndarray, agents: np.ndarray) -> tupl
     every midline :math:`m_{ij}` is at least :math:`\psi_{ij}/2` (it does not
     point into any wedge).  Returns, per agent of ``agents``, the pair index
     and tangent (0, 1), or -1 when no candidate is feasible (the agent is
-    surrounded) or a pair of its group touches.
+    surrounded) or a pair of its group touches.  Ties go to the first
+    candidate in the order (pair index, tangent).
+
+    Vectorised over all agents at once: the :math:`\sum_i 2 m_i^2`
+    (candidate, member) combinations of the groups (:math:`m_i` members) in
+    one array.
     """
+    agents = np.asarray(agents, dtype=np.int64)
+    A = agents.shape[0]
+    pair = np.full(A, -1, dtype=np.int64)
+    tk = np.full(A, -1, dtype=np.int64)
+    if A == 0 or len(geom) == 0:
+        return pair, tk
     order = np.argsort(geom.rows, kind="stable")
     rows_sorted = geom.rows[order]
     lo = np.searchsorted(rows_sorted, agents, side="left")
     hi = np.searchsorted(rows_sorted, agents, side="right")
-    pair = np.full(agents.shape[0], -1, dtype=np.int64)
-    tk = np.full(agents.shape[0], -1, dtype=np.int64)
-    for q, (a, s, e) in enumerate(zip(agents, lo, hi)):
-        ks = order[s:e]
-        if not np.all(geom.valid[ks]):
-            continue
-        V = geom.vectors[ks].reshape(-1, 2)  # (2m, 2): pair ks[c // 2], tangent c % 2
-        ang = vector_angle(V[:, None, :], geom.midline[ks][None, :, :])  # (2m, m)
-        inside = ang < 0.5 * geom.psi[ks][None, :] - _WEDGE_TOL
-        feasible = ~np.any(inside, axis=1)
-        if not np.any(feasible):
-            continue
-        theta = np.where(feasible, vector_angle(u[a][None, :], V), np.inf)
-        c = int(np.argmin(theta))
-        pair[q] = ks[c // 2]
-        tk[q] = c % 2
+    m = hi - lo
+    # an agent whose group has a touching pair (no tangents) is left at -1
+    bad = np.concatenate([[0], np.cumsum(~geom.valid[order])])
+    good = (m > 0) & (bad[hi] - bad[lo] == 0)
+    q = np.flatnonzero(good)
+    if q.size == 0:
+        return pair, tk
+    mq, loq = m[q], lo[q]
+    start = np.concatenate([[0], np.cumsum(mq)[:-1]])  # offset of each agent's members in ``sel``
+    M = int(mq.sum())
+    owner = np.repeat(np.arange(q.size), mq)  # agent (index into q) of each member
+    sel = order[np.repeat(loq, mq) + (np.arange(M) - np.repeat(start, mq))]  # pair index of each member
+    # candidates: (member, tangent), member-major as in vectors[ks].reshape(-1, 2)
+    cand_pair = np.repeat(sel, 2)
+    cand_t = np.tile(np.array([0, 1]), M)
+    cand_owner = np.repeat(owner, 2)
+    V = geom.vectors[cand_pair, cand_t]  # (2M, 2)
+    # combinations (candidate, member of the same group)
+    reps = mq[cand_owner]
+    C = np.repeat(np.arange(2 * M), reps)
+    cstart = np.concatenate([[0], np.cumsum(reps)[:-1]])
+    member = sel[np.repeat(start[cand_owner], reps) + (np.arange(C.size) - np.repeat(cstart, reps))]
+    ang = vector_angle(V[C], geom.midline[member])
+    inside = ang < 0.5 * geom.psi[member] - _WEDGE_TOL
+    feasible = np.bincount(C, weights=inside, minlength=2 * M) == 0
+    theta = np.where(feasible, vector_angle(u[agents[q]][cand_owner], V), np.inf)
+    # the first minimiser per agent (candidates are in their order within each agent)
+    best = _first_per_group(cand_owner, theta)
+    hit = feasible[best]
+    pair[q[hit]] = cand_pair[best[hit]]
+    tk[q[hit]] = cand_t[best[hit]]
     return pair, tk
 
 
@@ -381,12 +490,65 @@ class _AngleAvoidance(AvoidanceStep):
     def info(self) -> dict[str, Any]:
         return dict(self._info)
 
-    def geometry(self, ctx: StepContext) -> PairGeometry:
-        """Tangents and distances of every (agent, member of its avoidance group) pair."""
-        graph = neighbourhood_graph(ctx, "avoidance", self.params.R_avo, self._model)
-        rows, cols = _edges(graph, ctx.state.n)
+    def geometry(self, ctx: StepContext, tangents: Any = True) -> PairGeometry:
+        """Tangents and distances of every (agent, member of its avoidance group) pair.
+
+        ``tangents`` as in :func:`pair_geometry` (``True``: all, cached for
+        the step; ``False``: distances and normals only; a mask over the
+        pairs of :func:`neighbourhood_edges`).
+        """
         delta = getattr(self.params, "delta", Ch2Params().delta)
-        return pair_geometry(ctx, rows, cols, distance=self.params.distance, delta=delta)
+        rows, cols = neighbourhood_edges(ctx, "avoidance", self.params.R_avo, self._model)
+        if tangents is not True:
+            return pair_geometry(ctx, rows, cols, distance=self.params.distance, delta=delta, tangents=tangents)
+        key = ("avoidance_geometry", float(self.params.R_avo), self._model, self.params.distance, float(delta))
+        geom = ctx.cache.get(key)
+        if geom is None:
+            geom = pair_geometry(ctx, rows, cols, distance=self.params.distance, delta=delta)
+            ctx.cache[key] = geom
+        return geom
+
+    def _conflicts(self, ctx: StepContext, u: np.ndarray, speed: np.ndarray, coef: np.ndarray):
+        r"""The pair geometry and the conflicting pairs of the step (the pairs that trigger a correction).
+
+        A pair :math:`(i, j)` conflicts when :math:`u_i \ne 0` points into
+        the wedge of :math:`E_j` (:math:`\varphi_{ij} < \psi_{ij}/2`, or the
+        pair touches) and, in the safe reading, the travel of :math:`u_i`
+        towards :math:`E_j` exceeds its share,
+        :math:`|u_i|\cos\alpha_{ij} > c_i (d_{ij}^{min} - d_{stop})^+`.
+
+        The share test needs only the distances and normals, so in the safe
+        reading with the exact kernels the tangents are computed (in one
+        batch) only for the groups of the agents that have a pair failing it:
+        only such a pair can conflict, and the free tangent and the travel
+        limit of a conflicting agent look at every member of its group.  The
+        decisions are those of computing every tangent.  The printed reading
+        and the search compute all of them.
+        """
+        prm = self.params
+        if self.reading == "printed" or prm.distance == "search":
+            geom = self.geometry(ctx)
+            need = None
+        else:
+            geom = self.geometry(ctx, tangents=False)
+            need = self._share_exceeded(geom, u, speed, coef) & (speed > 0)[geom.rows]
+            if np.any(need):
+                geom = self.geometry(ctx, tangents=np.isin(geom.rows, np.unique(geom.rows[need])))
+        phi, conflict = avoidance_angles(geom, u)
+        conflict &= (speed > 0)[geom.rows]
+        if self.reading == "safe":
+            conflict &= self._share_exceeded(geom, u, speed, coef)
+        if need is not None:
+            conflict &= need  # the other pairs keep their nominal step on the share test (their normal is known)
+        return geom, phi, conflict
+
+    def _share_exceeded(self, geom: PairGeometry, u: np.ndarray, speed: np.ndarray, coef: np.ndarray) -> np.ndarray:
+        """Pairs whose nominal travel towards the member exceeds its share (2.33)-(2.34); NaN normals (touching) count."""
+        with np.errstate(invalid="ignore", divide="ignore"):
+            u_hat = u[geom.rows] / speed[geom.rows][:, None]
+            cos = np.einsum("ij,ij->i", u_hat, geom.normal)
+        share = coef[geom.rows] * np.maximum(0.0, geom.distance - self.params.d_stop)
+        return ~(speed[geom.rows] * cos <= share)  # NaN (touching) stays a conflict
 
     # hooks ------------------------------------------------------------------
     def _coefficient(self, ctx, geom, desired) -> np.ndarray:
@@ -413,18 +575,9 @@ class _AngleAvoidance(AvoidanceStep):
         coef = self._coefficient(ctx, None, desired)
         if self.reading == "safe":
             coef = np.minimum(coef, SAFE_SHARE)
-        geom = self.geometry(ctx)
         speed = np.hypot(u[:, 0], u[:, 1])
+        geom, phi, conflict = self._conflicts(ctx, u, speed, coef)
         if len(geom):
-            phi, conflict = avoidance_angles(geom, u)
-            conflict &= (speed > 0)[geom.rows]
-            if self.reading == "safe":
-                # keep a nominal step whose travel towards E_j stays within its share (2.33)-(2.34)
-                with np.errstate(invalid="ignore", divide="ignore"):
-                    u_hat = u[geom.rows] / speed[geom.rows][:, None]
-                    cos = np.einsum("ij,ij->i", u_hat, geom.normal)
-                share = coef[geom.rows] * np.maximum(0.0, geom.distance - prm.d_stop)
-                conflict &= ~(speed[geom.rows] * cos <= share)  # NaN (touching) stays a conflict
             agents = np.unique(geom.rows[conflict])
             if agents.size:
                 if self.reading == "printed":
@@ -677,7 +830,7 @@ class AdaptiveAvoidance(_AngleAvoidance):
         prm = self.params
         n = ctx.state.n
         self._d_goal = self._previous.distance(ctx, desired)
-        g = self.geometry(ctx)
+        g = self.geometry(ctx, tangents=False)  # the distances only
         sums = np.bincount(g.rows, weights=g.distance, minlength=n) if len(g) else np.zeros(n)
         with np.errstate(invalid="ignore", divide="ignore"):
             zeta = np.where(sums > 0, prm.lam * self._d_goal / np.where(sums > 0, sums, 1.0), 0.0)

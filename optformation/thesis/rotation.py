@@ -78,8 +78,12 @@ class SelfCentreRotation(RotationStep):
     distance there (:func:`nearest_agents`).
 
     Thesis note: step (iii) does not say what happens on ties; the current
-    heading is kept unless a rotated one is strictly farther (so circles
-    never turn), then :math:`+\gamma` before :math:`-\gamma`.
+    heading is kept unless a rotated one is strictly farther, then
+    :math:`+\gamma` before :math:`-\gamma`.  A circle (:math:`a_i = b_i`)
+    never turns: its three headings give the same set and the same distance,
+    so no distance is computed for it (computed, the three exact distances
+    differ by round-off, up to about 1e-14, and the strict comparison would
+    turn circles at random; with the search, by its sampling error).
 
     Thesis note: the rotation is applied every iteration against the nearest
     agent, however far (the thesis attributes the larger heading changes of
@@ -88,6 +92,11 @@ class SelfCentreRotation(RotationStep):
 
     :meth:`info` gives ``nearest`` (per agent), ``rotated`` (-1, 0, +1 per
     agent) and ``n_rotated``.
+
+    Cost per step: the nearest agents at the moved positions
+    (:meth:`optformation.proximity.ProximityCache.nearest`, k-d tree
+    culling) and one batched distance call for the :math:`3N_e` candidate
+    headings of the :math:`N_e` agents that are not circles.
     """
 
     name = "thesis-rotation"
@@ -150,9 +159,11 @@ class SelfCentreRotation(RotationStep):
         s = ctx.state
         moved = EllipseArray(s.positions + ctx.dt * np.asarray(u, dtype=float), s.a, s.b, s.headings)
         nearest, _ = nearest_agents(moved)
-        D = self.candidate_distances(moved, nearest, ctx.rng)
+        # a circle's rotated copies are the same set: it keeps its heading (no distances computed)
+        turns = (nearest >= 0) & (np.asarray(s.a) != np.asarray(s.b))
+        D = self.candidate_distances(moved, np.where(turns, nearest, -1), ctx.rng)
         choice = np.zeros(n, dtype=np.int64)
-        ok = nearest >= 0
+        ok = turns
         Dk = D[ok]
         c = np.zeros(Dk.shape[0], dtype=np.int64)
         plus = Dk[:, 1] > Dk[:, 0]
