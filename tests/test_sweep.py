@@ -189,6 +189,31 @@ def _deterministic(table):
     return [{k: r[k] for k in keep} for r in table.to_pylist()]
 
 
+def test_in_process_run_gives_the_cluster_s_table(finished, tmp_path, monkeypatch):
+    """``--workers 0``: the same tasks, rows and table, run here without a cluster; ``out_dir=None`` writes nothing."""
+    f, out_whole = finished
+    from optformation.sweep import engine
+
+    def no_cluster(*a, **k):
+        raise AssertionError("workers=0 must not start or contact a cluster")
+
+    monkeypatch.setattr(engine, "_client", no_cluster)
+    out = tmp_path / "here"
+    assert _main([f, "--out", out, "--workers", "0", "--quiet"]) == 0
+    whole = pq.read_table(out_whole / "results.parquet")
+    here = pq.read_table(out / "results.parquet")
+    assert _deterministic(here) == _deterministic(whole)
+    host = f"{__import__('socket').gethostname()}:{os.getpid()}"
+    assert set(here.column("worker").to_pylist()) == {host}
+    assert host not in set(whole.column("worker").to_pylist())  # the cluster's rows came from its workers
+    sweep = load_sweep(f)
+    monkeypatch.chdir(tmp_path)
+    res = run_sweep(sweep, None, workers=0, quiet=True)
+    assert res.out_dir is None and res.files == {} and _deterministic(res.table) == _deterministic(whole)
+    assert [r["task"] for r in res.rows] == whole.column("task").to_pylist()
+    assert os.listdir(tmp_path) == ["here"]  # in memory: nothing written
+
+
 def test_interrupted_then_resumed_gives_the_same_table(finished, address, tmp_path):
     f, out_whole = finished
     out = tmp_path / "out"

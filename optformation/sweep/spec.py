@@ -230,7 +230,7 @@ def sweep_from_dict(data: Mapping[str, Any], *, path: str = "<in-memory sweep>",
 
     What the commands that run on the sweep engine build in memory
     (``compare-mapping``: :func:`optformation.sweep.kind_mapping.comparison_sweep`;
-    ``bench``: :func:`optformation.sweep.kind_bench.bench_sweep`).  The same
+    ``bench``: :func:`optformation.commands.bench.bench_sweep`).  The same
     checks as :func:`loads_sweep`, every task's input included; ``path``
     names the sweep in messages.  The sweep has no text (``run_sweep`` writes
     no ``sweep.toml`` for it).
