@@ -14,9 +14,12 @@ from optformation.neighbourhood import (
     avoidance_graph,
     candidate_pairs,
     groups,
+    neighbour_edges,
     proximity_pairs,
     sensing_graph,
 )
+from optformation.proximity import ProximityCache
+from optformation.separation import distances
 from optformation.separation import min_distance, pairwise_distances
 
 from _ellipse_strategies import boundary_samples
@@ -172,3 +175,69 @@ def test_bad_input():
             call()
         assert isinstance(info.value, ValidationError)
         assert info.value.field == field
+
+
+# ---------------------------------------------------------------------------
+# neighbour_edges: the same relations as edge arrays (the simulation's form)
+# ---------------------------------------------------------------------------
+
+def _dense_oval_edges(E, R):
+    """Every ordered pair through the kernel, no culling and no disc test: E_j meets the oval of E_i."""
+    n = len(E)
+    i, j = np.nonzero(~np.eye(n, dtype=bool))
+    ov = EllipseArray(E.centers[i], E.a[i] + R, E.b[i] + R, E.headings[i])
+    meets = distances(ov, E[j]).overlap
+    return set(zip(i[meets].tolist(), j[meets].tolist()))
+
+
+@pytest.mark.parametrize("seed, R", [(0, 1.0), (1, 3.0), (4, 0.4)])
+def test_neighbour_edges_against_dense_computations(seed, R):
+    rng = np.random.default_rng(seed)
+    n = 80
+    E = EllipseArray(rng.uniform(-25, 25, (n, 2)), rng.uniform(0.3, 2.5, n), rng.uniform(0.1, 1.0, n), rng.uniform(-3, 3, n))
+    D = pairwise_distances(E)
+    edge = {(i, j) for i in range(n) for j in range(n) if i != j and D[i, j] <= R}
+    oval = _dense_oval_edges(E, R)
+    assert len(edge) > 20 and len(oval) > 10
+    for prox in (None, ProximityCache(E)):
+        for model, expected in (("edge", edge), ("oval", oval)):
+            rows, cols = neighbour_edges(E, R, model=model, proximity=prox)
+            got = list(zip(rows.tolist(), cols.tolist()))
+            assert set(got) == expected and len(got) == len(expected)
+            # sorted by (row, col), no self-loops: the order of numpy.unique over the graph's edges
+            assert got == sorted(got) and np.all(rows != cols)
+    # and the graphs are made of them
+    assert {(i, j) for i, j in sensing_graph(E, R, model="oval").edges} == oval
+    assert {tuple(sorted(e)) for e in sensing_graph(E, R).edges} == {(i, j) for i, j in edge if i < j}
+
+
+def test_oval_disc_test_agrees_with_the_kernel_near_touching():
+    # circles: E_j meets the oval of E_i (a circle of radius r_i + R) iff |c_i - c_j| <= r_i + R + r_j;
+    # centre distances straddling the inscribed-disc test's margin and the touching distance
+    R = 1.5
+    ri, rj = 1.0, 0.7
+    S = ri + R + rj
+    for f, meets in ((1 - 3e-6, True), (1 - 1e-6, True), (1 - 5e-7, True), (1 - 1e-9, True), (1 + 1e-9, False),
+                     (1 + 1e-6, False)):
+        E = EllipseArray([[0.0, 0.0], [S * f, 0.0]], [ri, rj], [ri, rj], [0.0, 0.0])
+        rows, cols = neighbour_edges(E, R, model="oval")
+        assert (set(zip(rows.tolist(), cols.tolist())) == {(0, 1), (1, 0)}) == meets, f
+    # thin ellipses: the disc test decides only inside the inscribed discs, the kernel the rest
+    rng = np.random.default_rng(9)
+    n = 60
+    E = EllipseArray(rng.uniform(-12, 12, (n, 2)), rng.uniform(1.0, 3.0, n), rng.uniform(0.05, 0.3, n), rng.uniform(-3, 3, n))
+    rows, cols = neighbour_edges(E, 0.5, model="oval")
+    assert set(zip(rows.tolist(), cols.tolist())) == _dense_oval_edges(E, 0.5)
+
+
+def test_neighbour_edges_small_and_bad_input():
+    one = EllipseArray([[0.0, 0.0]], [1.0], [1.0], [0.0])
+    for model in ("edge", "oval"):
+        rows, cols = neighbour_edges(one, 2.0, model=model)
+        assert rows.size == cols.size == 0
+    with pytest.raises(ValidationError) as info:
+        neighbour_edges(one, 0.0)
+    assert info.value.field == "R"
+    with pytest.raises(ValidationError) as info:
+        neighbour_edges(one, 1.0, model="disc")
+    assert info.value.field == "model"

@@ -23,6 +23,7 @@ from optformation.separation import distances, min_distance
 from optformation.thesis.avoidance import (
     AdaptiveAvoidance,
     CollisionAngleAvoidance,
+    _free_tangent,
     avoidance_angles,
     pair_geometry,
     vector_angle,
@@ -367,3 +368,167 @@ def test_rotation_with_the_search():
     d = [min_distance(Ellipse(c[0], a[0], b[0], h[0] + s), E1, method="qp").distance for s in (0, CH2.gamma, -CH2.gamma)]
     assert min(abs(d[0] - d[1]), abs(d[0] - d[2])) > 100 * CH2.delta**2
     assert search[0] == pytest.approx(exact[0])
+
+
+# ---------------------------------------------------------------------------
+# the vectorised steps against per-agent loops and against computing every tangent
+# ---------------------------------------------------------------------------
+
+def _crowd(n, seed, *, box=14.0, gap=0.15):
+    """Non-overlapping random ellipses and circles packed in a box (many pairs within R_avo)."""
+    rng = np.random.default_rng(seed)
+    c, a, b, h = [], [], [], []
+    while len(c) < n:
+        ai = rng.uniform(0.5, 2.0)
+        bi = ai if rng.random() < 0.3 else ai * rng.uniform(0.3, 1.0)
+        e = (rng.uniform(-box, box, 2), ai, bi, rng.uniform(-3, 3))
+        if c:
+            d = distances(EllipseArray(np.array(c), np.array(a), np.array(b), np.array(h)),
+                          EllipseArray(np.array([e[0]]), [e[1]], [e[2]], [e[3]]))
+            if np.any(d.overlap | (d.distance < gap)):
+                continue
+        for lst, v in zip((c, a, b, h), e):
+            lst.append(v)
+    return np.array(c), np.array(a), np.array(b), np.array(h)
+
+
+def _free_tangent_loop(geom, u, agents):
+    """The per-agent loop of the free tangent (the implementation before issue 13), as a reference."""
+    order = np.argsort(geom.rows, kind="stable")
+    rows_sorted = geom.rows[order]
+    lo = np.searchsorted(rows_sorted, agents, side="left")
+    hi = np.searchsorted(rows_sorted, agents, side="right")
+    pair = np.full(agents.shape[0], -1, dtype=np.int64)
+    tk = np.full(agents.shape[0], -1, dtype=np.int64)
+    for q, (i, s, e) in enumerate(zip(agents, lo, hi)):
+        ks = order[s:e]
+        if not np.all(geom.valid[ks]):
+            continue
+        V = geom.vectors[ks].reshape(-1, 2)
+        ang = vector_angle(V[:, None, :], geom.midline[ks][None, :, :])
+        feasible = ~np.any(ang < 0.5 * geom.psi[ks][None, :] - 1e-9, axis=1)
+        if not np.any(feasible):
+            continue
+        theta = np.where(feasible, vector_angle(u[i][None, :], V), np.inf)
+        c = int(np.argmin(theta))
+        pair[q] = ks[c // 2]
+        tk[q] = c % 2
+    return pair, tk
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_free_tangent_equals_the_per_agent_loop(seed):
+    c, a, b, h = _crowd(30, seed)
+    ctx = make_ctx(c, a, b, h)
+    n = len(c)
+    D = distances(EllipseArray(c[:, None].repeat(n, 1).reshape(-1, 2), np.repeat(a, n), np.repeat(b, n), np.repeat(h, n)),
+                  EllipseArray(np.tile(c, (n, 1)), np.tile(a, n), np.tile(b, n), np.tile(h, n))).distance.reshape(n, n)
+    rows, cols = np.nonzero((D <= 4.0) & ~np.eye(n, dtype=bool))
+    geom = pair_geometry(ctx, rows, cols, distance="fast", delta=0.01)
+    # a touching pair (no tangents) stops its agents: mark one pair invalid by hand
+    geom.valid[0] = False
+    geom.vectors[0] = np.nan
+    rng = np.random.default_rng(seed)
+    u = rng.normal(size=(n, 2)) * rng.uniform(0.1, 5.0, (n, 1))
+    u[5] = 0.0
+    agents = np.unique(rows)
+    # the wedges of a dense group leave some agents no free tangent, others one
+    got = _free_tangent(geom, u, agents)
+    ref = _free_tangent_loop(geom, u, agents)
+    assert np.array_equal(got[0], ref[0]) and np.array_equal(got[1], ref[1])
+    assert np.any(got[0] == -1) and np.any(got[0] >= 0)
+    # a tie (u along the bisector of two equal tangents) goes to the first candidate, as argmin does
+    ctx2 = make_ctx([[0.0, 0.0], [5.0, 0.0]], 1.0, 1.0)
+    g2 = pair_geometry(ctx2, np.array([0]), np.array([1]), distance="fast", delta=0.01)
+    uu = np.array([[1.0, 0.0], [0.0, 0.0]])
+    assert [x.tolist() for x in _free_tangent(g2, uu, np.array([0]))] == [x.tolist() for x in _free_tangent_loop(g2, uu, np.array([0]))]
+
+
+class _AllTangents:
+    """Mixin: every call of geometry() computes the tangents of every pair (the computation before issue 13)."""
+
+    def geometry(self, ctx, tangents=True):
+        return super().geometry(ctx, True)
+
+
+class _Ch2All(_AllTangents, CollisionAngleAvoidance):
+    pass
+
+
+class _Ch3All(_AllTangents, AdaptiveAvoidance):
+    pass
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3, 4, 5])
+def test_tangents_on_demand_give_the_decisions_of_all_tangents(seed):
+    """The safe reading computes tangents only for the groups with a pair over its share; the
+    corrected controls and every decision must be those of computing all of them."""
+    c, a, b, h = _crowd(28, 10 + seed, gap=0.05 if seed % 2 else 0.3)
+    n = len(c)
+    rng = np.random.default_rng(seed)
+    checked = {"some_kept": 0, "some_corrected": 0, "lazy": 0}
+    for scale in (0.05, 0.5, 3.0):
+        u = rng.normal(size=(n, 2)) * scale
+        u[rng.random(n) < 0.15] = 0.0
+        desired = c + u
+        for fast, full, prm in ((CollisionAngleAvoidance, _Ch2All, CH2), (AdaptiveAvoidance, _Ch3All, CH3)):
+            outs = []
+            for cls in (fast, full):
+                ctx = make_ctx(c, a, b, h, step=3)
+                av = cls(prm)
+                av.reset(None, None)
+                outs.append((av.apply(ctx, u, np.zeros(n), desired)[0], av.info(), ctx.cache["avoidance_desired"]))
+                if cls is fast:
+                    table = ctx.cache["tangents"]["exact"]
+                    lazy = 0 < np.count_nonzero(table.has_t) < table.has_t.size
+            (u1, i1, g1), (u2, i2, g2) = outs
+            assert np.array_equal(u1, u2)
+            assert np.array_equal(g1, g2)
+            for key in ("corrected", "partner", "tangent"):
+                assert np.array_equal(i1[key], i2[key]), key
+            assert np.array_equal(i1["d_min"], i2["d_min"], equal_nan=True)
+            checked["some_corrected"] += int(i1["n_corrected"] > 0)
+            checked["some_kept"] += int(i1["n_corrected"] < n)
+            checked["lazy"] += int(lazy and i1["n_corrected"] > 0)  # some tangents skipped, some agents corrected
+    assert checked["some_corrected"] >= 3 and checked["some_kept"] >= 3 and checked["lazy"] >= 1, checked
+
+
+def test_pair_geometry_with_tangents_on_demand():
+    c, a, b, h = _crowd(20, 21)
+    n = len(c)
+    rows, cols = np.nonzero(~np.eye(n, dtype=bool))
+    full = pair_geometry(make_ctx(c, a, b, h), rows, cols, distance="fast", delta=0.01)
+    mask = np.random.default_rng(0).random(rows.size) < 0.3
+    ctx = make_ctx(c, a, b, h)
+    none = pair_geometry(ctx, rows, cols, distance="fast", delta=0.01, tangents=False)
+    part = pair_geometry(ctx, rows, cols, distance="fast", delta=0.01, tangents=mask)
+    for g in (none, part):
+        assert np.array_equal(g.distance, full.distance)
+        # normals known for every clear pair, whether or not its tangents were computed
+        assert np.array_equal(g.normal, full.normal, equal_nan=True)
+    assert not none.valid.any() and np.all(np.isnan(none.vectors))
+    # the pairs asked for (and their reverses: one unordered pair, computed once) have the tangents of the full call
+    key = np.minimum(rows, cols) * n + np.maximum(rows, cols)
+    have = np.isin(key, key[mask])
+    assert np.array_equal(part.valid, full.valid & have)
+    assert np.array_equal(part.vectors[have], full.vectors[have])
+    assert np.array_equal(part.psi[have], full.psi[have]) and np.array_equal(part.midline[have], full.midline[have])
+    assert np.all(np.isnan(part.vectors[~have]))
+
+
+def test_circles_keep_their_heading_next_to_ellipses():
+    # circles among ellipses: the three exact distances of a rotated circle differ by round-off only,
+    # it must not turn; the ellipses still take the best of their three headings (the convex program)
+    c, a, b, h = _crowd(24, 31, gap=0.5)
+    circle = a == b
+    assert circle.sum() >= 4 and (~circle).sum() >= 4
+    rot = SelfCentreRotation(CH2)
+    w = rot.apply(make_ctx(c, a, b, h), np.zeros((len(c), 2)), np.zeros(len(c)))
+    assert np.all(w[circle] == 0) and np.all(rot.info()["rotated"][circle] == 0)
+    nearest = rot.info()["nearest"]
+    E = EllipseArray(c, a, b, h)
+    for i in np.flatnonzero(~circle):
+        d = [min_distance(Ellipse(c[i], a[i], b[i], h[i] + s), E[int(nearest[i])], method="qp").distance
+             for s in (0.0, CH2.gamma, -CH2.gamma)]
+        if min(abs(d[0] - d[1]), abs(d[0] - d[2]), abs(d[1] - d[2])) > 1e-6:
+            assert w[i] == pytest.approx([0.0, CH2.gamma, -CH2.gamma][int(np.argmax(d))])

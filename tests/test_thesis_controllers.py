@@ -18,7 +18,10 @@ from optformation.control.base import AgentState, StepContext
 from optformation.control.displacement import (
     Ch2Controller,
     Ch3Controller,
+    closed_neighbourhood_weights,
     displacement_error,
+    neighbourhood_desired,
+    neighbourhood_edges,
     neighbourhood_graph,
     neighbourhood_weights,
     theorem1_bound,
@@ -323,3 +326,71 @@ def test_controller_validation():
         Ch2Controller(isolated="nowhere")
     with pytest.raises(ValidationError):
         Ch2Controller(tol=0.0)
+
+
+# ---------------------------------------------------------------------------
+# the step's neighbourhoods as edge arrays, the weights without a graph
+# ---------------------------------------------------------------------------
+
+def _coo_weights(rows, cols, n):
+    """W of the closed neighbourhoods through scipy's COO -> CSR conversion (the construction before issue 13)."""
+    import scipy.sparse as sp
+
+    r = np.concatenate([np.arange(n), rows])
+    c = np.concatenate([np.arange(n), cols])
+    deg = np.bincount(r, minlength=n).astype(float)
+    return sp.csr_matrix((1.0 / deg[r], (r, c)), shape=(n, n)), deg == 1.0
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_closed_weights_equal_the_coo_construction_bit_for_bit(seed):
+    rng = np.random.default_rng(seed)
+    n = 40
+    # a random directed relation (an agent without edges included), edges in any order
+    mask = rng.random((n, n)) < 0.08
+    np.fill_diagonal(mask, False)
+    mask[3] = False
+    rows, cols = np.nonzero(mask)
+    perm = rng.permutation(rows.size)
+    W, iso = closed_neighbourhood_weights(rows[perm], cols[perm], n)
+    V, iso2 = _coo_weights(rows, cols, n)
+    assert np.array_equal(iso, iso2) and iso[3]
+    assert np.array_equal(W.toarray(), V.toarray())
+    assert np.allclose(np.asarray(W.sum(axis=1)).ravel(), 1.0)
+    # the products that give the desired positions (2.18), identical to the last bit
+    X = rng.normal(size=(n, 14))
+    assert np.array_equal(W @ X, V @ X)
+    p, f = rng.uniform(-9, 9, (n, 2)), rng.uniform(-9, 9, (n, 2))
+    perms = np.stack([rng.permutation(n) for _ in range(5)])
+    for rule in ("group", "slot", "hold"):
+        assert np.array_equal(neighbourhood_desired(p, f, perms, W, iso, rule), neighbourhood_desired(p, f, perms, V, iso2, rule))
+
+
+@pytest.mark.parametrize("model", ["edge", "oval"])
+def test_step_edges_equal_the_graph_of_the_neighbourhood_module(model):
+    from optformation.neighbourhood import sensing_graph
+    from optformation.proximity import ProximityCache
+
+    rng = np.random.default_rng(11)
+    n = 30
+    p = rng.uniform(-15, 15, size=(n, 2))
+    a = rng.uniform(1, 2.5, n)
+    b = a * rng.uniform(0.3, 1, n)
+    h = rng.uniform(0, 3, n)
+    E = EllipseArray(p, a, b, h)
+    H = sensing_graph(E, 3.0, model=model)
+    expected = sorted(H.edges) if model == "oval" else sorted([(i, j) for i, j in H.edges] + [(j, i) for i, j in H.edges])
+    for cache in ({}, {"proximity": ProximityCache(E)}):
+        ctx = make_ctx(p, a, b, headings=h, cache=cache)
+        rows, cols = neighbourhood_edges(ctx, "sensing", 3.0, model)
+        assert list(zip(rows.tolist(), cols.tolist())) == expected
+        assert neighbourhood_edges(ctx, "sensing", 3.0, model) is ctx.cache[("sensing_edges", 3.0, model)]
+        G = neighbourhood_graph(ctx, "sensing", 3.0, model)
+        assert G.is_directed() == (model == "oval") and sorted(G.edges) == sorted(H.edges)
+        for i, j in H.edges:
+            assert G.edges[i, j]["distance"] == pytest.approx(H.edges[i, j]["distance"], rel=1e-12, abs=1e-12)
+        # the controller's weights are those of the graph
+        ctrl = (Ch3Controller(Ch3Params(R_sen=3.0)) if model == "oval" else Ch2Controller(Ch2Params(R_sen=3.0, R_avo=1.0)))
+        W, iso = ctrl.weights(ctx)
+        V, iso2 = neighbourhood_weights(H, n)
+        assert np.array_equal(W.toarray(), V.toarray()) and np.array_equal(iso, iso2)

@@ -539,7 +539,8 @@ class _AngleAvoidance(AvoidanceStep):
         if self.reading == "safe":
             conflict &= self._share_exceeded(geom, u, speed, coef)
         if need is not None:
-            conflict &= need  # the other pairs keep their nominal step on the share test (their normal is known)
+            # the other pairs keep their nominal step by the share test (their normal is known; said again here)
+            conflict &= need
         return geom, phi, conflict
 
     def _share_exceeded(self, geom: PairGeometry, u: np.ndarray, speed: np.ndarray, coef: np.ndarray) -> np.ndarray:
