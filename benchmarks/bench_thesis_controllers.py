@@ -119,6 +119,8 @@ def main(argv=None) -> int:
     ap.add_argument("--every", type=int, default=25, help="mapping.every (default 25; 1 = the audit's scenario)")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--repeat", type=int, default=1, help="runs of each side (the best is kept)")
+    ap.add_argument("--methods", nargs="+", default=["thesis-ch2", "thesis-ch3"], choices=["thesis-ch2", "thesis-ch3"])
+    ap.add_argument("--shapes", nargs="+", default=["circle", "ellipse"], choices=["circle", "ellipse"])
     args = ap.parse_args(argv)
 
     old = _load_old()
@@ -136,8 +138,8 @@ def main(argv=None) -> int:
     print(f"{'':<29} | {'old':^32} | {'new':^32} | {'old/new':^13} |")
     print(head)
     print("-" * len(head))
-    for method in ("thesis-ch2", "thesis-ch3"):
-        for shape in ("circle", "ellipse"):
+    for method in args.methods:
+        for shape in args.shapes:
             for n in args.n:
                 pb = _problem(n, shape, method, args.seed, args.steps, args.every)
                 best = {}

@@ -532,3 +532,30 @@ def test_circles_keep_their_heading_next_to_ellipses():
              for s in (0.0, CH2.gamma, -CH2.gamma)]
         if min(abs(d[0] - d[1]), abs(d[0] - d[2]), abs(d[1] - d[2])) > 1e-6:
             assert w[i] == pytest.approx([0.0, CH2.gamma, -CH2.gamma][int(np.argmax(d))])
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_moved_nearest_from_the_proximity_cache_equals_a_fresh_search(seed):
+    from optformation.proximity import ProximityCache
+
+    c, a, b, h = _crowd(40, 40 + seed, box=20.0, gap=0.2)
+    # two agents far from the others: no pair within the known range, compared with every agent
+    c = np.vstack([c, [[80.0, 80.0], [-90.0, 75.0]]])
+    a, b, h = np.append(a, [1.5, 1.0]), np.append(b, [0.5, 0.4]), np.append(h, [0.3, 2.0])
+    n = len(c)
+    rng = np.random.default_rng(seed)
+    agents = rng.random(n) < 0.7
+    agents[-2:] = True
+    for brute in (0, 4):
+        rot = SelfCentreRotation(CH2)
+        rot.BRUTE_AGENTS = brute
+        for scale in (0.0, 0.3, 3.0, 40.0):  # 40: steps longer than the known range, the fresh search decides
+            u = rng.normal(size=(n, 2)) * scale
+            ctx = make_ctx(c, a, b, h, dt=0.1)
+            ctx.cache["proximity"] = ProximityCache(EllipseArray(c, a, b, h))
+            moved = EllipseArray(c + 0.1 * u, a, b, h)
+            got = rot.moved_nearest(ctx, moved, u, agents)
+            ref, _ = nearest_agents(moved)
+            assert np.array_equal(got[agents], ref[agents]) and np.all(got[~agents] == -1), (brute, scale)
+            # without a cache: the fresh search
+            assert np.array_equal(rot.moved_nearest(make_ctx(c, a, b, h, dt=0.1), moved, u, agents)[agents], ref[agents])

@@ -35,7 +35,7 @@ from ..control.base import RotationStep, StepContext
 from ..errors import ValidationError
 from ..geometry import EllipseArray
 from ..params import Ch2Params, Ch3Params
-from ..proximity import ProximityCache
+from ..proximity import ProximityCache, exact_pair_distances
 from ..separation import distances
 
 __all__ = ["SelfCentreRotation", "nearest_agents"]
@@ -90,16 +90,20 @@ class SelfCentreRotation(RotationStep):
     Example 1 to its larger number of rounds, Section 2.4); the heading
     settles where neither :math:`\pm\gamma` increases the distance.
 
-    :meth:`info` gives ``nearest`` (per agent), ``rotated`` (-1, 0, +1 per
+    :meth:`info` gives ``nearest`` (per agent that can turn; -1 for
+    circles and when there is no other agent), ``rotated`` (-1, 0, +1 per
     agent) and ``n_rotated``.
 
-    Cost per step: the nearest agents at the moved positions
-    (:meth:`optformation.proximity.ProximityCache.nearest`, k-d tree
-    culling) and one batched distance call for the :math:`3N_e` candidate
-    headings of the :math:`N_e` agents that are not circles.
+    Cost per step: the nearest agents at the moved positions of the
+    :math:`N_e` agents that are not circles (:meth:`moved_nearest`, from the
+    step's proximity cache) and one batched distance call for their
+    :math:`3N_e` candidate headings; nothing for circles.
     """
 
     name = "thesis-rotation"
+
+    #: agents not settled by the proximity cache that are compared with every other agent (more: a fresh search)
+    BRUTE_AGENTS = 4
 
     def __init__(self, params: Ch2Params | Ch3Params | None = None):
         if params is None:
@@ -150,17 +154,85 @@ class SelfCentreRotation(RotationStep):
         out[has] = d.reshape(3, m).T
         return out
 
+    def moved_nearest(self, ctx: StepContext, moved: EllipseArray, u: np.ndarray, agents: np.ndarray) -> np.ndarray:
+        r"""The nearest agent of each of ``agents`` (bool mask) at the moved positions, -1 for the others.
+
+        Exactly :func:`nearest_agents` of ``moved`` for those agents (the same
+        exact distances, ties to the lower index), found from the step's
+        proximity cache: with :math:`s_i = \Delta t\,|u_i|`, the moved
+        distance of a pair is within :math:`s_i + s_j` of its current one, and
+        every pair with current distance :math:`\le R` (:math:`R =
+        \max(R_{sen}, R_{avo})`) is known
+        (:meth:`~optformation.proximity.ProximityCache.query`).  Agent
+        :math:`i` is settled when the smallest upper bound :math:`B_i` over
+        its known pairs is below :math:`R - s_i - \max_j s_j`, the lower bound
+        of every pair beyond :math:`R`; then only its known pairs with lower
+        bound :math:`\le B_i` are evaluated at the moved positions
+        (:func:`optformation.proximity.exact_pair_distances`).  Up to
+        :attr:`BRUTE_AGENTS` other agents are compared with every agent; more
+        of them, or a step without a proximity cache, go through
+        :func:`nearest_agents`.
+        """
+        n = ctx.state.n
+        out = np.full(n, -1, dtype=np.int64)
+        if not np.any(agents):
+            return out
+        prox = ctx.cache.get("proximity")
+        settled = np.zeros(n, dtype=bool)
+        R = max(float(self.params.R_sen), float(self.params.R_avo))
+        sp = ctx.dt * np.hypot(u[:, 0], u[:, 1])
+        if prox is not None and hasattr(prox, "query") and 2.0 * float(sp.max()) < 0.5 * R:  # else hardly any can settle
+            w = prox.query(R)
+            i = np.concatenate([w.i, w.j]).astype(np.int64)
+            j = np.concatenate([w.j, w.i]).astype(np.int64)
+            d = np.concatenate([w.distance, w.distance])
+            mine = agents[i]
+            i, j, d = i[mine], j[mine], d[mine]
+            slack = sp[i] + sp[j]
+            tol = 1e-9 * (1.0 + np.abs(d) + slack)  # round-off of the distances and of the moved centres
+            upper = np.full(n, np.inf)
+            np.minimum.at(upper, i, d + slack + tol)
+            beyond = R - sp - sp.max() - 1e-9 * (1.0 + R + 2.0 * sp.max())
+            settled = agents & (upper < beyond)
+            cand = settled[i] & (d - slack - tol <= upper[i])
+            i, j = i[cand], j[cand]
+            if i.size:
+                lo, hi = np.minimum(i, j), np.maximum(i, j)
+                key, inv = np.unique(lo * n + hi, return_inverse=True)
+                dd = exact_pair_distances(moved.centers, moved.a, moved.b, moved.headings, key // n, key % n).distance[inv]
+                order = np.lexsort((j, dd, i))  # per agent: smallest distance, then lowest index
+                first = np.ones(order.size, dtype=bool)
+                first[1:] = i[order][1:] != i[order][:-1]
+                out[i[order][first]] = j[order][first]
+        rest = np.flatnonzero(agents & ~settled)
+        if rest.size and rest.size <= self.BRUTE_AGENTS:
+            # a few agents (isolated ones, say): every other agent at the moved positions
+            i = np.repeat(rest, n - 1)
+            j = (i + 1 + np.tile(np.arange(n - 1), rest.size)) % n
+            lo, hi = np.minimum(i, j), np.maximum(i, j)
+            dd = exact_pair_distances(moved.centers, moved.a, moved.b, moved.headings, lo, hi).distance
+            order = np.lexsort((j, dd, i))
+            first = np.ones(order.size, dtype=bool)
+            first[1:] = i[order][1:] != i[order][:-1]
+            out[i[order][first]] = j[order][first]
+        elif rest.size:
+            nearest, _ = nearest_agents(moved)
+            out[rest] = nearest[rest]
+        return out
+
     def apply(self, ctx: StepContext, u: np.ndarray, u_phi: np.ndarray) -> np.ndarray:
         """Heading rates ``(N,)``: the chosen offset (0, +gamma or -gamma) over ``dt``."""
         n = ctx.state.n
-        if not self.params.rotation or n < 2:
+        s = ctx.state
+        # a circle's rotated copies are the same set: it keeps its heading (no distances computed)
+        turns = np.asarray(s.a) != np.asarray(s.b)
+        if not self.params.rotation or n < 2 or not np.any(turns):
             self._info = {"nearest": np.full(n, -1, dtype=np.int64), "rotated": np.zeros(n, dtype=np.int64), "n_rotated": 0}
             return np.zeros(n)
-        s = ctx.state
-        moved = EllipseArray(s.positions + ctx.dt * np.asarray(u, dtype=float), s.a, s.b, s.headings)
-        nearest, _ = nearest_agents(moved)
-        # a circle's rotated copies are the same set: it keeps its heading (no distances computed)
-        turns = (nearest >= 0) & (np.asarray(s.a) != np.asarray(s.b))
+        u = np.asarray(u, dtype=float)
+        moved = EllipseArray(s.positions + ctx.dt * u, s.a, s.b, s.headings)
+        nearest = self.moved_nearest(ctx, moved, u, turns)
+        turns &= nearest >= 0
         D = self.candidate_distances(moved, np.where(turns, nearest, -1), ctx.rng)
         choice = np.zeros(n, dtype=np.int64)
         ok = turns
