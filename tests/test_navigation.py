@@ -68,13 +68,22 @@ def test_a_blocked_head_on_pair_is_reported_deadlocked():
     s = res.summary()
     assert s["deadlocked"] and not s["arrived"] and s["n_arrived"] == 0 and s["arrival_time"] is None
     assert s["stop_reason"].startswith("deadlocked") and "2 agent(s) not arrived" in s["stop_reason"]
-    # hand check: the agents never passed each other, and the pair rests where each agent's plan row,
-    # G x >= -gamma h + v_max (its neighbour announces v_max towards it), admits the stop: h = v_max / gamma
+    # hand check: the agents never passed each other, and the pair rests at the margin: with equal urgency
+    # the reciprocal split of the deficit -gamma h + 2 v_max (both announce v_max towards each other) leaves
+    # each agent the row G x >= -v_max + (2 v_max - gamma h) / 2 = -gamma h / 2, which admits the stop only
+    # at h = 0, i.e. at d_safe + margin (1e-6), approached geometrically (h_{k+1} >= (1 - gamma dt) h_k)
     assert np.all(res.positions[:, 0, 0] < res.positions[:, 1, 0])
     gamma = 0.5 / 0.1
     d_end = np.hypot(*(res.positions[-1, 1] - res.positions[-1, 0])) - 1.0
-    assert d_end == pytest.approx(0.1 + 1e-6 + 1.0 / gamma, abs=1e-3)
-    np.testing.assert_allclose(res.controls[-5:], 0.0, atol=1e-9)
+    assert d_end == pytest.approx(0.1 + 1e-6, abs=1e-4)
+    assert d_end >= 0.1
+    # each agent takes half the row, -G u_i = gamma h / 2 along the line of centres, so the speeds are
+    # gamma h / 2 (h of the step's start state) and h halves each step (gamma dt = 0.5): the stop in the limit
+    h = np.hypot(*(res.positions[:, 1] - res.positions[:, 0]).T) - 1.0 - 0.1 - 1e-6
+    speeds = np.hypot(res.controls[-10:, :, 0], res.controls[-10:, :, 1])
+    np.testing.assert_allclose(speeds, 0.5 * gamma * np.repeat(h[-11:-1, None], 2, axis=1), rtol=1e-5, atol=1e-15)
+    np.testing.assert_allclose(res.controls[-10:, :, 1], 0.0, atol=1e-12)
+    assert h[-1] < 1e-8
     # and the run stopped within the window after progress ended, long before max_time
     assert res.t[-1] < 20.0
 

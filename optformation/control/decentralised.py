@@ -130,6 +130,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import deque
 from typing import Any
 
 import numpy as np
@@ -165,6 +166,10 @@ class DecentralisedFilter(SafetyFilter):
 
     name = "decentralised-filter"
     requires_last = True
+    #: a detour lasting this many deadlock windows is a jam (joint QP)
+    JAM_WINDOWS = 4
+    RECIPROCAL = True
+    _W = 10
 
     def __init__(
         self,
@@ -177,13 +182,21 @@ class DecentralisedFilter(SafetyFilter):
         max_corrections: int = 3,
         deadlock_ratio: float = 0.1,
         exchange_plans: bool = True,
+        joint_jams: bool = True,
     ):
         super().__init__(params, omega_weight=omega_weight, max_backtracks=max_backtracks, contact_tol=contact_tol,
                          margin=margin, max_corrections=max_corrections, deadlock_ratio=deadlock_ratio)
         if not isinstance(exchange_plans, (bool, np.bool_)):
             raise ValidationError("exchange_plans", exchange_plans, "must be true or false")
         self.exchange_plans = bool(exchange_plans)
+        if not isinstance(joint_jams, (bool, np.bool_)):
+            raise ValidationError("joint_jams", joint_jams, "must be true or false")
+        self.joint_jams = bool(joint_jams)
         self._free: np.ndarray | None = None  # steps since each agent was last blocked
+        self._side: np.ndarray | None = None  # the side of each agent's detour: +1 right, -1 left
+        self._dcount: np.ndarray | None = None  # consecutive steps each agent has gone round
+        self._hist: deque = deque()  # the positions of the last deadlock_window steps
+        self._traps: np.ndarray | None = None  # windows each agent's detour has got nowhere
 
     def __repr__(self) -> str:
         return (f"DecentralisedFilter(d_safe={self.d_safe:g}, gamma={self.gamma:g}, u_max={self.u_max:g}, "
@@ -192,16 +205,138 @@ class DecentralisedFilter(SafetyFilter):
     def reset(self, state, rng) -> None:
         """Clear the counters and the liveness memory."""
         super().reset(state, rng)
-        self._free = None
+        self._free = self._side = self._dcount = self._traps = None
+        self._hist = deque()
 
     def _reset_stats(self) -> None:
         super()._reset_stats()
-        self.stats.update({"agent_qps": 0, "agent_stops": 0, "kernel": "numba" if HAVE_NUMBA else "python"})
+        self.stats.update({"agent_qps": 0, "agent_stops": 0, "side_flips": 0, "joint_solves": 0,
+                           "joint_failures": 0,
+                           "kernel": "numba" if HAVE_NUMBA else "python"})
 
     def reach(self, radii: np.ndarray) -> float:
         r"""Largest distance at which a pair gets rows: :math:`d_{safe} + m + 2(s_{max} + r_{max}\omega_{max})/\gamma`."""
         rmax = float(np.max(radii)) if len(radii) else 0.0
         return self.d_safe + self.margin + 2.0 * (self.speed_max + rmax * self.omega_max) / self.gamma
+
+    def _detour_sides(self, n: int) -> np.ndarray:
+        """The side of each agent's detour (+1 right, -1 left), re-created when the number of agents changes."""
+        if self._side is None or self._side.shape[0] != n:
+            self._side = np.ones(n)
+            self._dcount = np.zeros(n, dtype=np.int64)
+            self._free = None
+            self._hist = deque()
+        return self._side
+
+    def _liveness_update(self, centers: np.ndarray, dt: float, blocked: np.ndarray, u_nominal: np.ndarray,
+                         u_out: np.ndarray) -> int:
+        """Update the liveness memory after a step (module docstring, "Liveness"); return the side flips."""
+        N = blocked.shape[0]
+        count, detour = self._liveness_memory(N)
+        side = self._detour_sides(N)
+        nominal_speed = np.hypot(u_nominal[:, 0], u_nominal[:, 1])
+        stuck = blocked & (np.hypot(u_out[:, 0], u_out[:, 1]) <= self.deadlock_ratio * nominal_speed)
+        count[:] = np.where(stuck, count + 1, 0)
+        # hysteresis: a detour lasts while the agent is blocked and for a window after its last blocked step
+        W = self._window(dt)
+        self._W = W
+        self._free = np.where(blocked, 0, self._free + 1) if self._free is not None and self._free.shape[0] == N \
+            else np.where(blocked, 0, W)
+        detour[:] = (detour & (blocked | (self._free < W))) | (blocked & (count >= W))
+        dcount = self._dcount
+        dcount[:] = np.where(detour, dcount + 1, 0)
+        side[~detour] = 1.0
+        self._jammed(N)
+        self._traps[~detour] = 0
+        # a detour that got nowhere in a window (net displacement at most deadlock_ratio of what the nominal
+        # speed covers in it) is blocked on its side too: the other side for the next window
+        self._hist.append(np.array(centers, dtype=float))
+        while len(self._hist) > W + 1:
+            self._hist.popleft()
+        flipped = 0
+        if len(self._hist) == W + 1:
+            due = detour & (dcount >= W) & (dcount % W == 0)
+            if due.any():
+                k = np.flatnonzero(due)
+                H = np.stack([h[k] for h in self._hist])  # (W + 1, K, 2)
+                moved = np.hypot(*(H[-1] - H[0]).T)
+                steps = np.diff(H, axis=0)
+                path = np.hypot(steps[..., 0], steps[..., 1]).sum(axis=0)
+                reach = W * dt * nominal_speed[k]
+                # a livelock: moving (at least a third of the nominal's way) without getting anywhere (at most
+                # deadlock_ratio of it); an agent at rest in a jam waits for the jam to clear
+                trapped = k[(moved <= self.deadlock_ratio * reach) & (path >= reach / 3.0)]
+                side[trapped] = -side[trapped]
+                self._traps[trapped] += 1
+                flipped = int(trapped.size)
+                self.stats["side_flips"] += flipped
+        return flipped
+
+    def _jammed(self, n: int) -> np.ndarray:
+        """Agents whose detour got nowhere on both sides (two windows without net displacement), or has lasted
+        ``JAM_WINDOWS`` windows."""
+        if self._traps is None or self._traps.shape[0] != n:
+            self._traps = np.zeros(n, dtype=np.int64)
+        long = self._dcount >= self.JAM_WINDOWS * self._W if self._dcount is not None and self._dcount.shape[0] == n \
+            else np.zeros(n, dtype=bool)
+        return (self._traps >= 2) | long
+
+    @staticmethod
+    def _cluster(n: int, i: np.ndarray, j: np.ndarray, seed: np.ndarray, hops: int = 2, cap: int = 256) -> np.ndarray:
+        """``seed`` and the agents within ``hops`` rows of it (growth stops beyond ``cap`` agents)."""
+        inside = seed.copy()
+        for _ in range(hops):
+            grow = inside[i] | inside[j]
+            new = inside.copy()
+            new[i[grow]] = True
+            new[j[grow]] = True
+            if np.count_nonzero(new) > cap:
+                break
+            inside = new
+        return inside
+
+    def _joint_solve(self, cluster, i, j, Gi, Gj, half, xhat, radii):
+        r"""One QP over the agents of ``cluster`` (the central filter's, clarabel): for pairs inside, the whole
+        budget :math:`G_i x_i + G_j x_j \ge 2c_{ij}`; for pairs with one agent outside, that agent's half
+        :math:`c_{ij}` (the other keeps its own); each tightened by 1e-7 (the solver's tolerance).
+        Returns ``(agents, controls (K, 3))`` or ``None`` when the solve fails."""
+        from ._agent_qp import bound_controls
+        from .safety_filter import _sparse_solve
+
+        N = cluster.shape[0]
+        ag = np.flatnonzero(cluster)
+        local = np.full(N, -1, dtype=np.int64)
+        local[ag] = np.arange(ag.size)
+        ci, cj = cluster[i], cluster[j]
+        both = np.flatnonzero(ci & cj)
+        only_i = np.flatnonzero(ci & ~cj)
+        only_j = np.flatnonzero(cj & ~ci)
+        three = np.arange(3)
+        nb, ni, nj = both.size, only_i.size, only_j.size
+        row_of = np.concatenate([np.repeat(np.arange(nb), 6), nb + np.repeat(np.arange(ni), 3),
+                                 nb + ni + np.repeat(np.arange(nj), 3)])
+        cols = np.concatenate([np.concatenate([3 * local[i[both]][:, None] + three, 3 * local[j[both]][:, None] + three],
+                                              axis=1).ravel(),
+                               (3 * local[i[only_i]][:, None] + three).ravel(),
+                               (3 * local[j[only_j]][:, None] + three).ravel()])
+        vals = np.concatenate([np.concatenate([Gi[both], Gj[both]], axis=1).ravel(), Gi[only_i].ravel(),
+                               Gj[only_j].ravel()])
+        rhs = np.concatenate([2.0 * half[both], half[only_i], half[only_j]]) + 1e-7
+        n = ag.size
+        ub = np.tile(self._ub, n)
+        # priority to the agents that have farther to go: an agent resting on its goal yields at a tenth of the price
+        speed = np.hypot(xhat[ag, 0], xhat[ag, 1])
+        prio = np.clip(speed / max(self.speed_max, 1e-300), 0.1, 1.0)
+        w = (self._weights(radii[ag]) * prio[:, None]).ravel()
+        t0 = time.perf_counter()
+        status, y = _sparse_solve(cols, vals, rhs, xhat[ag].ravel(), w, ub, self.v_max, row_of=row_of)
+        self.stats["solve_seconds"] += time.perf_counter() - t0
+        self.stats["joint_solves"] += 1
+        if y is None:
+            self.stats["joint_failures"] += 1
+            return None
+        y = bound_controls(np.clip(y, -ub, ub).reshape(n, 3), self.u_max, self.v_max, self.omega_max)
+        return ag, y
 
     def _scales(self, radii: np.ndarray) -> np.ndarray:
         """:math:`\\sigma_i = \\sqrt{w_i}`, the scales of the heading-rate variables (kept for the same radii)."""
@@ -237,12 +372,13 @@ class DecentralisedFilter(SafetyFilter):
         x0 = self._bound(xhat)
         self.stats["steps"] += 1
         info = {"rows": 0, "violated": 0, "qp": 0, "active": 0, "frozen": 0, "backtracked": 0, "corrected": 0,
-                "detour": 0, "solved": 0, "stopped": 0, "optimistic": 0}
+                "detour": 0, "solved": 0, "stopped": 0, "optimistic": 0, "flipped": 0,
+                "joint": 0}
         self._info = info
         count, detour = self._liveness_memory(N)
+        side = self._detour_sides(N)
         if N < 2:
-            count[:] = 0
-            detour[:] = False
+            self._liveness_update(centers, dt, np.zeros(N, dtype=bool), x0[:, :2], x0[:, :2])
             return x0[:, :2].copy(), x0[:, 2].copy()
 
         # rows: the pairs whose half rows can bind or that can come within d_safe
@@ -258,8 +394,7 @@ class DecentralisedFilter(SafetyFilter):
         self.stats["rows"] += P
         self.stats["max_rows"] = max(self.stats["max_rows"], P)
         if P == 0:
-            count[:] = 0
-            detour[:] = False
+            self._liveness_update(centers, dt, np.zeros(N, dtype=bool), x0[:, :2], x0[:, :2])
             return x0[:, :2].copy(), x0[:, 2].copy()
         i, j = pd.i, pd.j
         # the pairs' gradients (a circle's heading rate moves none of its points), the half budgets, and
@@ -284,13 +419,15 @@ class DecentralisedFilter(SafetyFilter):
         info["violated"] = int(np.count_nonzero(viol_pair))
         # liveness: agents stuck for a window of steps go round their main blocker
         u_unbiased = x0[:, :2].copy()
+        xhat_plain = xhat.copy()
         blocker, push, toward = main_blockers(N, i, j, pd.normal, u_unbiased, viol_pair)
         blocked = blocker >= 0
         go_round = detour & blocked
         if self.deadlock_bias > 0.0 and go_round.any():
-            # go round: the nominal turned to the right (right-hand traffic) by deadlock_bias x 90 degrees
+            # go round: the nominal turned to its side (right, right-hand traffic, unless a window on that
+            # side got the agent nowhere) by deadlock_bias x 90 degrees
             k = np.flatnonzero(go_round)
-            right = np.column_stack([xhat[k, 1], -xhat[k, 0]])
+            right = side[k, None] * np.column_stack([xhat[k, 1], -xhat[k, 0]])
             ang = 0.5 * math.pi * min(self.deadlock_bias, 2.0)
             # the main blocker makes way: a sidestep off the blocked agent's line, on its own side
             bk = blocker[k]
@@ -342,26 +479,72 @@ class DecentralisedFilter(SafetyFilter):
         solve_safe(need)
         x_safe = x.copy()
         optimistic = np.zeros(N, dtype=bool)
-        if self.exchange_plans and np.any(need):
-            # plan exchange: every agent announces its (bounded) nominal, and takes the pair's
-            # budget that its neighbour's announced plan leaves; kept only where the joint
-            # first-order condition and then the exact verification hold
-            out, ok = solve(need, plan_rows())
-            optimistic = need & ok
-            x[optimistic] = out[optimistic]
-            pair_need = 2.0 * half + corr
+        pair_need = 2.0 * half + corr
+
+        def settle() -> None:
+            """Send the agents of pairs whose joint first-order condition fails back to their conservative answers."""
             while True:
                 lhs = np.einsum("pk,pk->p", Gi, x[i]) + np.einsum("pk,pk->p", Gj, x[j])
                 fail = (lhs < pair_need - 1e-9 * (1.0 + np.abs(pair_need))) & (optimistic[i] | optimistic[j])
                 if not np.any(fail):
-                    break
+                    return
                 back = np.zeros(N, dtype=bool)
                 back[i[fail]] = True
                 back[j[fail]] = True
                 back &= optimistic
-                optimistic &= ~back
+                if (back & ~joint_agents).any():
+                    back &= ~joint_agents  # exchanged plans go back before a jam's joint answer
+                optimistic[back] = False
                 x[back] = x_safe[back]
-            info["optimistic"] = int(np.count_nonzero(optimistic))
+
+        joint_agents = np.zeros(N, dtype=bool)
+        if self.exchange_plans and self.RECIPROCAL and np.any(need):
+            # reciprocal split of the deficit (ORCA's): with the announced (bounded) nominals, the pair's
+            # deficit is shared by urgency, each agent doing at least its nominal's part less its share
+            urg = np.clip(np.hypot(x0[:, 0], x0[:, 1]) / max(self.speed_max, 1e-300), 0.1, 1.0)
+            own = row_values(x0)
+            contrib = np.zeros(P)
+            np.add.at(contrib, pair_of, own)
+            deficit = np.maximum(pair_need - contrib, 0.0)
+            share = urg[other] / (urg[owner] + urg[other])
+            out, ok = solve(need, own + share * deficit[pair_of])
+            optimistic = need & ok
+            x[optimistic] = out[optimistic]
+            settle()
+            # plan exchange for the others: every agent announces its (bounded) nominal, and takes the pair's
+            # budget that its neighbour's announced plan leaves; kept only where the joint
+            # first-order condition and then the exact verification hold
+        if self.exchange_plans and np.any(need):
+            rest = need & ~optimistic
+            if rest.any():
+                out, ok = solve(rest, plan_rows())
+                took = rest & ok
+                x[took] = out[took]
+                optimistic |= took
+                settle()
+        # a jam: a detour that neither side resolves, or that goes on round a blocker at rest (its nominal at most
+        # a tenth of the top speed: on its goal)
+        resting = np.hypot(u_unbiased[:, 0], u_unbiased[:, 1]) <= 0.1 * self.speed_max
+        jam = self._jammed(N) & blocked
+        jam[jam] = resting[blocker[jam]]
+        if self.joint_jams and jam.any():
+            # a jam that neither side of the detour resolves: its agents and their neighbours negotiate one joint
+            # QP (whole budgets inside, halves towards the others), kept as the exchanged plans are
+            cluster = self._cluster(N, i, j, jam)
+            # the nominal of the joint QP: the plain one, the jammed agents stepping to the right of their
+            # main blocker as in the central filter
+            xj = xhat_plain.copy()
+            k = np.flatnonzero(jam & blocked)
+            xj[k, :2] += self.deadlock_bias * push[k, None] * np.column_stack([toward[k, 1], -toward[k, 0]])
+            joint = self._joint_solve(cluster, i, j, Gi, Gj, half, xj, radii)
+            if joint is not None:
+                ag, y_joint = joint
+                x[ag] = y_joint
+                optimistic[ag] = True
+                joint_agents[ag] = True
+                settle()
+                info["joint"] = int(np.count_nonzero(optimistic & cluster))
+        info["optimistic"] = int(np.count_nonzero(optimistic))
 
         # exact verification of the next state: correct, then freeze rotations, then backtrack
         d_now = pd.distance
@@ -460,13 +643,6 @@ class DecentralisedFilter(SafetyFilter):
             cb = half_rows()
             info["active"] = int(np.count_nonzero(lhs <= cb + 1e-7 * (1.0 + np.abs(cb))))
         u_out, w_out = y[:, :2].copy(), y[:, 2].copy()
-        nominal_speed = np.hypot(u_unbiased[:, 0], u_unbiased[:, 1])
-        stuck = blocked & (np.hypot(u_out[:, 0], u_out[:, 1]) <= self.deadlock_ratio * nominal_speed)
-        count[:] = np.where(stuck, count + 1, 0)
-        # hysteresis: a detour lasts while the agent is blocked and for a window after its last blocked step
-        W = self._window(dt)
-        self._free = np.where(blocked, 0, self._free + 1) if self._free is not None and self._free.shape[0] == N \
-            else np.where(blocked, 0, W)
-        detour[:] = (detour & (blocked | (self._free < W))) | (blocked & (count >= W))
+        info["flipped"] = self._liveness_update(centers, dt, blocked, u_unbiased, u_out)
         ctx.cache["next_state"] = {"u": u_out, "u_phi": w_out, "pairs": PairDistances(i, j, d1, p1, p2, n1, ov1)}
         return u_out, w_out

@@ -283,14 +283,15 @@ class _DenseQP:
 
 
 def _sparse_solve(cols: np.ndarray, vals: np.ndarray, h: np.ndarray, yhat: np.ndarray, w: np.ndarray,
-                  ub: np.ndarray, v_max: float = math.inf) -> tuple[str, np.ndarray | None]:
+                  ub: np.ndarray, v_max: float = math.inf, row_of: np.ndarray | None = None) -> tuple[str, np.ndarray | None]:
     r"""The same QP for clarabel, its matrices assembled directly in compressed-column form.
 
     Rows ``cols, vals`` ``(p, 6)``: row :math:`r` is :math:`\sum_t` ``vals[r, t]``
-    :math:`x_{cols[r, t]} \ge h_r`.  Constraints :math:`s = b - Ax` in the
-    cones: the rows (:math:`-G x + s = -h`), the bounds :math:`\pm x \le
-    ub` (nonnegative cone), and with a finite ``v_max`` one second-order cone
-    :math:`(v_{max}, u_{i,x}, u_{i,y})` per agent.
+    :math:`x_{cols[r, t]} \ge h_r`; or, with ``row_of``, flat entries (``row_of[e]``,
+    ``cols[e]``, ``vals[e]``), no two on the same row and column.  Constraints
+    :math:`s = b - Ax` in the cones: the rows (:math:`-G x + s = -h`), the bounds
+    :math:`\pm x \le ub` (nonnegative cone), and with a finite ``v_max`` one
+    second-order cone :math:`(v_{max}, u_{i,x}, u_{i,y})` per agent.
     """
     import clarabel
     import scipy.sparse as sp
@@ -300,7 +301,7 @@ def _sparse_solve(cols: np.ndarray, vals: np.ndarray, h: np.ndarray, yhat: np.nd
     soc = v_max < math.inf
     n = k // 3
     var = np.arange(k)
-    rows = [np.repeat(np.arange(p), 6), p + var, p + k + var]
+    rows = [np.repeat(np.arange(p), 6) if row_of is None else np.asarray(row_of, dtype=np.int64), p + var, p + k + var]
     colv = [cols.ravel(), var, var]
     data = [-vals.ravel(), np.ones(k), -np.ones(k)]
     b = [-h, ub, ub]
