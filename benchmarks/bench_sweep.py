@@ -23,6 +23,20 @@ Prints, side by side in one run:
 ``--mode sleep`` makes the speed-up tasks wait instead of compute, which
 measures the engine's parallelism alone when other processes share the cores.
 Targets (issue 13): overhead <= 50 ms per task; speed-up >= 1.8 x on 2 cores.
+
+Where a speed-up falls short, the table says why, with three figures
+measured in the same run:
+
+- **the workers' busy fraction**: the sum of the tasks' wall times (measured
+  in the workers) over ``workers x wall time`` of the sweep; below 1, the
+  workers waited for the engine (scheduling, results, rows);
+- **a task's wall time**: a task computes ``--seconds`` of its own CPU time,
+  so a wall time above that means its core was shared (by the other
+  worker, the client, the scheduler, or other processes on the machine);
+- **the machine's own speed-up**: the same spin in bare processes (no dask,
+  no Python beyond the loop: ``subprocess``), one after another and then two
+  at once, with the CPU time the hypervisor *stole* from this machine
+  (``/proc/stat``) and the load average.
 """
 
 from __future__ import annotations
@@ -43,6 +57,49 @@ TARGET_SPEEDUP = 1.8
 
 def _noop(i):
     return i
+
+
+_SPIN = ("import time\n"
+         "end = time.thread_time() + {seconds}\n"
+         "while time.thread_time() < end:\n"
+         "    for _ in range(1000):\n"
+         "        pass\n")
+
+
+def _cpu_times() -> list[int] | None:
+    """The ``cpu`` line of ``/proc/stat`` (user nice system idle iowait irq softirq steal ...), or None."""
+    try:
+        with open("/proc/stat") as fh:
+            return [int(x) for x in fh.readline().split()[1:]]
+    except (OSError, ValueError):
+        return None
+
+
+def _steal(before, after) -> str:
+    """The share of CPU time stolen by the hypervisor between two :func:`_cpu_times`."""
+    if before is None or after is None or len(before) < 8:
+        return "n/a"
+    d = [b - a for a, b in zip(before, after)]
+    total = sum(d[:8])
+    return f"{100 * d[7] / total:.1f} %" if total > 0 else "n/a"
+
+
+def _machine_speedup(seconds: float) -> tuple[float, float]:
+    """Wall times of two bare spinning processes, one after the other and both at once (no dask)."""
+    import subprocess
+
+    code = _SPIN.format(seconds=seconds)
+
+    def run(k):
+        t0 = time.perf_counter()
+        procs = [subprocess.Popen([sys.executable, "-S", "-c", code]) for _ in range(k)]
+        for p in procs:
+            p.wait()
+        return time.perf_counter() - t0
+
+    one = run(1) + run(1)
+    two = run(2)
+    return one, two
 
 
 def _sweep(tmp: str, name: str, tasks: int, seconds: float, mode: str):
@@ -91,6 +148,7 @@ def main(argv=None) -> int:
     print(f"# bench_sweep  (python {platform.python_version()}, dask {dask.__version__}, distributed "
           f"{distributed.__version__}, {os.cpu_count()} cores, {platform.machine()})")
     rows = []
+    load0 = os.getloadavg()
     with tempfile.TemporaryDirectory() as tmp:
         # 1. overhead
         trivial = _sweep(tmp, "trivial", args.trivial, 0.0, "sleep")
@@ -111,18 +169,37 @@ def main(argv=None) -> int:
         # 2. speed-up
         spin = _sweep(tmp, args.mode, n_tasks, seconds, args.mode)
         times = {}
+        diagnosis = []
         for k in (1, 2):
             with local_cluster(k) as cluster:
+                cpu0 = _cpu_times()
                 res = run_sweep(spin, os.path.join(tmp, f"out-spin-{k}"), scheduler=cluster.scheduler_address,
                                 quiet=True)
+                cpu1 = _cpu_times()
             assert res.table.num_rows == n_tasks and res.failed == 0
             times[k] = res.wall_time_s
             ideal = n_tasks * seconds / k
             rows.append((f"{n_tasks} x {seconds:g} s {args.mode}, {k} worker(s) (s)", f"{times[k]:.2f}",
                          f"ideal {ideal:.1f}", f"efficiency {ideal / times[k]:.3f}"))
+            walls = res.table.column("wall_time_s").to_pylist()
+            busy = sum(walls) / (k * times[k])
+            diagnosis.append((f"  {k} worker(s): busy fraction of the workers", f"{busy:.3f}",
+                              "1 = never waiting for the engine", ""))
+            diagnosis.append((f"  {k} worker(s): task wall time, mean / max (s)",
+                              f"{sum(walls) / len(walls):.3f} / {max(walls):.3f}",
+                              f"{seconds:g} = its core not shared", f"CPU stolen {_steal(cpu0, cpu1)}"))
         speedup = times[1] / times[2]
         rows.append(("speed-up 1 -> 2 workers", f"{speedup:.3f} x", f">= {TARGET_SPEEDUP:g}",
                      "ok" if speedup >= TARGET_SPEEDUP else "MISSED"))
+        rows.extend(diagnosis)
+        if args.mode == "spin":
+            cpu0 = _cpu_times()
+            one, two = _machine_speedup(seconds)
+            cpu1 = _cpu_times()
+            rows.append((f"  the machine: 2 bare processes spinning {seconds:g} s, in turn / at once (s)",
+                         f"{one:.2f} / {two:.2f}", "", f"CPU stolen {_steal(cpu0, cpu1)}"))
+            rows.append(("  the machine's own speed-up 1 -> 2 processes (no dask)", f"{one / two:.3f} x", "", ""))
+    rows.insert(0, ("load average (1, 5, 15 min) at the start", " ".join(f"{x:.2f}" for x in load0), "", ""))
     rows.append(("load average (1, 5, 15 min) at the end", " ".join(f"{x:.2f}" for x in os.getloadavg()), "", ""))
     w = [max(len(r[i]) for r in rows) for i in range(4)]
     head = ("measure", "value", "target", "")
