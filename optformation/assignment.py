@@ -251,34 +251,69 @@ class _Centre:
     ``"sumsq"``: the mean of the residuals (closed form); ``"sum"``: their
     geometric median :math:`\arg\min_c \sum_i |r_i - c|`; ``"bottleneck"``:
     their minimax centre :math:`\arg\min_c \max_i |r_i - c|` (the centre of the
-    smallest enclosing circle).  The last two are second-order cone programs
-    solved by cvxpy + clarabel, compiled once per call of :func:`assign`.
+    smallest enclosing circle).  The last two are second-order cone programs,
+
+    .. math::
+
+        \min_{c, t} \sum_i t_i \;\; \text{or} \;\; \min_{c, \tau} \tau
+        \quad \text{s.t.} \quad (t_i \text{ or } \tau,\; r_i - c) \in
+        \mathcal{Q}^3,
+
+    handed to clarabel directly (its conic form :math:`s = b - Ax`, one
+    second-order cone of dimension 3 per agent), the sparsity pattern built
+    once per call of :func:`assign`: the mapper solves them at every step of
+    a run, where cvxpy's canonicalisation cost ten times the solve.  The
+    solver's status is checked (:class:`~optformation.errors.SolverError`).
     """
 
     def __init__(self, kind: str, n: int):
         self.kind = kind
-        self._problem = None
+        self.n = n
         if kind != "sumsq":
-            import cvxpy as cp
+            import scipy.sparse as sp
 
-            self._c = cp.Variable(2)
-            self._R = cp.Parameter((n, 2))
-            norms = cp.norm(self._R - cp.reshape(self._c, (1, 2), order="C"), 2, axis=1)
-            objective = cp.sum(norms) if kind == "sum" else cp.max(norms)
-            self._problem = cp.Problem(cp.Minimize(objective))
+            k = n if kind == "sum" else 1  # epigraph variables t_i, or one tau
+            nv = 2 + k
+            rows = np.arange(3 * n).reshape(n, 3)
+            tcol = 2 + (np.arange(n) if kind == "sum" else np.zeros(n, dtype=np.int64))
+            A = sp.csc_matrix((np.concatenate([-np.ones(n), np.ones(n), np.ones(n)]),
+                               (np.concatenate([rows[:, 0], rows[:, 1], rows[:, 2]]),
+                                np.concatenate([tcol, np.zeros(n, dtype=np.int64), np.ones(n, dtype=np.int64)]))),
+                              shape=(3 * n, nv))
+            self._A = A
+            self._P = sp.csc_matrix((nv, nv))
+            self._q = np.concatenate([np.zeros(2), np.ones(k)])
 
     def __call__(self, R: np.ndarray) -> np.ndarray:
         if self.kind == "sumsq":
             return R.mean(axis=0)
-        self._R.value = R
+        import clarabel
+
+        R = np.asarray(R, dtype=float)
+        # shift and scale to the residuals' own box: the solve sees numbers of order one
+        mid = 0.5 * (R.min(axis=0) + R.max(axis=0))
+        scale = float(np.max(np.abs(R - mid)))
+        if not scale > 0.0:
+            return mid.copy()
+        Z = (R - mid) / scale
+        b = np.zeros(3 * self.n)
+        b[1::3] = Z[:, 0]
+        b[2::3] = Z[:, 1]
+        settings = clarabel.DefaultSettings()
+        settings.verbose = False
         try:
-            self._problem.solve(solver="CLARABEL")
-        except Exception as exc:  # cvxpy.error.SolverError and friends
-            raise SolverError("clarabel", "error", str(exc)) from exc
-        status = self._problem.status
-        if status not in ("optimal", "optimal_inaccurate") or self._c.value is None:
+            solver = clarabel.DefaultSolver(self._P, self._q, self._A, b, [clarabel.SecondOrderConeT(3)] * self.n,
+                                            settings)
+            sol = solver.solve()
+        except Exception as exc:  # a panic or a bad argument inside the solver
+            raise SolverError("clarabel", "error", f"{self.kind} centre of the residuals: {exc}") from exc
+        status = str(sol.status)
+        if status not in ("Solved", "AlmostSolved"):
             raise SolverError("clarabel", status, f"{self.kind} centre of the residuals")
-        return np.asarray(self._c.value, dtype=float).copy()
+        x = np.asarray(sol.x, dtype=float)
+        if not np.all(np.isfinite(x[:2])):
+            raise SolverError("clarabel", status, f"{self.kind} centre of the residuals is not finite")
+        return mid + scale * x[:2]
 
 
 def _alternate(kind, P, F, c0, centre, max_iter, tol):

@@ -560,3 +560,64 @@ def test_power_of_two_scaling_gives_the_same_assignment(k, cost):
     assert res.permutation.tolist() == ref.permutation.tolist()
     assert res.cost == pytest.approx(ref.cost * s ** power, rel=1e-12)
     assert np.allclose(res.distances / s, ref.distances, rtol=1e-12)
+
+
+def _enclosing_radius_brute(R):
+    """Smallest enclosing circle by brute force: the best circle through two points (diameter) or three."""
+    import itertools
+
+    best = np.inf
+    cands = []
+    for i, j in itertools.combinations(range(len(R)), 2):
+        cands.append(0.5 * (R[i] + R[j]))
+    for i, j, k in itertools.combinations(range(len(R)), 3):
+        (ax, ay), (bx, by), (cx, cy) = R[i], R[j], R[k]
+        d = 2.0 * (ax * (by - cy) + bx * (cy - ay) + cx * (ay - by))
+        if abs(d) < 1e-12:
+            continue
+        ux = ((ax**2 + ay**2) * (by - cy) + (bx**2 + by**2) * (cy - ay) + (cx**2 + cy**2) * (ay - by)) / d
+        uy = ((ax**2 + ay**2) * (cx - bx) + (bx**2 + by**2) * (ax - cx) + (cx**2 + cy**2) * (bx - ax)) / d
+        cands.append(np.array([ux, uy]))
+    for c in cands:
+        r = np.hypot(*(R - c).T).max()
+        best = min(best, r)
+    return best
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_translation_centres_against_independent_optimality_checks(seed):
+    from optformation.assignment import _Centre
+
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(3, 9))
+    shift, scale = rng.normal(size=2) * 1e3, 10.0 ** rng.uniform(-2, 2)
+    R = shift + scale * rng.normal(size=(n, 2))
+    # the minimax centre: the radius of the smallest enclosing circle, found by brute force over the
+    # circles through two or three of the points
+    c = _Centre("bottleneck", n)(R)
+    assert np.hypot(*(R - c).T).max() == pytest.approx(_enclosing_radius_brute(R), rel=1e-6)
+    # the geometric median: the first-order condition (the unit vectors towards the points sum to zero;
+    # at one of the points k, the others' sum has length at most 1: the subgradient condition), and no
+    # point of a fine grid around it does better
+    m = _Centre("sum", n)(R)
+    d = np.hypot(*(R - m).T)
+    k = int(np.argmin(d))
+    if d[k] < 1e-6 * scale:
+        others = np.delete(R, k, axis=0) - R[k]
+        u = others / np.hypot(*others.T)[:, None]
+        assert np.hypot(*u.sum(axis=0)) <= 1.0 + 1e-6
+    else:
+        u = (R - m) / d[:, None]
+        assert np.hypot(*u.sum(axis=0)) < 1e-4 * n
+    f = lambda x: np.hypot(*(R - x).T).sum()
+    g = np.linspace(-1, 1, 21) * 1e-3 * scale
+    grid = m + np.stack(np.meshgrid(g, g), -1).reshape(-1, 2)
+    assert f(m) <= min(f(x) for x in grid) * (1 + 1e-9)
+
+
+def test_translation_centre_of_identical_residuals_is_that_point():
+    from optformation.assignment import _Centre
+
+    R = np.tile([[3.0, -2.0]], (4, 1))
+    for kind in ("sum", "bottleneck"):
+        np.testing.assert_array_equal(_Centre(kind, 4)(R), [3.0, -2.0])

@@ -369,3 +369,23 @@ def test_task_that_keeps_killing_its_workers_ends_as_a_failed_row(address, tmp_p
             assert r["status"] == "failed" and r["error"].startswith("not run: KilledWorker"), r["error"]
         else:
             assert r["status"] == "ok" and r["value"] == _expected(r["x"], r["seed"])[0], r["error"]
+
+
+def test_a_log_that_is_not_a_terminal_gets_progress_lines(tmp_path, monkeypatch, capsys):
+    """Standard error not a terminal: no bar, one line per LOG_EVERY seconds and one at the end, counts exact."""
+    from optformation.sweep import engine
+
+    f = _sweep_file(tmp_path / "echo.toml", seeds=1, sleep=0.0)
+    monkeypatch.setattr(engine._Keeper, "LOG_EVERY", 0.0)  # a line after every task
+    res = run_sweep(load_sweep(f), None, workers=0, quiet=False)
+    lines = [x for x in capsys.readouterr().err.splitlines() if x.startswith("sweep echo: ") and "tasks (" in x]
+    n = len(XS) * 2
+    assert res.table.num_rows == n
+    assert [int(x.split(": ")[1].split("/")[0]) for x in lines] == list(range(1, n + 1))
+    # the tasks with fail = true fail: the failed count of each line is the number of failed rows so far
+    failed = np.cumsum([r["status"] != "ok" for r in res.rows])
+    assert [int(x.split("(")[1].split(" failed")[0]) for x in lines] == failed.tolist()
+    assert "left" in lines[0] and "left" not in lines[-1]
+    # quiet: nothing at all
+    run_sweep(load_sweep(f), None, workers=0, quiet=True)
+    assert "tasks (" not in capsys.readouterr().err

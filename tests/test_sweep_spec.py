@@ -294,3 +294,24 @@ def test_sweep_files_share_the_problem_files_reader_and_checks(tmp_path, monkeyp
         loads_sweep(GOOD)
     with pytest.raises(ProblemFileError, match="the limit for problem files"):
         load_problem(ROOT / "problems" / "thesis" / "ch2-example1.toml")
+
+
+def test_safety_audit_runs_the_thesis_controllers_with_exact_geometry():
+    """1000 scenarios per method; the thesis's controllers with distance = "fast", the filter as generated."""
+    from collections import Counter
+
+    from optformation.params import Ch2Params, Ch3Params, SafetyFilterParams
+    from optformation.sweep.kind_problem import build_problem
+
+    tasks = expand(load_sweep(ROOT / "problems" / "sweeps" / "safety-audit.toml"))
+    assert Counter(t.labels["method"] for t in tasks) == {"safety-filter": 1000, "thesis-ch2": 1000, "thesis-ch3": 1000}
+    assert len({(t.labels["method"], t.labels["problem"], t.seed) for t in tasks}) == 3000
+    for t in tasks[:30]:  # seed 0 of every cell
+        p = t.payload
+        pb = build_problem(p["problem"], p["method"], p["set"], p["reseed"], t.seed)
+        assert pb.agents.n == p["problem"]["n"] and pb.seed == t.seed
+        assert bool(np.array_equal(pb.agents.a, pb.agents.b)) == (p["problem"]["options"]["shape"] == "circle")
+        if p["method"] == "safety-filter":
+            assert isinstance(pb.method, SafetyFilterParams) and p["set"] == []
+        else:
+            assert isinstance(pb.method, (Ch2Params, Ch3Params)) and pb.method.distance == "fast"

@@ -38,7 +38,9 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import math
 import os
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -277,16 +279,46 @@ def run_sweep(
 
 
 class _Keeper:
-    """Where each finished task's row goes: its row file (unless in memory), ``written``, the bar, ``on_row``."""
+    """Where each finished task's row goes: its row file (unless in memory), ``written``, the bar, ``on_row``.
+
+    Standard error not a terminal (a log file, ``nohup``, a batch job): no bar,
+    but one line every :attr:`LOG_EVERY` seconds and at the end, ``sweep NAME:
+    k/total tasks (f failed), elapsed 12m03s, about 40m left``, so that a long
+    sweep's log says how far it is.
+    """
+
+    #: seconds between two progress lines when standard error is not a terminal
+    LOG_EVERY = 60.0
 
     def __init__(self, sweep: Sweep, rows_dir: Path | None, written: dict, *, quiet: bool, on_row, total: int):
-        from ..progress import progress
+        from ..progress import is_enabled, progress
 
         self.rows_dir = rows_dir
         self.written = written
         self.on_row = on_row
         self.failed = 0
+        self.total = total
+        self.done = 0
+        self.name = sweep.name
         self.bar = progress(total=total, enabled=not quiet, desc=f"sweep {sweep.name}", unit="task")
+        self.log_lines = not quiet and not is_enabled(True) and total > 0
+        self.t0 = self.last = time.monotonic()
+
+    def _log(self, force: bool = False) -> None:
+        now = time.monotonic()
+        if not self.log_lines or (not force and now - self.last < self.LOG_EVERY):
+            return
+        self.last = now
+        el = now - self.t0
+        left = el / self.done * (self.total - self.done) if self.done else math.nan
+
+        def hms(x: float) -> str:
+            x = int(round(x))
+            return f"{x // 3600}h{x % 3600 // 60:02d}m" if x >= 3600 else f"{x // 60}m{x % 60:02d}s"
+
+        eta = f", about {hms(left)} left" if self.done and self.done < self.total else ""
+        print(f"sweep {self.name}: {self.done}/{self.total} tasks ({self.failed} failed), elapsed {hms(el)}{eta}",
+              file=sys.stderr, flush=True)
 
     def __call__(self, task: Task, row: dict, client=None) -> None:
         if self.rows_dir is not None:
@@ -296,6 +328,8 @@ class _Keeper:
             self.failed += 1
             self.bar.set_postfix(failed=self.failed)
         self.bar.update(1)
+        self.done += 1
+        self._log(force=self.done == self.total)
         if self.on_row is not None:
             self.on_row(row, client)
 
