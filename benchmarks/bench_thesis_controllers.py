@@ -3,7 +3,7 @@
 Issue 13's safety audit runs the thesis's controllers (method ``thesis-ch2``:
 eqs. 2.18-2.19 + Algorithm 5 + the self-centre rotation; ``thesis-ch3``:
 eqs. 3.5-3.12) on 2000 random scenarios.  This script runs generated
-scenarios (``generate_problem("formation", n, seed, shape)``, the exact
+scenarios (``generate_problem("formation", n, seed=seed, shape=shape)``, the exact
 kernel ``method.distance = "fast"``) side by side in one process with
 
 - ``old``: the controller, avoidance and rotation steps of commit

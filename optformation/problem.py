@@ -37,7 +37,7 @@ from ._files import MAX_DEPTH, MAX_FILE_BYTES, FileContext, nesting_depth as _de
 from ._files import too_deep as _too_deep
 from ._validate import as_choice, as_float, as_int, as_permutation, as_rng, did_you_mean
 from .errors import ProblemFileError, ValidationError
-from ._deprecated import warn_renamed
+from ._deprecated import keyword_only, warn_renamed
 from .geometry import EllipseArray
 from .proximity import CONTACT_TOL, candidate_pairs
 from .separation import distances
@@ -1216,7 +1216,8 @@ def _round(x, digits: int = 4):
     return np.round(np.asarray(x, dtype=float), digits) + 0.0
 
 
-def generate_problem(kind: str, n: int, seed: int = 0, **options) -> Problem:
+@keyword_only
+def generate_problem(kind: str, n: int, *, seed: int = 0, **options) -> Problem:
     """A random feasible problem of the given kind, deterministic in ``seed``.
 
     Agents are placed on a jittered grid whose cells are wide enough that the

@@ -108,6 +108,7 @@ from typing import Any
 import numpy as np
 
 from . import registry
+from ._deprecated import keyword_only
 from ._validate import as_choice, as_float
 from .errors import SolverError, ValidationError
 from .geometry import Ellipse, EllipseArray, as_ellipse_array, broadcast_pair
@@ -361,7 +362,8 @@ def distance_matrix(e1, e2) -> np.ndarray:
     return r[0].reshape(len(A), len(B))
 
 
-def min_distance(e1: Ellipse, e2: Ellipse, method: str = "fast", **options) -> DistanceResult:
+@keyword_only
+def min_distance(e1: Ellipse, e2: Ellipse, *, method: str = "fast", **options) -> DistanceResult:
     r"""Minimum distance between two ellipses, with closest points.
 
     Parameters

@@ -67,6 +67,18 @@ def test_positional_options_warn_and_give_the_same_answer():
         a = random_instance(5, 2)
     b = random_instance(5, seed=2)
     assert all(np.array_equal(x, y) for x, y in zip(a, b))
+    import optformation as of
+
+    e1, e2 = of.Ellipse((0, 0), 2, 1, 0.3), of.Ellipse((5, 1), 1, 0.5, 1.0)
+    with pytest.warns(DeprecationWarning, match="pass method by keyword"):
+        d_old = of.min_distance(e1, e2, "qp")
+    assert d_old.distance == of.min_distance(e1, e2, method="qp").distance
+    from optformation.problem import generate_problem
+
+    with pytest.warns(DeprecationWarning, match="pass seed by keyword"):
+        old_pb = generate_problem("formation", 6, 4, shape="ellipse")
+    new_pb = generate_problem("formation", 6, seed=4, shape="ellipse")
+    assert old_pb == new_pb and old_pb != generate_problem("formation", 6, seed=5, shape="ellipse")
 
 
 def test_too_many_positional_arguments_still_fail():

@@ -775,7 +775,7 @@ def test_round_trip_generated_with_nested_params(tmp_path):
     p = problem_from_dict(_safety())
     q = load_problem(dump_problem(p, tmp_path / "s.toml"))
     assert q == p and q.method.nominal_params == p.method.nominal_params
-    p2 = generate_problem("formation", 7, 3, method="thesis-ch3", mapping="adaptive")
+    p2 = generate_problem("formation", 7, seed=3, method="thesis-ch3", mapping="adaptive")
     assert loads_problem(dumps_problem(p2)) == p2
 
 
@@ -834,7 +834,7 @@ GEN_CASES = [
 
 @pytest.mark.parametrize("kind,n,seed,opts", GEN_CASES)
 def test_generated_problems_are_feasible(kind, n, seed, opts):
-    p = generate_problem(kind, n, seed, **opts)
+    p = generate_problem(kind, n, seed=seed, **opts)
     assert p.kind == kind and p.n == n and p.seed == seed
     gap = opts.get("gap", 1.0)
     R = p.agents.bounding_radii
@@ -856,7 +856,7 @@ def test_generated_problems_are_feasible(kind, n, seed, opts):
 
 
 def test_generated_special_formations_overlap_each_other():
-    p = generate_problem("special_formation", 20, 0)
+    p = generate_problem("special_formation", 20, seed=0)
     boxes = [(F.min(0), F.max(0)) for F in p.formations]
     lo = np.max([b[0] for b in boxes[:2]], axis=0)
     hi = np.min([b[1] for b in boxes[:2]], axis=0)
@@ -865,21 +865,21 @@ def test_generated_special_formations_overlap_each_other():
 
 def test_generation_is_deterministic():
     for kind, n, seed, opts in GEN_CASES:
-        assert generate_problem(kind, n, seed, **opts) == generate_problem(kind, n, seed, **opts)
-        assert generate_problem(kind, n, seed, **opts) != generate_problem(kind, n, seed + 1, **opts)
+        assert generate_problem(kind, n, seed=seed, **opts) == generate_problem(kind, n, seed=seed, **opts)
+        assert generate_problem(kind, n, seed=seed, **opts) != generate_problem(kind, n, seed=seed + 1, **opts)
 
 
 def test_generator_rejects_bad_options():
     with pytest.raises(ValidationError):
-        generate_problem("swarm", 5, 0)
+        generate_problem("swarm", 5, seed=0)
     with pytest.raises(ValidationError):
-        generate_problem("formation", 0, 0)
+        generate_problem("formation", 0, seed=0)
     with pytest.raises(ValidationError):
-        generate_problem("formation", 5, 0, colour="red")
+        generate_problem("formation", 5, seed=0, colour="red")
     with pytest.raises(ValidationError):
-        generate_problem("formation", 5, 0, shape="point")
+        generate_problem("formation", 5, seed=0, shape="point")
     with pytest.raises(ValidationError):
-        generate_problem("formation", 5, -1)
+        generate_problem("formation", 5, seed=-1)
 
 
 def test_committed_generated_files_match_the_generator():

@@ -354,7 +354,7 @@ def test_new_writes_a_commented_file_equal_to_the_generator(kind, extra, capsys)
     n = int(extra[extra.index("--n") + 1]) if "--n" in extra else 8
     seed = int(extra[extra.index("--seed") + 1]) if "--seed" in extra else 0
     shape = extra[extra.index("--shape") + 1] if "--shape" in extra else "ellipse"
-    assert loads_problem(text) == generate_problem(kind.replace("-", "_"), n, seed, shape=shape)
+    assert loads_problem(text) == generate_problem(kind.replace("-", "_"), n, seed=seed, shape=shape)
     lines = text.splitlines()
     for header in ("[problem]", "[agents]", "[method]", "[mapping]"):
         k = lines.index(header)

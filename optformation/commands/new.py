@@ -71,7 +71,7 @@ def run(args: argparse.Namespace) -> int:
         options["method"] = args.method
     if args.name is not None:
         options["name"] = args.name
-    problem = generate_problem(args.kind, args.n, args.seed, **options)
+    problem = generate_problem(args.kind, args.n, seed=args.seed, **options)
     cmd = f"optformation new {args.kind} --n {args.n} --seed {args.seed}" + (
         f" --shape {args.shape}" if args.shape != "ellipse" else "") + (
         f" --method {args.method}" if args.method else "")

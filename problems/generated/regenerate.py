@@ -4,7 +4,7 @@ Run from the repository root::
 
     python problems/generated/regenerate.py
 
-Each file is ``optformation.problem.generate_problem(kind, n, seed, **options)``
+Each file is ``optformation.problem.generate_problem(kind, n, seed=seed, **options)``
 written with ``dump_problem``; the same seed always gives the same file (the
 test suite checks that the committed files equal a fresh generation).
 """
@@ -32,7 +32,7 @@ FAMILIES: dict[str, tuple[str, int, int, dict]] = {
 def generate(stem: str):
     """The problem of the family ``stem`` (named after the file)."""
     kind, n, seed, options = FAMILIES[stem]
-    return generate_problem(kind, n, seed, name=stem, **options)
+    return generate_problem(kind, n, seed=seed, name=stem, **options)
 
 
 def main() -> None:

@@ -20,7 +20,7 @@ files (Chapter 2 with ``dt = 0.1`` as in the tests; the exact kernel, and the
 Chapter 3 example also with the thesis's searches, ``distance = "search"``,
 whose random stream must be consumed in the same order), the printed reading
 of both avoidance steps on Example 3 / the Section 3.5 example, and members
-of the generated families ``generate_problem("formation", 20, seed, shape)``
+of the generated families ``generate_problem("formation", 20, seed=seed, shape=shape)``
 (circles and ellipses, both controllers; the exact mapper every 5 states, its
 cost, not under test here, would dominate).  Step caps keep the file small and
 the test short; each case stops at its cap or at convergence.
