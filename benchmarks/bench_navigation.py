@@ -188,12 +188,18 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     assign(p, g, cost="sumsq")
     t_assign = time.perf_counter() - t0
-    res = of.simulate(of.EllipseArray(p, 0.5, 0.5, 0.0), g, mapping="exact", max_time=5.0)
-    per_step = (res.timing["total"] - res.timing["setup"]) / max(res.steps, 1)
-    print(f"## N = 500: one exact assignment {1e3 * t_assign:.1f} ms; a navigation step {1e3 * per_step:.2f} ms; "
-          f"mapping share of a step with mapping='exact' (assigned once, {res.steps} steps): "
-          f"{100 * t_assign / res.steps / per_step:.2f} % (target < 10 %); "
-          f"re-solved every step it would be {100 * t_assign / (t_assign + per_step):.0f} %\n")
+    # the whole run, to arrival: the mapper's time inside the loop (timing["mapper"]) and the one assignment at
+    # the start spread over the run's steps
+    res = of.simulate(of.EllipseArray(p, 0.5, 0.5, 0.0), g, mapping="exact", max_wall_s=args.max_wall)
+    loop = res.timing["total"] - res.timing["setup"]
+    per_step = loop / max(res.steps, 1)
+    in_loop = res.timing.get("mapper", 0.0) / loop if loop > 0 else math.nan
+    amortised = (t_assign + res.timing.get("mapper", 0.0)) / (t_assign + loop)
+    print(f"## N = 500, mapping='exact' (assigned once), run to arrival ({res.steps} steps, arrived "
+          f"{res.summary()['arrived']}): one exact assignment {1e3 * t_assign:.1f} ms; a step {1e3 * per_step:.2f} ms; "
+          f"mapping inside the loop {100 * in_loop:.2f} % of the steps' time; with the assignment spread over the "
+          f"run {100 * amortised:.2f} % (target < 10 %); re-solved every step it would be "
+          f"{100 * t_assign / (t_assign + per_step):.0f} %\n")
 
     # Chapter 2 Example 3 with the central filter and v_max, end to end
     import dataclasses
@@ -202,17 +208,27 @@ def main(argv=None) -> int:
     from optformation.runs.formation import simulate_problem
 
     root = Path(__file__).resolve().parents[1]
-    prob = of.load_problem(root / "problems" / "thesis" / "ch2-example3.toml")
-    m_ = SafetyFilterParams(nominal="thesis-ch2", nominal_params=dataclasses.replace(prob.method, distance="fast")
-                            if isinstance(prob.method, Ch2Params) else None, dt=prob.method.dt, v_max=1.0,
-                            filter="central")
-    t0 = time.perf_counter()
-    res = simulate_problem(dataclasses.replace(prob, method=m_))
-    wall = time.perf_counter() - t0
-    s = res.summary()
-    print(f"## Chapter 2 Example 3, central filter with v_max = 1: {wall:.2f} s end to end (target <= 5 s); "
-          f"converged {s['converged']}, collided {s['collided']}, max |u| "
-          f"{float(np.hypot(*res.controls.transpose(2, 0, 1)).max()):.6f}\n")
+    path = root / "problems" / "thesis" / "ch2-example3.toml"
+    prob = of.load_problem(path)
+    # the problem file with --method safety-filter (its proportional nominal), and the thesis's Chapter 2
+    # controller (exact kernel) as the filter's nominal
+    cases = (
+        ("nominal proportional (--method safety-filter)",
+         of.load_problem(path, method="safety-filter").method),
+        ("nominal thesis-ch2 (distance fast)",
+         SafetyFilterParams(nominal="thesis-ch2", nominal_params=dataclasses.replace(prob.method, distance="fast")
+                            if isinstance(prob.method, Ch2Params) else None, dt=prob.method.dt)),
+    )
+    for label, base in cases:
+        m_ = dataclasses.replace(base, v_max=1.0, filter="central")
+        t0 = time.perf_counter()
+        res = simulate_problem(dataclasses.replace(prob, method=m_))
+        wall = time.perf_counter() - t0
+        s = res.summary()
+        print(f"## Chapter 2 Example 3, central filter with v_max = 1, {label}: {wall:.2f} s end to end "
+              f"(target <= 5 s); {s['stop_reason']} after {s['steps']} steps, formation error "
+              f"{s['formation_error']:.3g}, collided {s['collided']}, max |u| "
+              f"{float(np.hypot(*res.controls.transpose(2, 0, 1)).max()):.6f}\n")
     return 0
 
 
