@@ -160,20 +160,30 @@ def main(argv=None) -> int:
         _agent_qp.solve_agent_qps(*args_)
     t_fast = (time.process_time() - t0) / 20
     if _agent_qp.HAVE_NUMBA:
-        # the same kernel interpreted: both functions' Python originals
-        out_, st_ = np.zeros((N, 3)), np.zeros(N, dtype=np.int8)
-        compiled_one = _agent_qp._solve_one
-        _agent_qp._solve_one = compiled_one.py_func
-        try:
-            t0 = time.process_time()
-            _agent_qp._solve_many.py_func(np.arange(N), ptr, G, c, zh, np.ones(N), 1.0, 1.0, out_, st_)
-            t_py = time.process_time() - t0
-        finally:
-            _agent_qp._solve_one = compiled_one
+        # the same kernel interpreted: a fresh process with NUMBA_DISABLE_JIT=1 (every function of the kernel in
+        # Python), on the same QPs, its answers compared with the compiled ones
+        import pickle
+        import subprocess
+        import tempfile
+
+        code = ("import pickle, sys, time\n"
+                "from optformation.control import _agent_qp\n"
+                "args = pickle.load(open(sys.argv[1], 'rb'))\n"
+                "t0 = time.process_time()\n"
+                "z, _ = _agent_qp.solve_agent_qps(*args)\n"
+                "t = time.process_time() - t0\n"
+                "pickle.dump((t, z), open(sys.argv[1], 'wb'))\n")
+        with tempfile.TemporaryDirectory() as tmp:
+            f = os.path.join(tmp, "qps.pkl")
+            with open(f, "wb") as fh:
+                pickle.dump(args_, fh)
+            subprocess.run([sys.executable, "-c", code, f], check=True, env={**os.environ, "NUMBA_DISABLE_JIT": "1"})
+            with open(f, "rb") as fh:
+                t_py, z_py = pickle.load(fh)
         z_fast, _ = _agent_qp.solve_agent_qps(*args_)
-        assert np.allclose(out_, z_fast, atol=1e-8), "interpreted and compiled kernels disagree"
+        assert np.allclose(z_py, z_fast, atol=1e-8), "interpreted and compiled kernels disagree"
         print(f"## per-agent QP kernel, 1000 agents with up to 7 rows: numba {1e3 * t_fast:.3f} ms, "
-              f"interpreted {1e3 * t_py:.1f} ms ({t_py / t_fast:.0f} x)\n")
+              f"interpreted (NUMBA_DISABLE_JIT=1) {1e3 * t_py:.1f} ms ({t_py / t_fast:.0f} x)\n")
     del inst
 
     # the exact mapping: once against every step (N = 500 random instance)
