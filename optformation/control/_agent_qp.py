@@ -430,18 +430,20 @@ def _solve_one(G, c, k0, k1, zh0, zh1, zh2, s3, umax, vmax, Gk, ck, act, lam, z)
 
 
 @_njit
-def _solve_many(agents, ptr, G, c, zhat, s3, umax, vmax, out, status):
+def _workspace(agents, ptr):
+    """The per-agent solve's work arrays, sized for the agent with the most rows (rows, bounds, cuts)."""
     mmax = 0
     for a in agents:
         k = ptr[a + 1] - ptr[a]
         if k > mmax:
             mmax = k
     cap = mmax + 6 + MAXCUTS + 1
-    Gk = np.empty((cap, 3))
-    ck = np.empty(cap)
-    act = np.zeros(4, dtype=np.int64)
-    lam = np.zeros(4)
-    z = np.zeros(3)
+    return np.empty((cap, 3)), np.empty(cap), np.zeros(4, dtype=np.int64), np.zeros(4), np.zeros(3)
+
+
+@_njit
+def _solve_many(agents, ptr, G, c, zhat, s3, umax, vmax, out, status):
+    Gk, ck, act, lam, z = _workspace(agents, ptr)
     for a in agents:
         st = _solve_one(G, c, ptr[a], ptr[a + 1], zhat[a, 0], zhat[a, 1], zhat[a, 2], s3[a], umax, vmax,
                         Gk, ck, act, lam, z)
@@ -679,17 +681,7 @@ def main_blockers(n: int, i, j, normal, u, viol):
 
 @_njit
 def _solve_into(agents, ptr, G, c, xhat, sig, s3, frozen, umax, vmax, omax, out, ok):
-    mmax = 0
-    for a in agents:
-        k = ptr[a + 1] - ptr[a]
-        if k > mmax:
-            mmax = k
-    cap = mmax + 6 + MAXCUTS + 1
-    Gk = np.empty((cap, 3))
-    ck = np.empty(cap)
-    act = np.zeros(4, dtype=np.int64)
-    lam = np.zeros(4)
-    z = np.zeros(3)
+    Gk, ck, act, lam, z = _workspace(agents, ptr)
     for a in agents:
         fz = frozen[a]
         st = _solve_one(G, c, ptr[a], ptr[a + 1], xhat[a, 0], xhat[a, 1], xhat[a, 2] * sig[a],
