@@ -217,3 +217,43 @@ def test_decentralised_filter_parameters_are_validated():
     with pytest.raises(Exception) as exc:
         DecentralisedFilter(SafetyFilterParams(), exchange_plans="yes")
     assert getattr(exc.value, "field", None) == "exchange_plans"
+
+
+# ---------------------------------------------------------------------------
+# liveness: a jam whose agents move to and fro without getting anywhere
+# ---------------------------------------------------------------------------
+
+def _min_swept_circle_distance(positions, radius):
+    """The exact smallest gap of equal circles moving on straight lines between the recorded states (closed form)."""
+    best = math.inf
+    n = positions.shape[1]
+    for k in range(positions.shape[0] - 1):
+        p0, p1 = positions[k], positions[k + 1]
+        for a in range(n):
+            d0 = p0[a] - p0[a + 1:]
+            dv = (p1[a] - p1[a + 1:]) - d0
+            vv = np.einsum("pk,pk->p", dv, dv)
+            t = np.clip(np.where(vv > 0, -np.einsum("pk,pk->p", d0, dv) / np.where(vv > 0, vv, 1.0), 0.0), 0.0, 1.0)
+            gap = np.hypot(*(d0 + t[:, None] * dv).T) - 2.0 * radius
+            if gap.size:
+                best = min(best, float(gap.min()))
+    return best
+
+
+def test_a_livelocked_pair_against_a_wall_of_resting_agents_gets_through():
+    # two agents head-on along a wall of agents resting on their goals (the last jam of the 1024-agent circle
+    # swap, straightened): each step they slide to and fro across the corridor at up to their top speed, so the
+    # stuck test (speed at most deadlock_ratio of the nominal's) never fires and no detour starts (the filter
+    # before the livelock test stopped as deadlocked, 2 agents not arrived); the livelock test (blocked for
+    # LIVELOCK_WINDOWS windows with no net displacement) sends them round
+    import optformation as of
+
+    wall = np.array([[-1.2, y] for y in (-5.0, -3.5, -2.0, -0.5, 1.0, 2.5, 4.0)])
+    start = np.vstack([[[0.0, 0.0], [-0.042, -1.115]], wall])
+    goals = np.vstack([[[-1.2, -14.0], [-1.2, 5.5]], wall])
+    d_safe = 0.1
+    res = of.simulate(EllipseArray(start, 0.5, 0.5, 0.0), goals, filter="decentralised", d_safe=d_safe, max_time=40.0)
+    P = res.positions
+    assert np.all(np.hypot(*(P[-1] - goals).T) <= 0.1)  # every agent arrived, the two movers included
+    assert P.shape[0] - 1 < 400  # well before the time limit (the old filter stopped as deadlocked)
+    assert _min_swept_circle_distance(P, 0.5) >= d_safe - 1e-9  # exact, between the steps too

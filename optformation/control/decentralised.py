@@ -104,6 +104,39 @@ and the agent's main blocker *makes way*: its nominal gets a sidestep of
 direction, on its own side of it (an agent resting on its goal is otherwise
 a fixed obstacle: with the split budget nothing asks it to move).
 
+*Side flips.*  A detour that gets nowhere in a window (net displacement at
+most ``deadlock_ratio`` of what the nominal speed covers in it, while moving
+at least a third of that way) is blocked on its side too: it takes the other
+side for the next window (``stats["side_flips"]``).
+
+*Jams.*  A detour that got nowhere on both sides, or that has lasted
+``JAM_WINDOWS`` windows, round a main blocker at rest (its nominal at most a
+tenth of the top speed: on its goal) is a jam: its agents and those within
+two rows of them negotiate one joint QP (the central filter's, whole budgets
+inside the cluster, halves towards the others), kept as the exchanged plans
+are (``stats["joint_solves"]``).
+
+*Livelock.*  Blocked by speed alone misses a jam whose agents keep moving:
+two agents head-on along a wall of agents resting on their goals (the last
+jams of the 1024-agent circle swap: two such pairs stayed put for over 1000
+steps, until the run stopped as deadlocked with those 4 agents not arrived)
+slide to and fro across the corridor at 0.3 to 1 times their top speed, a
+new direction every step or two.  Their filtered speed was never at most
+``deadlock_ratio`` of the nominal's, the blocked-step counter never reached
+a window, and no detour (hence no side flip and no joint QP) ever started.
+So an agent blocked at each step of the last ``LIVELOCK_WINDOWS`` deadlock
+windows (4: 4 s at the defaults) whose *net displacement* over them is at
+most ``deadlock_ratio`` of what its nominal speed covers in that time (the
+side flips' test, applied before any detour) starts its detour too
+(``stats["livelocks"]``); an agent that slides along its blocker, getting
+somewhere, keeps its course.  (With a single window the test also fired on
+jiggles that clear by themselves, 1476 times on the random 1024-agent
+instance, and the detours it started built a jam at rest of 9 agents there;
+with four windows it fires 149 times there and 28 times on the circle
+swap.)  The test reads only the agent's own recent positions, as a robot on
+board would, and changes only the nominal: every control still goes through
+the rows and the exact verification above.
+
 Design note: the central filter's sidestep (:math:`\hat u_i + \beta
 s_{ib} J^\top n_{ib}`, right of the main blocker) points out of a
 symmetric jam (its blockers are its neighbours on the rim): with the split
@@ -168,6 +201,8 @@ class DecentralisedFilter(SafetyFilter):
     requires_last = True
     #: a detour lasting this many deadlock windows is a jam (joint QP)
     JAM_WINDOWS = 4
+    #: an agent blocked for this many deadlock windows without net displacement is livelocked (a detour)
+    LIVELOCK_WINDOWS = 4
     RECIPROCAL = True
     _W = 10
 
@@ -195,8 +230,9 @@ class DecentralisedFilter(SafetyFilter):
         self._free: np.ndarray | None = None  # steps since each agent was last blocked
         self._side: np.ndarray | None = None  # the side of each agent's detour: +1 right, -1 left
         self._dcount: np.ndarray | None = None  # consecutive steps each agent has gone round
-        self._hist: deque = deque()  # the positions of the last deadlock_window steps
+        self._hist: deque = deque()  # the positions of the last LIVELOCK_WINDOWS deadlock windows
         self._traps: np.ndarray | None = None  # windows each agent's detour has got nowhere
+        self._bcount: np.ndarray | None = None  # consecutive steps each agent has been blocked
 
     def __repr__(self) -> str:
         return (f"DecentralisedFilter(d_safe={self.d_safe:g}, gamma={self.gamma:g}, u_max={self.u_max:g}, "
@@ -205,13 +241,13 @@ class DecentralisedFilter(SafetyFilter):
     def reset(self, state, rng) -> None:
         """Clear the counters and the liveness memory."""
         super().reset(state, rng)
-        self._free = self._side = self._dcount = self._traps = None
+        self._free = self._side = self._dcount = self._traps = self._bcount = None
         self._hist = deque()
 
     def _reset_stats(self) -> None:
         super()._reset_stats()
         self.stats.update({"agent_qps": 0, "agent_stops": 0, "side_flips": 0, "joint_solves": 0,
-                           "joint_failures": 0,
+                           "joint_failures": 0, "livelocks": 0,
                            "kernel": "numba" if HAVE_NUMBA else "python"})
 
     def reach(self, radii: np.ndarray) -> float:
@@ -242,7 +278,23 @@ class DecentralisedFilter(SafetyFilter):
         self._W = W
         self._free = np.where(blocked, 0, self._free + 1) if self._free is not None and self._free.shape[0] == N \
             else np.where(blocked, 0, W)
-        detour[:] = (detour & (blocked | (self._free < W))) | (blocked & (count >= W))
+        L = self.LIVELOCK_WINDOWS * W
+        self._hist.append(np.array(centers, dtype=float))
+        while len(self._hist) > max(W, L) + 1:
+            self._hist.popleft()
+        # a livelock before any detour: blocked at each of the last L steps and moving (to and fro, too fast for
+        # the stuck test) without getting anywhere: net displacement over them at most deadlock_ratio of what the
+        # nominal speed covers in them
+        idle = np.zeros(N, dtype=bool)
+        blocked_for = self._blocked_for(N, blocked)
+        if len(self._hist) > L:
+            cand = (blocked_for >= L) & ~detour & (count < W)
+            if cand.any():
+                k = np.flatnonzero(cand)
+                moved = np.hypot(*(self._hist[-1][k] - self._hist[-1 - L][k]).T)
+                idle[k[moved <= self.deadlock_ratio * L * dt * nominal_speed[k]]] = True
+                self.stats["livelocks"] += int(np.count_nonzero(idle))
+        detour[:] = (detour & (blocked | (self._free < W))) | (blocked & ((count >= W) | idle))
         dcount = self._dcount
         dcount[:] = np.where(detour, dcount + 1, 0)
         side[~detour] = 1.0
@@ -250,15 +302,12 @@ class DecentralisedFilter(SafetyFilter):
         self._traps[~detour] = 0
         # a detour that got nowhere in a window (net displacement at most deadlock_ratio of what the nominal
         # speed covers in it) is blocked on its side too: the other side for the next window
-        self._hist.append(np.array(centers, dtype=float))
-        while len(self._hist) > W + 1:
-            self._hist.popleft()
         flipped = 0
-        if len(self._hist) == W + 1:
+        if len(self._hist) > W:
             due = detour & (dcount >= W) & (dcount % W == 0)
             if due.any():
                 k = np.flatnonzero(due)
-                H = np.stack([h[k] for h in self._hist])  # (W + 1, K, 2)
+                H = np.stack([self._hist[-1 - m][k] for m in range(W, -1, -1)])  # (W + 1, K, 2)
                 moved = np.hypot(*(H[-1] - H[0]).T)
                 steps = np.diff(H, axis=0)
                 path = np.hypot(steps[..., 0], steps[..., 1]).sum(axis=0)
@@ -271,6 +320,13 @@ class DecentralisedFilter(SafetyFilter):
                 flipped = int(trapped.size)
                 self.stats["side_flips"] += flipped
         return flipped
+
+    def _blocked_for(self, n: int, blocked: np.ndarray) -> np.ndarray:
+        """Consecutive steps each agent has been blocked, this step included (re-created when ``n`` changes)."""
+        if self._bcount is None or self._bcount.shape[0] != n:
+            self._bcount = np.zeros(n, dtype=np.int64)
+        self._bcount[:] = np.where(blocked, self._bcount + 1, 0)
+        return self._bcount
 
     def _jammed(self, n: int) -> np.ndarray:
         """Agents whose detour got nowhere on both sides (two windows without net displacement), or has lasted
