@@ -170,7 +170,7 @@ import numpy as np
 
 from ..errors import ValidationError
 from ..params import SafetyFilterParams
-from ..proximity import PairDistances, ProximityCache, exact_pair_distances, sweep_min_distance
+from ..proximity import PairDistances, exact_pair_distances, sweep_min_distance
 from ._agent_qp import HAVE_NUMBA, assemble_rows, main_blockers, solve_into
 from .base import StepContext
 from .safety_filter import SafetyFilter
@@ -407,16 +407,7 @@ class DecentralisedFilter(SafetyFilter):
     # -- the step ------------------------------------------------------------
     def apply(self, ctx: StepContext, u: np.ndarray, u_phi: np.ndarray, desired: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Return the filtered ``(u, u_phi)`` (see the module docstring)."""
-        dt = float(ctx.dt)
-        if self.gamma * dt > 1.0 + 1e-12:
-            raise ValidationError("gamma", self.gamma, f"gamma*dt = {self.gamma * dt:g} must be <= 1 (discrete barrier condition)")
-        state = ctx.state
-        N = state.n
-        prox = ctx.cache.get("proximity")
-        if prox is None:
-            prox = ProximityCache(state.ellipses())
-            ctx.cache["proximity"] = prox
-        radii = prox.radii
+        dt, state, N, prox, radii = self._begin(ctx)
         a = np.asarray(state.a, dtype=float)
         b = np.asarray(state.b, dtype=float)
         circle = a == b

@@ -481,19 +481,23 @@ class SafetyFilter(AvoidanceStep):
         wo = radii ** 2 if self.omega_weight == "radius" else np.full(radii.shape, self.omega_weight)
         return np.column_stack([np.ones_like(radii), np.ones_like(radii), wo])
 
-    # -- the step ------------------------------------------------------------
-    def apply(self, ctx: StepContext, u: np.ndarray, u_phi: np.ndarray, desired: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Return the filtered ``(u, u_phi)`` (see the module docstring)."""
+    def _begin(self, ctx: StepContext):
+        r"""The step's ``(dt, state, N, proximity cache, bounding radii)``, after the check
+        :math:`\gamma\,\Delta t \le 1` of the discrete barrier condition (both filters)."""
         dt = float(ctx.dt)
         if self.gamma * dt > 1.0 + 1e-12:
             raise ValidationError("gamma", self.gamma, f"gamma*dt = {self.gamma * dt:g} must be <= 1 (discrete barrier condition)")
         state = ctx.state
-        N = state.n
         prox = ctx.cache.get("proximity")
         if prox is None:
             prox = ProximityCache(state.ellipses())
             ctx.cache["proximity"] = prox
-        radii = prox.radii
+        return dt, state, state.n, prox, prox.radii
+
+    # -- the step ------------------------------------------------------------
+    def apply(self, ctx: StepContext, u: np.ndarray, u_phi: np.ndarray, desired: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Return the filtered ``(u, u_phi)`` (see the module docstring)."""
+        dt, state, N, prox, radii = self._begin(ctx)
         centers = np.asarray(state.positions, dtype=float)
         xhat = np.column_stack([np.asarray(u, dtype=float), np.asarray(u_phi, dtype=float)])
         x0 = self._bound(xhat)
