@@ -13,9 +13,11 @@ Prints
 3. one step of N = 10,000 random ellipses, exact audit included (wall time of
    the loop's step on one core);
 4. the memory of a 100-step run of N = 10,000 with records (tracemalloc peak);
-5. numba against the same per-agent QP kernel interpreted (``py_func``), and
-   the exact mapping once against every step;
-6. Chapter 2 Example 3 with the central filter and ``v_max``, end to end;
+5. numba against the same per-agent QP kernel interpreted (a fresh process
+   with ``NUMBA_DISABLE_JIT=1``), and the exact mapping assigned once, over a
+   whole run to arrival, against re-solved every step;
+6. Chapter 2 Example 3 with the central filter and ``v_max``, end to end, with
+   the proportional nominal and with the thesis-ch2 nominal;
 
 and writes ``bench-navigation.png``: ms per step against N (log-log) for the
 filters and ORCA.  ORCA needs the ``peers`` extra (``pip install -e
@@ -146,7 +148,6 @@ def main(argv=None) -> int:
     # numba against the interpreted kernel, on the QPs of one crowded step
     from optformation.control import _agent_qp
 
-    inst = [i for i in navigation_instances(False, sizes=(128,), shapes=("ellipse",)) if i["n"] == 128][0]
     rng = np.random.default_rng(1)
     N = 1000
     m = rng.integers(0, 8, N)
@@ -184,7 +185,6 @@ def main(argv=None) -> int:
         assert np.allclose(z_py, z_fast, atol=1e-8), "interpreted and compiled kernels disagree"
         print(f"## per-agent QP kernel, 1000 agents with up to 7 rows: numba {1e3 * t_fast:.3f} ms, "
               f"interpreted (NUMBA_DISABLE_JIT=1) {1e3 * t_py:.1f} ms ({t_py / t_fast:.0f} x)\n")
-    del inst
 
     # the exact mapping: once against every step (N = 500 random instance)
     from optformation.assignment import assign

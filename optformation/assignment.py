@@ -407,7 +407,7 @@ def assign(
     With ``free_translation`` and ``"sum"`` or ``"bottleneck"`` (or
     rectangular ``"sumsq"``), translation and assignment alternate: for fixed
     :math:`\pi` the best :math:`c` is the geometric median (``"sum"``, an SOCP
-    solved by cvxpy + clarabel), the minimax centre (``"bottleneck"``, an
+    solved by clarabel), the minimax centre (``"bottleneck"``, an
     SOCP) or the mean (``"sumsq"``) of the residuals
     :math:`p_i - f_{\pi(i)}`; for fixed :math:`c` the assignment is exact.
     Each step is accepted only if it lowers the cost, so the cost never

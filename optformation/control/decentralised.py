@@ -204,7 +204,6 @@ class DecentralisedFilter(SafetyFilter):
     #: an agent blocked for this many deadlock windows without net displacement is livelocked (a detour)
     LIVELOCK_WINDOWS = 4
     RECIPROCAL = True
-    _W = 10
 
     def __init__(
         self,
@@ -256,10 +255,17 @@ class DecentralisedFilter(SafetyFilter):
         return self.d_safe + self.margin + 2.0 * (self.speed_max + rmax * self.omega_max) / self.gamma
 
     def _detour_sides(self, n: int) -> np.ndarray:
-        """The side of each agent's detour (+1 right, -1 left), re-created when the number of agents changes."""
+        """The side of each agent's detour (+1 right, -1 left).
+
+        The per-agent liveness memory (sides, detour steps, fruitless windows,
+        blocked steps, the positions' history) is created here, all of it at
+        once, when the number of agents changes.
+        """
         if self._side is None or self._side.shape[0] != n:
             self._side = np.ones(n)
             self._dcount = np.zeros(n, dtype=np.int64)
+            self._traps = np.zeros(n, dtype=np.int64)
+            self._bcount = np.zeros(n, dtype=np.int64)
             self._free = None
             self._hist = deque()
         return self._side
@@ -275,9 +281,7 @@ class DecentralisedFilter(SafetyFilter):
         count[:] = np.where(stuck, count + 1, 0)
         # hysteresis: a detour lasts while the agent is blocked and for a window after its last blocked step
         W = self._window(dt)
-        self._W = W
-        self._free = np.where(blocked, 0, self._free + 1) if self._free is not None and self._free.shape[0] == N \
-            else np.where(blocked, 0, W)
+        self._free = np.where(blocked, 0, self._free + 1) if self._free is not None else np.where(blocked, 0, W)
         L = self.LIVELOCK_WINDOWS * W
         self._hist.append(np.array(centers, dtype=float))
         while len(self._hist) > max(W, L) + 1:
@@ -286,7 +290,8 @@ class DecentralisedFilter(SafetyFilter):
         # the stuck test) without getting anywhere: net displacement over them at most deadlock_ratio of what the
         # nominal speed covers in them
         idle = np.zeros(N, dtype=bool)
-        blocked_for = self._blocked_for(N, blocked)
+        blocked_for = self._bcount
+        blocked_for[:] = np.where(blocked, blocked_for + 1, 0)  # consecutive blocked steps, this one included
         if len(self._hist) > L:
             cand = (blocked_for >= L) & ~detour & (count < W)
             if cand.any():
@@ -298,7 +303,6 @@ class DecentralisedFilter(SafetyFilter):
         dcount = self._dcount
         dcount[:] = np.where(detour, dcount + 1, 0)
         side[~detour] = 1.0
-        self._jammed(N)
         self._traps[~detour] = 0
         # a detour that got nowhere in a window (net displacement at most deadlock_ratio of what the nominal
         # speed covers in it) is blocked on its side too: the other side for the next window
@@ -321,21 +325,10 @@ class DecentralisedFilter(SafetyFilter):
                 self.stats["side_flips"] += flipped
         return flipped
 
-    def _blocked_for(self, n: int, blocked: np.ndarray) -> np.ndarray:
-        """Consecutive steps each agent has been blocked, this step included (re-created when ``n`` changes)."""
-        if self._bcount is None or self._bcount.shape[0] != n:
-            self._bcount = np.zeros(n, dtype=np.int64)
-        self._bcount[:] = np.where(blocked, self._bcount + 1, 0)
-        return self._bcount
-
-    def _jammed(self, n: int) -> np.ndarray:
+    def _jammed(self, W: int) -> np.ndarray:
         """Agents whose detour got nowhere on both sides (two windows without net displacement), or has lasted
-        ``JAM_WINDOWS`` windows."""
-        if self._traps is None or self._traps.shape[0] != n:
-            self._traps = np.zeros(n, dtype=np.int64)
-        long = self._dcount >= self.JAM_WINDOWS * self._W if self._dcount is not None and self._dcount.shape[0] == n \
-            else np.zeros(n, dtype=bool)
-        return (self._traps >= 2) | long
+        ``JAM_WINDOWS`` windows of ``W`` steps (after :meth:`_detour_sides` of this step)."""
+        return (self._traps >= 2) | (self._dcount >= self.JAM_WINDOWS * W)
 
     @staticmethod
     def _cluster(n: int, i: np.ndarray, j: np.ndarray, seed: np.ndarray, hops: int = 2, cap: int = 256) -> np.ndarray:
@@ -572,7 +565,7 @@ class DecentralisedFilter(SafetyFilter):
         # a jam: a detour that neither side resolves, or that goes on round a blocker at rest (its nominal at most
         # a tenth of the top speed: on its goal)
         resting = np.hypot(u_unbiased[:, 0], u_unbiased[:, 1]) <= 0.1 * self.speed_max
-        jam = self._jammed(N) & blocked
+        jam = self._jammed(self._window(dt)) & blocked
         jam[jam] = resting[blocker[jam]]
         if self.joint_jams and jam.any():
             # a jam that neither side of the detour resolves: its agents and their neighbours negotiate one joint
@@ -581,7 +574,7 @@ class DecentralisedFilter(SafetyFilter):
             # the nominal of the joint QP: the plain one, the jammed agents stepping to the right of their
             # main blocker as in the central filter
             xj = xhat_plain.copy()
-            k = np.flatnonzero(jam & blocked)
+            k = np.flatnonzero(jam)
             xj[k, :2] += self.deadlock_bias * push[k, None] * np.column_stack([toward[k, 1], -toward[k, 0]])
             joint = self._joint_solve(cluster, i, j, Gi, Gj, half, xj, radii)
             if joint is not None:

@@ -326,9 +326,10 @@ def avoidance_angles(geom: PairGeometry, u: np.ndarray) -> tuple[np.ndarray, np.
     return phi, conflict
 
 
-def _first_per_group(groups: np.ndarray, keys: np.ndarray) -> np.ndarray:
-    """Index of the smallest ``keys`` entry in each group (``groups`` any order)."""
-    order = np.lexsort((keys, groups))
+def _first_per_group(groups: np.ndarray, keys: np.ndarray, *ties: np.ndarray) -> np.ndarray:
+    """Index of the smallest ``keys`` entry in each group (``groups`` any order); equal keys go to the
+    smallest ``ties[0]``, then ``ties[1]``, ... (else to the earlier entry)."""
+    order = np.lexsort((*ties[::-1], keys, groups))
     g = groups[order]
     first = np.ones(g.shape[0], dtype=bool)
     first[1:] = g[1:] != g[:-1]

@@ -37,6 +37,7 @@ from ..geometry import EllipseArray
 from ..params import Ch2Params, Ch3Params
 from ..proximity import ProximityCache, exact_pair_distances
 from ..separation import distances
+from .avoidance import _first_per_group
 
 __all__ = ["SelfCentreRotation", "nearest_agents"]
 
@@ -200,10 +201,8 @@ class SelfCentreRotation(RotationStep):
                 lo, hi = np.minimum(i, j), np.maximum(i, j)
                 key, inv = np.unique(lo * n + hi, return_inverse=True)
                 dd = exact_pair_distances(moved.centers, moved.a, moved.b, moved.headings, key // n, key % n).distance[inv]
-                order = np.lexsort((j, dd, i))  # per agent: smallest distance, then lowest index
-                first = np.ones(order.size, dtype=bool)
-                first[1:] = i[order][1:] != i[order][:-1]
-                out[i[order][first]] = j[order][first]
+                first = _first_per_group(i, dd, j)  # per agent: smallest distance, then lowest index
+                out[i[first]] = j[first]
         rest = np.flatnonzero(agents & ~settled)
         if rest.size and rest.size <= self.BRUTE_AGENTS:
             # a few agents (isolated ones, say): every other agent at the moved positions
@@ -211,10 +210,8 @@ class SelfCentreRotation(RotationStep):
             j = (i + 1 + np.tile(np.arange(n - 1), rest.size)) % n
             lo, hi = np.minimum(i, j), np.maximum(i, j)
             dd = exact_pair_distances(moved.centers, moved.a, moved.b, moved.headings, lo, hi).distance
-            order = np.lexsort((j, dd, i))
-            first = np.ones(order.size, dtype=bool)
-            first[1:] = i[order][1:] != i[order][:-1]
-            out[i[order][first]] = j[order][first]
+            first = _first_per_group(i, dd, j)
+            out[i[first]] = j[first]
         elif rest.size:
             nearest, _ = nearest_agents(moved)
             out[rest] = nearest[rest]
