@@ -260,33 +260,52 @@ class _Centre:
         \mathcal{Q}^3,
 
     handed to clarabel directly (its conic form :math:`s = b - Ax`, one
-    second-order cone of dimension 3 per agent), the sparsity pattern built
-    once per call of :func:`assign`: the mapper solves them at every step of
-    a run, where cvxpy's canonicalisation cost ten times the solve.  The
-    solver's status is checked (:class:`~optformation.errors.SolverError`).
+    second-order cone of dimension 3 per agent; the sparsity pattern is built
+    at the first solve of an :func:`assign` call): the mapper solves them at
+    every step of a run, where cvxpy's canonicalisation cost ten times the
+    solve.  The solver's status is checked
+    (:class:`~optformation.errors.SolverError`).
+
+    The geometric median is first sought by the certified Newton method of
+    :func:`optformation._centres.geometric_median` (compiled, a few
+    microseconds, returned only with a first-order optimality certificate);
+    the SOCP is solved when it gives no certificate (collinear residuals).
     """
 
     def __init__(self, kind: str, n: int):
         self.kind = kind
         self.n = n
-        if kind != "sumsq":
-            import scipy.sparse as sp
+        self._A = None
 
-            k = n if kind == "sum" else 1  # epigraph variables t_i, or one tau
-            nv = 2 + k
-            rows = np.arange(3 * n).reshape(n, 3)
-            tcol = 2 + (np.arange(n) if kind == "sum" else np.zeros(n, dtype=np.int64))
-            A = sp.csc_matrix((np.concatenate([-np.ones(n), np.ones(n), np.ones(n)]),
-                               (np.concatenate([rows[:, 0], rows[:, 1], rows[:, 2]]),
-                                np.concatenate([tcol, np.zeros(n, dtype=np.int64), np.ones(n, dtype=np.int64)]))),
-                              shape=(3 * n, nv))
-            self._A = A
-            self._P = sp.csc_matrix((nv, nv))
-            self._q = np.concatenate([np.zeros(2), np.ones(k)])
+    def _structure(self):
+        import scipy.sparse as sp
+
+        n, kind = self.n, self.kind
+        k = n if kind == "sum" else 1  # epigraph variables t_i, or one tau
+        nv = 2 + k
+        rows = np.arange(3 * n).reshape(n, 3)
+        tcol = 2 + (np.arange(n) if kind == "sum" else np.zeros(n, dtype=np.int64))
+        self._A = sp.csc_matrix((np.concatenate([-np.ones(n), np.ones(n), np.ones(n)]),
+                                 (np.concatenate([rows[:, 0], rows[:, 1], rows[:, 2]]),
+                                  np.concatenate([tcol, np.zeros(n, dtype=np.int64), np.ones(n, dtype=np.int64)]))),
+                                shape=(3 * n, nv))
+        self._P = sp.csc_matrix((nv, nv))
+        self._q = np.concatenate([np.zeros(2), np.ones(k)])
 
     def __call__(self, R: np.ndarray) -> np.ndarray:
         if self.kind == "sumsq":
             return R.mean(axis=0)
+        R = np.asarray(R, dtype=float)
+        if self.kind == "sum":
+            from ._centres import geometric_median
+
+            c = geometric_median(R)
+            if c is not None:
+                return c
+        return self.socp(R)
+
+    def socp(self, R: np.ndarray) -> np.ndarray:
+        """The centre of ``kind`` as the SOCP above, solved by clarabel."""
         import clarabel
 
         R = np.asarray(R, dtype=float)
@@ -295,6 +314,8 @@ class _Centre:
         scale = float(np.max(np.abs(R - mid)))
         if not scale > 0.0:
             return mid.copy()
+        if self._A is None:
+            self._structure()
         Z = (R - mid) / scale
         b = np.zeros(3 * self.n)
         b[1::3] = Z[:, 0]

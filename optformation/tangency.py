@@ -374,7 +374,18 @@ def _tangent_chunk(P, nrm):
     R4x, R4y = np.tile(rx, 4), np.tile(ry, 4)
     A4 = tuple(np.tile(q, 4) for q in a)
     B4 = tuple(np.tile(q, 4) for q in b)
-    theta = _bracketed_newton(T, T + turn * np.pi, x0, R4x, R4y, A4, B4, s2)
+    # two circles: the zeros in closed form, D cos(theta - theta0) = r1 -/+ r2 (the support function of
+    # a circle is its radius), in the same brackets; the verification below checks them as it does Newton's
+    circ = np.tile((P.a1 == P.b1) & (P.a2 == P.b2), 4)
+    theta = np.empty(4 * m)
+    if np.any(circ):
+        D = np.hypot(R4x[circ], R4y[circ])
+        level = (A4[0][circ] - s2[circ] * B4[0][circ]) / D
+        theta[circ] = np.arctan2(R4y[circ], R4x[circ]) + turn[circ] * np.arccos(np.clip(level, -1.0, 1.0))
+    rest = ~circ
+    if np.any(rest):
+        theta[rest] = _bracketed_newton(T[rest], (T + turn * np.pi)[rest], x0[rest], R4x[rest], R4y[rest],
+                                        tuple(q[rest] for q in A4), tuple(q[rest] for q in B4), s2[rest])
     val, _ = _root_values(theta, R4x, R4y, A4, B4, s2)
     # verification: residual at round-off level of the pair's length scale
     scale = np.abs(R4x) + np.abs(R4y) + np.maximum(A4[0], A4[1]) + np.maximum(B4[0], B4[1])

@@ -621,3 +621,84 @@ def test_translation_centre_of_identical_residuals_is_that_point():
     R = np.tile([[3.0, -2.0]], (4, 1))
     for kind in ("sum", "bottleneck"):
         np.testing.assert_array_equal(_Centre(kind, 4)(R), [3.0, -2.0])
+
+
+def _median_sets(seed):
+    """Residual sets of the kinds the mapper meets: clouds at any scale and offset, duplicated points,
+    lattices, and agents resting in their slots (a cluster agreeing to 1e-9 with a few points around)."""
+    rng = np.random.default_rng(seed)
+    for t in range(60):
+        n = int(rng.integers(2, 60))
+        R = rng.normal(size=(n, 2)) * 10 ** rng.uniform(-3, 3) + rng.normal(size=2) * 100
+        kind = t % 4
+        if kind == 1:
+            R[rng.integers(n, size=max(1, n // 4))] = R[0]
+        elif kind == 2:
+            R = np.round(R / np.abs(R).max() * 5)
+        elif kind == 3:
+            k = int(rng.integers(1, n + 1))
+            R[:k] = R[0] + 1e-9 * rng.normal(size=(k, 2))
+        yield R
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_geometric_median_newton_is_as_good_as_the_socp(seed):
+    # the certified Newton answer against clarabel's SOCP of the same centre (a second method), and the
+    # convex optimality conditions checked directly: the subgradient of sum |r_i - c| contains zero
+    from optformation._centres import geometric_median
+    from optformation.assignment import _Centre
+
+    certified = 0
+    for R in _median_sets(seed):
+        n = len(R)
+        f = lambda x: np.hypot(*(R - x).T).sum()
+        socp = _Centre("sum", n).socp(R)
+        c = geometric_median(R)
+        if c is None:
+            continue
+        certified += 1
+        scale = max(np.abs(R - R.mean(axis=0)).max(), 1e-300)
+        assert f(c) <= f(socp) + 1e-9 * f(socp) + 1e-12 * scale
+        d = np.hypot(*(R - c).T)
+        near = d <= 1e-6 * scale
+        u = (R[~near] - c) / d[~near, None]
+        # off the points the unit vectors sum to ~0; at (or next to) points, their pull is at most their count;
+        # up to the round-off of c on the coordinates' grid (eps |R|), which turns each u_i by eps |R| / d_i
+        grid = 8 * np.finfo(float).eps * np.abs(R).max() * (1.0 / d[~near]).sum()
+        assert np.hypot(*u.sum(axis=0)) <= near.sum() + 1e-6 * n + grid
+    # the fallback is for degenerate (collinear) sets only: the Newton method certifies nearly all
+    assert certified >= 55
+
+
+def test_geometric_median_collinear_and_tiny_sets():
+    from optformation._centres import geometric_median
+
+    # collinear with an odd count: the middle point (a point of the set, certified exactly)
+    np.testing.assert_allclose(geometric_median(np.array([[0.0, 0.0], [1.0, 1.0], [5.0, 5.0]])), [1.0, 1.0])
+    # one point, two points (any point of the segment is optimal: the Newton start, their mean)
+    np.testing.assert_array_equal(geometric_median(np.array([[2.0, -3.0]])), [2.0, -3.0])
+    c = geometric_median(np.array([[0.0, 0.0], [4.0, 0.0]]))
+    assert c is None or (0.0 <= c[0] <= 4.0 and abs(c[1]) < 1e-12)
+    # not finite: no answer (the caller's SOCP then reports the solver's status)
+    assert geometric_median(np.array([[0.0, np.nan], [1.0, 0.0], [0.0, 1.0]])) is None
+
+
+def test_free_translation_assignment_uses_newton_and_matches_the_socp_path(monkeypatch):
+    # the whole alternation with the Newton centre against the same alternation with clarabel's centre
+    import optformation.assignment as A
+
+    rng = np.random.default_rng(7)
+    results = []
+    for _ in range(10):
+        n = int(rng.integers(5, 30))
+        P = rng.normal(size=(n, 2)) * 5
+        F = rng.normal(size=(n, 2)) * 5 + 3.0
+        results.append((P, F, assign(P, F, cost="sum", free_translation=True)))
+    monkeypatch.setattr(A._Centre, "__call__", lambda self, R: self.socp(R) if self.kind != "sumsq" else R.mean(axis=0))
+    for P, F, fast in results:
+        slow = assign(P, F, cost="sum", free_translation=True)
+        assert fast.cost <= slow.cost * (1 + 1e-8)
+        # the offset is the best one for the permutation: the SOCP of its residuals does no better
+        R = P - F[fast.permutation]
+        best = np.hypot(*(R - A._Centre("sum", len(R)).socp(R)).T).sum()
+        assert fast.cost <= best * (1 + 1e-8)

@@ -247,3 +247,29 @@ def test_plot_separation_draws_the_exact_tangents(tmp_path):
         assert np.allclose(xy @ line.normal, line.offset, atol=1e-9)
     path = plot_pairs_grid(example_pairs(), tmp_path / "pairs.png")
     assert path.exists() and path.stat().st_size > 10_000
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_circle_pairs_in_closed_form_agree_with_the_root_finder(seed):
+    # two circles take the closed form of _tangent_chunk; ellipses whose axes differ by 1e-12 take the
+    # bracketed Newton iteration: the lines must agree to the perturbation's order
+    from optformation.geometry import Ellipse
+
+    rng = np.random.default_rng(seed)
+    for _ in range(20):
+        r1, r2 = rng.uniform(0.1, 3.0, size=2)
+        c1 = rng.normal(size=2) * 10
+        ang = rng.uniform(-math.pi, math.pi)
+        D = r1 + r2 + 10 ** rng.uniform(-6, 2)
+        c2 = c1 + D * np.array([math.cos(ang), math.sin(ang)])
+        t = tangents(Circle(c1, r1), Circle(c2, r2))
+        q = tangents(Ellipse(c1, r1, r1 * (1 - 1e-12), 0.3), Ellipse(c2, r2, r2 * (1 - 1e-12), -1.1))
+        for a, b in zip(t.inner + t.outer, q.inner + q.outer):
+            assert np.allclose(a.normal, b.normal, atol=1e-9)
+            assert np.allclose(a.point1, b.point1, atol=1e-8 * (1 + D))
+            assert np.allclose(a.point2, b.point2, atol=1e-8 * (1 + D))
+        # psi = 2 asin((r1 + r2) / D) in closed form; the perturbed pair's psi moves by the perturbation
+        # (1e-12 of the radii) times the sensitivity d psi / d r = 2 / (D sqrt(1 - x^2)), large near contact
+        x = (r1 + r2) / D
+        assert t.psi == pytest.approx(2 * math.asin(x), abs=1e-9 / math.sqrt(1 - x * x))
+        assert t.psi == pytest.approx(q.psi, abs=1e-9 + 10 * 1e-12 * (r1 + r2) * 2 / (D * math.sqrt(1 - x * x)))
