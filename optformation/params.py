@@ -76,15 +76,17 @@ __all__ = [
 # ---------------------------------------------------------------------------
 
 def _p(default: Any = dataclasses.MISSING, *, file_key: str | None = None, unit: str | None = None,
-       local: bool = False, **kw):
+       local: bool = False, only_with: str | None = None, **kw):
     """A dataclass field with file metadata (``file_key``, ``unit``).
 
     ``local=True`` marks a parameter whose meaning is particular to its
     method although another method has a key of the same name (the thesis's
     loop cap ``max_iter`` against ipopt's iteration limit): a ``--method``
-    switch does not carry it over (:func:`carried_keys`).
+    switch does not carry it over (:func:`carried_keys`).  ``only_with``
+    names a field that the parameter qualifies: a file written by
+    :func:`to_file_table` has the key only when that field is set (not None).
     """
-    md = {"file_key": file_key, "unit": unit, "local": bool(local)}
+    md = {"file_key": file_key, "unit": unit, "local": bool(local), "only_with": only_with}
     if default is dataclasses.MISSING:
         return field(metadata=md, **kw)
     return field(default=default, metadata=md, **kw)
@@ -967,6 +969,19 @@ class StopParams(_Params):
     max_wall_s : float, optional
         Maximum wall-clock time of the run in seconds (> 0); the run stops
         and says so.  ``None``: no limit.
+    stall_window : float, optional
+        A formation run *stalls for lack of progress* (and stops, with
+        ``stalled`` true) when the best formation error so far,
+        :math:`B(t) = \min_{s \le t} e(s)`, has fallen by less than
+        ``stall_ratio`` of itself over the last ``stall_window`` (> 0) of
+        simulated time: :math:`B(t - w) - B(t) < \rho\, B(t - w)`.  A run
+        that oscillates or is jammed short of the formation (a thesis
+        controller whose avoidance and formation terms cancel) then stops
+        instead of running to ``max_steps``.  ``None`` (default): no test
+        (only the fixed-point stall of eqs. 2.22/3.21).  Not for goal
+        navigation, which has ``[goals] deadlock_time``.
+    stall_ratio : float
+        The :math:`\rho` of ``stall_window``, in (0, 1).  Default 0.01.
     """
 
     method_name: ClassVar[str] = "stop"
@@ -975,6 +990,8 @@ class StopParams(_Params):
     tol: float = _p(1e-3)
     max_time: float | None = _p(None)
     max_wall_s: float | None = _p(None)
+    stall_window: float | None = _p(None)
+    stall_ratio: float = _p(0.01, only_with="stall_window")
 
     def __post_init__(self):
         _set(self, "max_steps", as_int("max_steps", self.max_steps, low=1, high=10**9))
@@ -983,6 +1000,9 @@ class StopParams(_Params):
             _set(self, "max_time", as_float("max_time", self.max_time, positive=True))
         if self.max_wall_s is not None:
             _set(self, "max_wall_s", as_float("max_wall_s", self.max_wall_s, positive=True))
+        if self.stall_window is not None:
+            _set(self, "stall_window", as_float("stall_window", self.stall_window, positive=True))
+        _set(self, "stall_ratio", as_float("stall_ratio", self.stall_ratio, low=0.0, high=1.0, low_open=True, high_open=True))
 
 
 @dataclass(frozen=True)
@@ -1202,6 +1222,8 @@ def to_file_table(params: Any, *, defaults: bool = True) -> dict:
     for f in dataclasses.fields(params):
         value = getattr(params, f.name)
         if value is None:
+            continue
+        if f.metadata.get("only_with") and getattr(params, f.metadata["only_with"]) is None:
             continue
         if ref is not None and getattr(ref, f.name) == value:
             continue

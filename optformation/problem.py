@@ -1076,7 +1076,7 @@ _TABLE_COMMENTS = {
     "formations": "A predefined formation F^s of Chapter 5: one [x, y] point per agent and its probability q^s.",
     "method": "The method and every one of its parameters (the defaults written out); see optformation.params.",
     "mapping": "How agents are assigned to formation slots (fixed, random, adaptive, nearest, exact, ch5-random).",
-    "stop": "When a simulation stops: max_steps, tol (formation error), max_time (optional).",
+    "stop": "When a simulation stops: max_steps, tol (formation error), max_time, max_wall_s, stall_window and stall_ratio (optional).",
     "reference": "Numbers the thesis printed, for comparison only.",
 }
 

@@ -26,7 +26,9 @@ state :math:`k = 0, 1, \dots` (time :math:`t_k = k\Delta t`):
    thesis's :math:`L`, eqs. 2.22/3.21) is at most ``stall_tol``: the agents
    are at their desired positions, a fixed point of the controller (e.g. the
    displacement controllers of Chapters 2-3 with a sensing graph that is not
-   connected);
+   connected), or, with ``stall_window``, when the best formation error so
+   far has fallen by less than ``stall_ratio`` of itself over the last
+   ``stall_window`` of simulated time (no progress: jammed or oscillating);
 3. otherwise the controller gives the nominal controls
    :math:`(u, u_\phi)`, the *avoidance step* corrects them and the *rotation
    step* sets the heading rates (see :mod:`optformation.control.base`);
@@ -265,13 +267,14 @@ class SimulationResult:
         Goal navigation stopped for lack of progress (see ``stop_reason``).
     stop_reason : str
         Why the loop stopped, in words: ``"converged"``, ``"arrived"``,
-        ``"stalled"``, ``"max_steps"``, ``"max_time"``, ``"deadlocked: ..."``
-        or ``"wall-clock limit: ..."``.
+        ``"stalled"``, ``"stalled: no progress, ..."``, ``"max_steps"``,
+        ``"max_time"``, ``"deadlocked: ..."`` or ``"wall-clock limit: ..."``.
     arrival_tol : float or None
         The arrival tolerance of goal navigation (``None``: a formation run).
     stalled : bool
-        The run stopped at a fixed point of the controller short of the
-        formation (:math:`\sum_i |g_i - p_i| \le` ``tol``).
+        The run stopped short of the formation at a fixed point of the
+        controller (:math:`\sum_i |g_i - p_i| \le` ``stall_tol``) or, with
+        ``stall_window``, for lack of progress (``stop_reason`` says which).
     dt, tol : float
     displacement : bool
         Whether :attr:`formation_error` is measured up to translation.
@@ -655,6 +658,15 @@ class Simulation:
         Call the mapper at state 0 and then every ``remap_every`` (>= 1)
         states; ``None``: only at state 0 (e.g. an exact assignment of goals
         done once).  Default 1 (every state, as the thesis's mappers do).
+    stall_window : float, optional
+        The run *stalls for lack of progress* (and stops, ``stalled`` true)
+        when the best formation error so far, :math:`B(t) = \min_{s \le t}
+        e(s)`, has fallen by less than ``stall_ratio`` of itself over the last
+        ``stall_window`` (> 0) of simulated time, :math:`B(t - w) - B(t) <
+        \rho\, B(t - w)` (:class:`~optformation.params.StopParams`).  Not
+        with ``arrival_tol`` (use ``deadlock_time``).  ``None``: no test.
+    stall_ratio : float
+        The :math:`\rho` of ``stall_window``, in (0, 1); default 0.01.
 
     Raises
     ------
@@ -692,6 +704,8 @@ class Simulation:
         deadlock_time: float | None = None,
         max_wall_s: float | None = None,
         remap_every: int | None = 1,
+        stall_window: float | None = None,
+        stall_ratio: float = 0.01,
     ):
         t0 = time.perf_counter()
         self.agents = as_ellipse_array(agents, "agents")
@@ -743,6 +757,10 @@ class Simulation:
         self.deadlock_time = None if deadlock_time is None else as_float("deadlock_time", deadlock_time, positive=True)
         self.max_wall_s = None if max_wall_s is None else as_float("max_wall_s", max_wall_s, positive=True)
         self.remap_every = None if remap_every is None else as_int("remap_every", remap_every, low=1)
+        self.stall_window = None if stall_window is None else as_float("stall_window", stall_window, positive=True)
+        self.stall_ratio = as_float("stall_ratio", stall_ratio, low=0.0, high=1.0, low_open=True, high_open=True)
+        if self.stall_window is not None and self.arrival_tol is not None:
+            raise ValidationError("stall_window", stall_window, "is for formation runs; goal navigation has deadlock_time")
         if self.max_time is not None and self.max_time / self.dt > 1e12:
             raise ValidationError("max_time", max_time, f"is more than 1e12 steps of dt = {self.dt:g}")
         # Assumption 3
@@ -810,6 +828,8 @@ class Simulation:
         converged = stalled = deadlocked = False
         stop_reason = ""
         remaining: list[float] = []
+        best: list[float] = []  # the best formation error so far, per state (stall_window)
+        W_stall = None if self.stall_window is None else max(1, int(math.ceil(self.stall_window / dt - 1e-9)))
 
         from .progress import progress as _progress
 
@@ -875,6 +895,13 @@ class Simulation:
                 if not stop and self.arrival_tol is None and stop_err <= self.stall_tol:
                     stalled = True  # g = p: a fixed point of the controller short of the formation
                     stop = "stalled"
+                if W_stall is not None:
+                    best.append(min(fe, best[-1]) if best else fe)
+                    if not stop and len(best) > W_stall and best[-1 - W_stall] - best[-1] < self.stall_ratio * best[-1 - W_stall]:
+                        stalled = True
+                        stop = (f"stalled: no progress, the best formation error fell by less than "
+                                f"{100 * self.stall_ratio:g} % (from {best[-1 - W_stall]:.4g} to {best[-1]:.4g}) "
+                                f"over the last {W_stall * dt:g} time units")
                 if not stop and (k == self.max_steps or (self.max_time is not None and t >= self.max_time * (1 - 1e-12))):
                     stop = "max_steps" if k == self.max_steps else "max_time"
                 if stop:

@@ -332,8 +332,11 @@ def test_check_prints_the_file_with_every_default_filled_in(capsys):
     fields = {f.metadata.get("file_key") or f.name for f in dataclasses.fields(P.Ch2Params)}
     assert fields <= set(table["method"])  # e.g. distance, which the file leaves to its default
     assert "distance" not in tomllib.loads(CH2.read_text())["method"]
-    stop_fields = {f.name for f in dataclasses.fields(P.StopParams) if getattr(P.StopParams(), f.name) is not None}
-    assert stop_fields <= set(table["stop"])
+    # every default that is set, except a qualifier of an unset key (stall_ratio without stall_window)
+    d = P.StopParams()
+    stop_fields = {f.name for f in dataclasses.fields(P.StopParams) if getattr(d, f.name) is not None
+                   and not (f.metadata.get("only_with") and getattr(d, f.metadata["only_with"]) is None)}
+    assert stop_fields <= set(table["stop"]) and "stall_ratio" not in table["stop"]
 
 
 def test_check_a_bad_file_is_one_line(tmp_path, capsys):

@@ -614,3 +614,94 @@ def test_the_swept_distance_of_two_circles_is_exact():
     assert np.all(res["distance"] <= np.maximum(dense, 0.0) + 1e-12)  # the exact minimum is below every sample
     np.testing.assert_array_equal(res["collided"], dense <= 0.0)
     assert not res["uncertified"].any()
+
+
+# ---------------------------------------------------------------------------
+# the no-progress stall (stall_window)
+# ---------------------------------------------------------------------------
+
+def _first_no_progress_stop(fe, W, rho):
+    """The rule recomputed from the recorded errors: the first state k >= W with B(k - W) - B(k) < rho B(k - W)."""
+    best = np.minimum.accumulate(np.asarray(fe, dtype=float))
+    for k in range(W, len(best)):
+        if best[k - W] - best[k] < rho * best[k - W]:
+            return k
+    return None
+
+
+@pytest.mark.parametrize("rho, stops", [(0.5, False), (0.7, True)])
+def test_stall_window_against_the_closed_form_of_geometric_decay(rho, stops):
+    # proportional control: e_k = e_0 q^k, so over a window of W steps the best error falls by the
+    # fraction 1 - q^W = 1 - 0.9^10 = 0.651: the rule stops the run at state W exactly when rho > 0.651
+    E = _spread_agents(4)
+    F = E.centers + np.array([[0.5, 3.0], [-0.5, 2.0], [0.3, -2.5], [1.0, 2.0]])
+    gain, dt, W = 0.5, 0.2, 10
+    plain = _sim(E, F, gain, dt, tol=1e-6).run()
+    res = _sim(E, F, gain, dt, tol=1e-6, stall_window=W * dt, stall_ratio=rho).run()
+    assert (1 - (1 - gain * dt) ** W < rho) == stops
+    if stops:
+        assert res.steps == W and res.stalled and not res.converged
+        assert res.stop_reason.startswith("stalled: no progress")
+    else:
+        assert res.converged and not res.stalled and res.steps == plain.steps
+        np.testing.assert_array_equal(res.positions, plain.positions)
+
+
+class _ToAndFro(Controller):
+    """Every agent steps 1 to the right, then back, for ever: the formation error oscillates, never improving."""
+
+    name = "to-and-fro"
+    displacement = False
+
+    def desired(self, ctx):
+        sign = 1.0 if ctx.state.step % 2 == 0 else -1.0
+        return np.array(ctx.state.positions) + sign * np.array([1.0, 0.0])
+
+    def control(self, ctx, desired):
+        return (desired - ctx.state.positions) / ctx.dt, np.zeros(ctx.state.n)
+
+
+def test_an_oscillating_run_stalls_after_the_window_instead_of_running_to_max_steps():
+    E = _spread_agents(3)
+    F = E.centers + np.array([3.0, 4.0])
+    dt, window, rho = 0.1, 2.0, 0.01
+    capped = Simulation(E, F, controller=_ToAndFro(), dt=dt, max_steps=300, tol=1e-3).run()
+    assert capped.steps == 300 and not capped.stalled and capped.stop_reason == "max_steps"
+    res = Simulation(E, F, controller=_ToAndFro(), dt=dt, max_steps=300, tol=1e-3,
+                     stall_window=window, stall_ratio=rho).run()
+    W = round(window / dt)
+    k = _first_no_progress_stop(capped.formation_error, W, rho)
+    assert k is not None and res.steps == k
+    assert res.stalled and not res.converged and "fell by less than 1 %" in res.stop_reason
+    np.testing.assert_array_equal(res.positions, capped.positions[: k + 1])
+
+
+@pytest.mark.parametrize("kw, field", [({"stall_window": 0.0}, "stall_window"), ({"stall_window": -1.0}, "stall_window"),
+                                       ({"stall_ratio": 0.0}, "stall_ratio"), ({"stall_ratio": 1.0}, "stall_ratio"),
+                                       ({"stall_window": 1.0, "arrival_tol": 0.1}, "stall_window")])
+def test_stall_window_arguments_are_checked(kw, field):
+    E = _spread_agents(3)
+    with pytest.raises(ValidationError) as err:
+        _sim(E, E.centers + 1.0, **kw)
+    assert err.value.field == field
+
+
+def test_the_stop_table_reaches_the_formation_simulation():
+    # [stop] stall_window/stall_ratio and max_wall_s of a problem file are the simulation's
+    from optformation.problem import generate_problem, problem_from_dict, problem_to_dict
+    from optformation.runs.formation import simulate_problem
+
+    pb = generate_problem("formation", 6, seed=3, shape="circle")
+    base = problem_to_dict(pb)
+
+    def with_stop(**stop):
+        d = dict(base)
+        d["stop"] = {**base.get("stop", {}), **stop}
+        return problem_from_dict(d)
+
+    plain = simulate_problem(with_stop(max_steps=60))
+    res = simulate_problem(with_stop(max_steps=60, stall_window=1.0, stall_ratio=0.999))
+    W = round(1.0 / plain.dt)
+    assert res.stalled and res.steps == _first_no_progress_stop(plain.formation_error, W, 0.999)
+    walled = simulate_problem(with_stop(max_steps=10**6, max_wall_s=1e-6))
+    assert walled.stop_reason.startswith("wall-clock limit") and walled.steps < 10

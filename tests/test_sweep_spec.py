@@ -297,7 +297,8 @@ def test_sweep_files_share_the_problem_files_reader_and_checks(tmp_path, monkeyp
 
 
 def test_safety_audit_runs_the_thesis_controllers_with_exact_geometry():
-    """1000 scenarios per method; the thesis's controllers with distance = "fast", the filter as generated."""
+    """1000 scenarios per method; the thesis's controllers with distance = "fast", the filter as generated;
+    all with the no-progress stall rule."""
     from collections import Counter
 
     from optformation.params import Ch2Params, Ch3Params, SafetyFilterParams
@@ -311,7 +312,9 @@ def test_safety_audit_runs_the_thesis_controllers_with_exact_geometry():
         pb = build_problem(p["problem"], p["method"], p["set"], p["reseed"], t.seed)
         assert pb.agents.n == p["problem"]["n"] and pb.seed == t.seed
         assert bool(np.array_equal(pb.agents.a, pb.agents.b)) == (p["problem"]["options"]["shape"] == "circle")
+        # every method with the same no-progress stall rule
+        assert pb.stop.stall_window == 20.0 and pb.stop.stall_ratio == 0.01 and pb.stop.max_steps == 5000
         if p["method"] == "safety-filter":
-            assert isinstance(pb.method, SafetyFilterParams) and p["set"] == []
+            assert isinstance(pb.method, SafetyFilterParams) and p["set"] == ["stop.stall_window=20"]
         else:
             assert isinstance(pb.method, (Ch2Params, Ch3Params)) and pb.method.distance == "fast"
