@@ -23,8 +23,9 @@ with gradient and Hessian (away from the points)
     \nabla^2 f(c) = \sum_i \frac{I - u_i u_i^\top}{|z_i - c|},
     \qquad u_i = \frac{z_i - c}{|z_i - c|},
 
-and an Armijo backtracking line search, so that :math:`f` decreases at every
-iteration and convergence is quadratic near :math:`c^\star` (where the Hessian
+and an Armijo backtracking line search (the full step once the Newton
+decrement is below the round-off of :math:`f`, where the Armijo test can no
+longer see a decrease), so that :math:`f` decreases at every iteration and convergence is quadratic near :math:`c^\star` (where the Hessian
 is positive definite: the points are not all on one line).
 
 Certificate
@@ -61,9 +62,10 @@ first-order conditions; otherwise the caller falls back to the SOCP.
   direction :math:`s/|s|`, :math:`s = \sum_{z_i \ne z_j} u_i` (the
   modification of Weiszfeld's method by Vardi and Zhang).
 
-Collinear point sets (where :math:`f` is piecewise linear along the line, and
-the Newton step undefined) and any run that does not certify within the
-iteration cap return ``ok = False``.
+Collinear point sets whose minimiser is not one of their points (where
+:math:`f` is piecewise linear along the line, and the Newton step undefined)
+and any run that does not certify within the iteration cap return
+``ok = False``.
 
 References
 ----------

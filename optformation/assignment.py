@@ -268,8 +268,10 @@ class _Centre:
 
     The geometric median is first sought by the certified Newton method of
     :func:`optformation._centres.geometric_median` (compiled, a few
-    microseconds, returned only with a first-order optimality certificate);
-    the SOCP is solved when it gives no certificate (collinear residuals).
+    microseconds, returned only with a duality certificate of relative gap
+    at most 1e-9); the SOCP is solved when it gives none (collinear
+    residuals, or a minimiser inside a cluster of residuals agreeing to about
+    1e-9: agents resting in their slots).
     """
 
     def __init__(self, kind: str, n: int):
