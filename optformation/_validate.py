@@ -118,7 +118,7 @@ def as_array(
             raise ValidationError(name, value, f"must have shape {want}, got {arr.shape}")
     if nonempty and arr.size == 0:
         raise ValidationError(name, value, "must not be empty")
-    if finite and arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
+    if finite and arr.dtype.kind == "f" and not np.isfinite(arr).all():
         raise ValidationError(name, value, "must contain only finite numbers")
     if positive and not np.all(arr > 0):
         raise ValidationError(name, value, "must contain only values > 0")

@@ -339,26 +339,56 @@ class _Centre:
         return mid + scale * x[:2]
 
 
-def _alternate(kind, P, F, c0, centre, max_iter, tol):
-    """Alternate translation and assignment from offset ``c0``; monotone in ``_key``."""
+def _alternate(kind, P, F, c0, centre, max_iter, tol, memo=None):
+    """Alternate translation and assignment from offset ``c0``; monotone in ``_key``.
+
+    Both steps are deterministic functions of their input, which gives exact
+    short cuts (the result is the one of the plain alternation):
+
+    - an offset that was not accepted leaves ``c`` where the last assignment
+      was solved, so that assignment is not solved again;
+    - a round whose assignment did not change ends the loop: the next round
+      would see the same residuals, hence the same centre, and change nothing;
+    - ``memo`` (a dict shared by the starts of one :func:`assign` call) keeps
+      the assignment of each offset and the centre of each permutation
+      already solved: two starts that meet solve the rest once.
+    """
+    if memo is None:
+        memo = {}
+
+    def fixed(c):
+        k = ("a", c.tobytes())
+        out = memo.get(k)
+        if out is None:
+            out = memo[k] = _solve_fixed(kind, P, F + c)
+        return out
+
+    def best_centre(perm):
+        k = ("c", perm.tobytes())
+        out = memo.get(k)
+        if out is None:
+            out = memo[k] = centre(P - F[perm])
+        return out
+
     c = np.asarray(c0, dtype=float)
-    perm = _solve_fixed(kind, P, F + c)
+    perm = fixed(c)
     key = _key(kind, _distances(P, F, perm, c))
     history = [key[0]]
     rounds = 0
     for _ in range(max_iter):
         rounds += 1
         before = key
-        c_new = centre(P - F[perm])
+        c_new = best_centre(perm)
         k_new = _key(kind, _distances(P, F, perm, c_new))
+        changed = False
         if k_new < key:  # accept only if it helps (guards solver round-off)
             c, key = c_new, k_new
-        p_new = _solve_fixed(kind, P, F + c)
-        k_new = _key(kind, _distances(P, F, p_new, c))
-        if k_new < key:
-            perm, key = p_new, k_new
+            p_new = fixed(c)
+            k_new = _key(kind, _distances(P, F, p_new, c))
+            if k_new < key:
+                perm, key, changed = p_new, k_new, True
         history.append(key[0])
-        if before[0] - key[0] <= tol * max(abs(before[0]), 1e-300):
+        if not changed or before[0] - key[0] <= tol * max(abs(before[0]), 1e-300):
             break
     return perm, c, key, history, rounds
 
@@ -473,8 +503,9 @@ def assign(
         exact = False
         centre = _Centre(kind, N)
         best = None
+        memo: dict = {}
         for c0 in (np.zeros(2), Ps.mean(axis=0) - Fs.mean(axis=0)):
-            run = _alternate(kind, Ps, Fs, c0, centre, max_iter, tol)
+            run = _alternate(kind, Ps, Fs, c0, centre, max_iter, tol, memo)
             if best is None or run[2] < best[2]:
                 best = run
         perm, c, _, history, rounds = best

@@ -543,7 +543,20 @@ class EllipseArray:
         if isinstance(key, (int, np.integer)):
             k = int(key)
             return Ellipse(self._centers[k], self._a[k], self._b[k], self._headings[k])
-        return EllipseArray(self._centers[key], self._a[key], self._b[key], self._headings[key])
+        c, a, b, h = self._centers[key], self._a[key], self._b[key], self._headings[key]
+        if c.ndim == 2 and a.ndim == 1 and c.shape[0] == a.shape[0]:
+            # entries of a valid array are valid: frozen (fancy indexing copies, a slice is a view of frozen data)
+            out = object.__new__(EllipseArray)
+            for arr in (c, a, b, h):
+                arr.setflags(write=False)
+            object.__setattr__(out, "_centers", c)
+            object.__setattr__(out, "_a", a)
+            object.__setattr__(out, "_b", b)
+            object.__setattr__(out, "_headings", h)
+            object.__setattr__(out, "_q", None)
+            object.__setattr__(out, "_f", None)
+            return out
+        return EllipseArray(c, a, b, h)
 
     def __repr__(self) -> str:
         return f"EllipseArray(n={len(self)})"

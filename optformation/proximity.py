@@ -182,10 +182,32 @@ def exact_pair_distances(centers, a, b, headings, i, j) -> "PairDistances":
     if k.size < P:
         g = np.flatnonzero(~cc)
         ig, jg = i[g], j[g]
-        res = distances(EllipseArray(centers[ig], a[ig], b[ig], headings[ig]),
-                        EllipseArray(centers[jg], a[jg], b[jg], headings[jg]))
-        dist[g], p1[g], p2[g], nrm[g], ov[g] = res.distance, res.point1, res.point2, res.normal, res.overlap
+        dist[g], p1[g], p2[g], ov[g], nrm[g] = _ellipse_pairs(centers, a, b, headings, ig, jg)
     return PairDistances(i, j, dist, p1, p2, nrm, ov)
+
+
+def _ellipse_pairs(centers, a, b, headings, i, j):
+    """``(distance, point1, point2, overlap, normal)`` of pairs ``(i[k], j[k])`` by the exact kernel.
+
+    What :func:`optformation.separation.distances` computes for the two
+    :class:`~optformation.geometry.EllipseArray` of the pairs (the same
+    factors, the same kernel), without building them: this runs several
+    times a step.  The values are checked as the arrays would check them.
+    """
+    from .separation import _kernel
+    from .geometry import Ellipse
+
+    c1, c2 = centers[i], centers[j]
+    a1, b1, h1 = a[i], b[i], headings[i]
+    a2, b2, h2 = a[j], b[j], headings[j]
+    every = np.concatenate((c1.ravel(), c2.ravel(), a1, b1, h1, a2, b2, h2))
+    if not (np.abs(every).max() < np.inf and min(a1.min(), b1.min(), a2.min(), b2.min()) > 0):
+        res = distances(EllipseArray(c1, a1, b1, h1), EllipseArray(c2, a2, b2, h2))  # raises, naming the field
+        return res.distance, res.point1, res.point2, res.overlap, res.normal
+    f1 = (a1, b1, np.cos(h1), np.sin(h1))
+    f2 = (a2, b2, np.cos(h2), np.sin(h2))
+    return _kernel(c1, f1, c2, f2, lambda k: (Ellipse(c1[k], a1[k], b1[k], h1[k]), Ellipse(c2[k], a2[k], b2[k], h2[k])),
+                   details=False)
 
 
 def _circle_pairs(centers: np.ndarray, r: np.ndarray, i: np.ndarray, j: np.ndarray):
@@ -305,7 +327,8 @@ class PairDistances:
 
     def subset(self, mask) -> "PairDistances":
         """The pairs selected by a boolean mask or an index array."""
-        return PairDistances(*(getattr(self, f)[mask] for f in _PD_FIELDS))
+        return PairDistances(self.i[mask], self.j[mask], self.distance[mask], self.point1[mask],
+                             self.point2[mask], self.normal[mask], self.overlap[mask])
 
     @staticmethod
     def empty() -> "PairDistances":
@@ -451,8 +474,16 @@ class ProximityCache:
         """Add exact results for pairs of this state (``pd.i < pd.j``) to the memory (circles: not needed)."""
         if len(pd) == 0 or self.all_circles:
             return
-        keys = np.concatenate([self._keys, pd.i * self.n + pd.j])
-        both = PairDistances(*(np.concatenate([getattr(self._memo, f), getattr(pd, f)]) for f in _PD_FIELDS))
+        new = pd.i * self.n + pd.j
+        if not len(self._keys) and (new[1:] > new[:-1]).all():  # the first results of the state, sorted
+            self._keys, self._memo = new, pd
+            return
+        keys = np.concatenate([self._keys, new])
+        m = self._memo
+        both = PairDistances(np.concatenate([m.i, pd.i]), np.concatenate([m.j, pd.j]),
+                             np.concatenate([m.distance, pd.distance]), np.concatenate([m.point1, pd.point1]),
+                             np.concatenate([m.point2, pd.point2]), np.concatenate([m.normal, pd.normal]),
+                             np.concatenate([m.overlap, pd.overlap]))
         keys, idx = np.unique(keys, return_index=True)
         self._keys, self._memo = keys, both.subset(idx)
 
@@ -551,8 +582,17 @@ class ProximityCache:
             cd = cd / sc
         nn = nn.astype(np.int64, copy=False)
         agent = np.broadcast_to(sel[:, None], nn.shape)
-        d = self._distances_of(agent.ravel(), nn.ravel(), cd.ravel()).reshape(nn.shape)
-        d = np.where(nn == agent, math.inf, d)
+        # exact distances only where they can be the smallest: the inscribed and the bounding discs
+        # bound a pair's distance, max(|c_i - c_j| - m_i - m_j, 0) >= d_ij >= |c_i - c_j| - r_i - r_j
+        # (m = min(a, b)); a pair whose lower bound exceeds its row's smallest upper bound (with a
+        # round-off allowance) is farther than the nearest one
+        inner = np.minimum(self._a, self._b)
+        other = nn != agent
+        up = np.where(other, np.maximum(cd - inner[agent] - inner[nn], 0.0), math.inf).min(axis=1)
+        low = cd - self.radii[agent] - self.radii[nn]
+        need = other & (low <= up[:, None] + 1e-9 * (1.0 + cd + self.radii[agent] + self.radii[nn]))
+        d = np.full(nn.shape, math.inf)
+        d[need] = self._distances_of(agent[need], nn[need], cd[need])
         dm = d.min(axis=1)
         im = np.where(d == dm[:, None], nn, np.iinfo(np.int64).max).min(axis=1)
         finite = np.isfinite(dm)

@@ -702,3 +702,49 @@ def test_free_translation_assignment_uses_newton_and_matches_the_socp_path(monke
         R = P - F[fast.permutation]
         best = np.hypot(*(R - A._Centre("sum", len(R)).socp(R)).T).sum()
         assert fast.cost <= best * (1 + 1e-8)
+
+
+def _plain_alternation(kind, P, F, max_iter=100, tol=1e-10):
+    """The alternation of assign without its short cuts: every round solves the centre and the assignment."""
+    from optformation.assignment import _Centre, _distances, _key, _solve_fixed
+
+    centre = _Centre(kind, P.shape[0])
+    best = None
+    for c0 in (np.zeros(2), P.mean(axis=0) - F.mean(axis=0)):
+        c = c0
+        perm = _solve_fixed(kind, P, F + c)
+        key = _key(kind, _distances(P, F, perm, c))
+        for _ in range(max_iter):
+            before = key
+            c_new = centre(P - F[perm])
+            k_new = _key(kind, _distances(P, F, perm, c_new))
+            if k_new < key:
+                c, key = c_new, k_new
+            p_new = _solve_fixed(kind, P, F + c)
+            k_new = _key(kind, _distances(P, F, p_new, c))
+            if k_new < key:
+                perm, key = p_new, k_new
+            if before[0] - key[0] <= tol * max(abs(before[0]), 1e-300):
+                break
+        if best is None or key < best[2]:
+            best = (perm, c, key)
+    return best
+
+
+@pytest.mark.parametrize("kind", ["sum", "bottleneck", "sumsq"])
+@pytest.mark.parametrize("seed", range(6))
+def test_alternation_short_cuts_give_the_plain_alternation_result(kind, seed):
+    # skipping assignments at an unchanged offset, stopping after an unchanged assignment and
+    # sharing solved offsets / permutations between the two starts change no result, to the bit
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(3, 30))
+    m = n + (int(rng.integers(1, 4)) if kind == "sumsq" else 0)  # square sumsq is solved in closed form
+    F = rng.uniform(-5, 5, (m, 2))
+    perm0 = rng.permutation(m)[:n]
+    # agents near a translate of their slots (the steady state of a run), some resting exactly in them
+    P = F[perm0] + np.array([3.0, -1.0]) + rng.normal(0, 0.3, (n, 2)) * (rng.random((n, 1)) < 0.6)
+    res = assign(P, F, cost=kind, free_translation=True)
+    perm, c, key = _plain_alternation(kind, P, F)
+    assert res.permutation.tolist() == perm.tolist()
+    assert res.offset.tolist() == np.asarray(c, dtype=float).tolist()
+    assert res.history[-1] == key[0]

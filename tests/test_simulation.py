@@ -368,6 +368,38 @@ def test_nearest_for_isolated_agents():
     np.testing.assert_array_equal(ni, D.argmin(axis=1))
 
 
+@pytest.mark.parametrize("seed", range(8))
+def test_nearest_equals_brute_force_on_mixed_shapes(seed):
+    # the k-nearest search evaluates exact distances only where the inscribed and bounding discs
+    # allow the pair to be the nearest: long thin ellipses, circles and mixtures, dense and sparse
+    rng = np.random.default_rng(100 + seed)
+    n = int(rng.integers(2, 60))
+    a = rng.uniform(0.2, 3.0, n)
+    ratio = rng.choice([1.0, 0.9, 0.3, 0.05], n)
+    b = a * ratio
+    flip = rng.random(n) < 0.3  # some with b > a
+    a[flip], b[flip] = b[flip], a[flip].copy()
+    side = rng.choice([5.0, 20.0, 200.0])
+    E = EllipseArray(rng.uniform(0, side, (n, 2)), a, b, rng.uniform(-np.pi, np.pi, n))
+    D = pairwise_distances(E)
+    np.fill_diagonal(D, np.inf)
+    nd, ni = ProximityCache(E).nearest()
+    np.testing.assert_allclose(nd, D.min(axis=1), atol=1e-12)
+    np.testing.assert_array_equal(ni, D.argmin(axis=1))
+
+
+def test_nearest_ties_go_to_the_lowest_index():
+    # equal circles on an integer lattice: every interior agent has four nearest at the same distance
+    g = np.arange(6.0)
+    centers = np.stack(np.meshgrid(g, g), -1).reshape(-1, 2)[::-1].copy()
+    E = EllipseArray(centers, 0.25, 0.25, 0.0)
+    D = pairwise_distances(E)
+    np.fill_diagonal(D, np.inf)
+    nd, ni = ProximityCache(E).nearest()
+    np.testing.assert_allclose(nd, D.min(axis=1), atol=1e-12)
+    np.testing.assert_array_equal(ni, D.argmin(axis=1))  # argmin: the first, lowest index
+
+
 def test_swept_pairs_contains_every_pair_that_meets():
     rng = np.random.default_rng(2)
     n = 40

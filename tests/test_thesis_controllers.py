@@ -356,6 +356,11 @@ def test_closed_weights_equal_the_coo_construction_bit_for_bit(seed):
     V, iso2 = _coo_weights(rows, cols, n)
     assert np.array_equal(iso, iso2) and iso[3]
     assert np.array_equal(W.toarray(), V.toarray())
+    # edges sorted by (row, col) (what the step's edge arrays are) take the merge: the same CSR arrays
+    S, iso3 = closed_neighbourhood_weights(rows, cols, n)
+    assert np.array_equal(iso3, iso2)
+    for x, y in ((S.indptr, W.indptr), (S.indices, W.indices), (S.data, W.data)):
+        assert np.array_equal(x, y)
     assert np.allclose(np.asarray(W.sum(axis=1)).ravel(), 1.0)
     # the products that give the desired positions (2.18), identical to the last bit
     X = rng.normal(size=(n, 14))

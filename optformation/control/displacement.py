@@ -203,10 +203,19 @@ def closed_neighbourhood_weights(rows: np.ndarray, cols: np.ndarray, n: int) -> 
     isolated : ndarray of bool, shape (n,)
         Agents with :math:`m_i = 0`.
     """
-    r = np.concatenate([np.arange(n, dtype=np.int64), np.asarray(rows, dtype=np.int64)])
-    c = np.concatenate([np.arange(n, dtype=np.int64), np.asarray(cols, dtype=np.int64)])
-    order = np.lexsort((c, r))
-    r, c = r[order], c[order]
+    rows = np.asarray(rows, dtype=np.int64)
+    cols = np.asarray(cols, dtype=np.int64)
+    ekey = rows * n + cols
+    diag = np.arange(n, dtype=np.int64)
+    if (ekey[1:] > ekey[:-1]).all():
+        # edges sorted by (row, col), as neighbourhood_edges gives them: merge the diagonal in
+        key = np.insert(ekey, np.searchsorted(ekey, diag * (n + 1)), diag * (n + 1))
+        r, c = np.divmod(key, n)
+    else:
+        r = np.concatenate([diag, rows])
+        c = np.concatenate([diag, cols])
+        order = np.lexsort((c, r))
+        r, c = r[order], c[order]
     count = np.bincount(r, minlength=n)
     indptr = np.zeros(n + 1, dtype=np.int64)
     np.cumsum(count, out=indptr[1:])
@@ -268,14 +277,15 @@ def neighbourhood_desired(
     ndarray, shape (K, N, 2)
     """
     p = np.asarray(positions, dtype=float)
+    isolated = np.asarray(isolated, dtype=bool)
     perms = np.atleast_2d(np.asarray(perms, dtype=np.int64))
     K, N = perms.shape
     fk = np.asarray(formation, dtype=float)[perms]  # (K, N, 2)
     e = p[None, :, :] - fk  # formation errors, (K, N, 2)
-    rhs = np.moveaxis(e, 0, 1).reshape(N, 2 * K)
+    rhs = e.transpose(1, 0, 2).reshape(N, 2 * K)
     We = np.asarray(W @ rhs).reshape(N, K, 2)
-    g = fk + np.moveaxis(We, 1, 0)
-    if np.any(isolated):
+    g = fk + We.transpose(1, 0, 2)
+    if isolated.any():
         if isolated_rule == "group":
             g[:, isolated, :] = fk[:, isolated, :] + e.mean(axis=1, keepdims=True)
         elif isolated_rule == "slot":
