@@ -50,9 +50,15 @@ first-order conditions; otherwise the caller falls back to the SOCP.
   :math:`|s| \le |K|`, with gap at most :math:`2\sum_{k \in K} |z_k - c|`
   (the minimiser of a point set is often one of its points, or next to a
   cluster of them: the agents already in the formation); certified when the
-  relative gap bound is at most :data:`GAP_TOL`.  A minimiser inside a
-  cluster tighter than that tolerance allows (agents resting in their slots
-  to :math:`10^{-9}`) is usually not certified: the SOCP then decides.  At a single point
+  relative gap bound is at most :data:`GAP_TOL`.  Inside a cluster tighter
+  than that tolerance allows (agents resting in their slots to
+  :math:`10^{-9}`) the bound is sharpened: with :math:`v_k` the unit vectors
+  to the cluster's points and :math:`r = s + \sum_K v_k` (minus the
+  gradient), :math:`w_k = (1-\beta) v_k + q`, :math:`q = -((1-\beta) r +
+  \beta s)/|K|`, is feasible for :math:`\beta = |r|/(|K| - |s| - |r|)`,
+  with gap at most :math:`2\beta \sum_K |z_k - c|`: small where the
+  iterate is the cluster's own optimum to the cluster's scale, which is as
+  far as a double can place it (:func:`_cluster_certified`).  At a single point
   :math:`z_j` of multiplicity :math:`m` this is the exact test
   :math:`|\sum_{z_i \ne z_j} u_i| \le m` (the subdifferential of :math:`f` at
   :math:`z_j` is :math:`\{-\sum_{z_i \ne z_j} u_i + v : |v| \le m\}`),
@@ -147,12 +153,24 @@ def _at_point(Z, j):
 def _cluster_certified(Z, cx, cy, f, tol):
     """The duality certificate with the points within :data:`CLUSTER` of ``c`` taken as one cluster ``K``.
 
-    ``w_i = u_i`` off ``K`` and ``w_k = -s/|K|`` on it (``s`` the sum of the
-    others' unit vectors) is dual feasible when ``|s| <= |K|``; its gap is at
-    most ``2 sum_K |z_k - c|``, certified when that is at most ``tol f(c)``.
+    With ``s`` the sum of the unit vectors ``u_i`` of the other points,
+    ``v_k`` those of the cluster's points (0 for a point at ``c``) and
+    ``r = s + sum_K v_k`` (minus the gradient), the choice ``w_i = u_i`` off
+    ``K`` and ``w_k = (1 - beta) v_k + q`` on it, ``q = -((1 - beta) r +
+    beta s)/|K|``, sums to zero, and ``|w_k| <= 1`` when ``|(1 - beta) r +
+    beta s| <= beta |K|``, which holds for ``beta = |r| / (|K| - |s| - |r|)``
+    (when positive and at most 1) and for ``beta = 1`` when ``|s| <= |K|``.
+    Its gap is ``sum_K (beta d_k - q . (z_k - c)) <= 2 beta sum_K d_k``,
+    certified when that (with a round-off allowance) is at most ``tol f(c)``.
+    ``beta = 1`` is the plain cluster bound ``2 sum_K d_k``; a small ``beta``
+    certifies a minimiser inside a cluster of points that agree to far less
+    than ``tol`` (agents resting in their slots), where the directions to
+    the cluster's points are settled only to the cluster's scale.
     """
     sx = 0.0
     sy = 0.0
+    vx = 0.0
+    vy = 0.0
     k = 0
     near = 0.0
     for i in range(Z.shape[0]):
@@ -162,10 +180,21 @@ def _cluster_certified(Z, cx, cy, f, tol):
         if d <= CLUSTER:
             k += 1
             near += d
+            if d > 0.0:
+                vx += dx / d
+                vy += dy / d
         else:
             sx += dx / d
             sy += dy / d
-    return math.hypot(sx, sy) <= k and 2.0 * near <= tol * f
+    ns = math.hypot(sx, sy)
+    if k == 0 or ns > k:
+        return False
+    nr = math.hypot(sx + vx, sy + vy)
+    beta = 1.0
+    room = k - ns - nr
+    if room > 0.0:
+        beta = min(1.0, nr / room)
+    return 2.0 * beta * near + 1e-15 * f <= tol * f
 
 
 @_njit

@@ -670,6 +670,34 @@ def test_geometric_median_newton_is_as_good_as_the_socp(seed):
     assert certified >= 55
 
 
+def test_geometric_median_certifies_a_minimiser_inside_a_tight_cluster():
+    # agents resting in their slots: residuals agreeing to about 1e-9 .. 1e-7 (of the set's extent) hold
+    # the minimiser, where the plain cluster bound 2 sum_K d_k is not below 1e-9 f (it certified 25 of
+    # these 120); the sharpened certificate (the cluster's own unit vectors, a small beta) proves it: the
+    # answer, against clarabel's SOCP
+    from optformation._centres import geometric_median
+    from optformation.assignment import _Centre
+
+    rng = np.random.default_rng(5)
+    certified = 0
+    for t in range(120):
+        n = int(rng.integers(8, 50))
+        k = int(rng.integers(n // 2 + 1, n))  # more than half the points: the minimiser is in the cluster
+        R = rng.normal(size=(n, 2)) * 5 + rng.normal(size=2) * 50
+        spread = 10 ** rng.uniform(-9, -7)
+        R[:k] = R[0] + spread * rng.normal(size=(k, 2))
+        f = lambda x: np.hypot(*(R - x).T).sum()
+        c = geometric_median(R)
+        if c is None:
+            continue
+        certified += 1
+        socp = _Centre("sum", n).socp(R)
+        assert f(c) <= f(socp) * (1 + 1e-9)
+        # the answer lies in the cluster (within its extent and the round-off of the coordinates)
+        assert np.hypot(*(c - R[0])) <= 10 * spread + 1e-13 * np.abs(R).max()
+    assert certified >= 110
+
+
 def test_geometric_median_collinear_and_tiny_sets():
     from optformation._centres import geometric_median
 
