@@ -444,7 +444,7 @@ class EllipseArray:
     def __init__(self, centers: Any, a: Any, b: Any, headings: Any = 0.0):
         if self._init_fast(centers, a, b, headings):
             return
-        # copy: freezing the caller's array (setflags below) would be a side effect
+        # copy: freezing the caller's array (in _set) would be a side effect
         c = np.array(_real_array("centers", centers), dtype=float, copy=True)
         if c.ndim == 1 and c.shape == (2,):
             c = c[None, :]
@@ -458,12 +458,16 @@ class EllipseArray:
             raise ValidationError("a", a, "must contain only values > 0")
         if not np.all(bv > 0):
             raise ValidationError("b", b, "must contain only values > 0")
-        for arr in (c, av, bv, hv):
+        self._set(c, av, bv, hv)
+
+    def _set(self, c, a, b, h) -> None:
+        """Freeze and store valid arrays (centres ``(n, 2)``, semi-axes and headings ``(n,)``)."""
+        for arr in (c, a, b, h):
             arr.setflags(write=False)
         object.__setattr__(self, "_centers", c)
-        object.__setattr__(self, "_a", av)
-        object.__setattr__(self, "_b", bv)
-        object.__setattr__(self, "_headings", hv)
+        object.__setattr__(self, "_a", a)
+        object.__setattr__(self, "_b", b)
+        object.__setattr__(self, "_headings", h)
         object.__setattr__(self, "_q", None)
         object.__setattr__(self, "_f", None)
 
@@ -489,15 +493,7 @@ class EllipseArray:
             every = np.concatenate((centers.ravel(), av, bv, hv))
             if not (np.abs(every).max() < np.inf and av.min() > 0 and bv.min() > 0):
                 return False
-        c = np.array(centers)
-        for arr in (c, av, bv, hv):
-            arr.setflags(write=False)
-        object.__setattr__(self, "_centers", c)
-        object.__setattr__(self, "_a", av)
-        object.__setattr__(self, "_b", bv)
-        object.__setattr__(self, "_headings", hv)
-        object.__setattr__(self, "_q", None)
-        object.__setattr__(self, "_f", None)
+        self._set(np.array(centers), av, bv, hv)
         return True
 
     @staticmethod
@@ -547,14 +543,7 @@ class EllipseArray:
         if c.ndim == 2 and a.ndim == 1 and c.shape[0] == a.shape[0]:
             # entries of a valid array are valid: frozen (fancy indexing copies, a slice is a view of frozen data)
             out = object.__new__(EllipseArray)
-            for arr in (c, a, b, h):
-                arr.setflags(write=False)
-            object.__setattr__(out, "_centers", c)
-            object.__setattr__(out, "_a", a)
-            object.__setattr__(out, "_b", b)
-            object.__setattr__(out, "_headings", h)
-            object.__setattr__(out, "_q", None)
-            object.__setattr__(out, "_f", None)
+            out._set(c, a, b, h)
             return out
         return EllipseArray(c, a, b, h)
 

@@ -33,7 +33,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .geometry import EllipseArray, as_ellipse_array
-from .separation import distances
+from .separation import _arrays_distances, distances
 
 __all__ = [
     "CONTACT_TOL",
@@ -187,27 +187,10 @@ def exact_pair_distances(centers, a, b, headings, i, j) -> "PairDistances":
 
 
 def _ellipse_pairs(centers, a, b, headings, i, j):
-    """``(distance, point1, point2, overlap, normal)`` of pairs ``(i[k], j[k])`` by the exact kernel.
-
-    What :func:`optformation.separation.distances` computes for the two
-    :class:`~optformation.geometry.EllipseArray` of the pairs (the same
-    factors, the same kernel), without building them: this runs several
-    times a step.  The values are checked as the arrays would check them.
-    """
-    from .separation import _kernel
-    from .geometry import Ellipse
-
-    c1, c2 = centers[i], centers[j]
-    a1, b1, h1 = a[i], b[i], headings[i]
-    a2, b2, h2 = a[j], b[j], headings[j]
-    every = np.concatenate((c1.ravel(), c2.ravel(), a1, b1, h1, a2, b2, h2))
-    if not (np.abs(every).max() < np.inf and min(a1.min(), b1.min(), a2.min(), b2.min()) > 0):
-        res = distances(EllipseArray(c1, a1, b1, h1), EllipseArray(c2, a2, b2, h2))  # raises, naming the field
-        return res.distance, res.point1, res.point2, res.overlap, res.normal
-    f1 = (a1, b1, np.cos(h1), np.sin(h1))
-    f2 = (a2, b2, np.cos(h2), np.sin(h2))
-    return _kernel(c1, f1, c2, f2, lambda k: (Ellipse(c1[k], a1[k], b1[k], h1[k]), Ellipse(c2[k], a2[k], b2[k], h2[k])),
-                   details=False)
+    """``(distance, point1, point2, overlap, normal)`` of pairs ``(i[k], j[k])`` by the exact kernel
+    (:func:`optformation.separation._arrays_distances`: what :func:`distances` computes, without
+    building the two EllipseArrays)."""
+    return _arrays_distances(centers[i], a[i], b[i], headings[i], centers[j], a[j], b[j], headings[j])
 
 
 def _circle_pairs(centers: np.ndarray, r: np.ndarray, i: np.ndarray, j: np.ndarray):

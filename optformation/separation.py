@@ -318,6 +318,26 @@ def distances(e1, e2) -> DistanceBatch:
     return DistanceBatch(r.distance, r.point1, r.point2, r.overlap, r.normal, r.touching, r.resolution)
 
 
+def _arrays_distances(c1, a1, b1, h1, c2, a2, b2, h2):
+    """:func:`distances` of ``EllipseArray(c1, a1, b1, h1)`` and ``EllipseArray(c2, a2, b2, h2)``
+    (equal lengths) without building them, as ``(distance, point1, point2, overlap, normal)``.
+
+    The same factors and the same kernel; the values are checked as the
+    arrays would check them (finite, semi-axes > 0; otherwise the arrays are
+    built and raise, naming the field).  For the callers that run several
+    times a step: the proximity cache's pair distances, the rotation step's
+    candidate headings.
+    """
+    every = np.concatenate((c1.ravel(), c2.ravel(), a1, b1, h1, a2, b2, h2))
+    if every.size and not (np.abs(every).max() < np.inf and min(a1.min(), b1.min(), a2.min(), b2.min()) > 0):
+        res = distances(EllipseArray(c1, a1, b1, h1), EllipseArray(c2, a2, b2, h2))
+        return res.distance, res.point1, res.point2, res.overlap, res.normal
+    f1 = (a1, b1, np.cos(h1), np.sin(h1))
+    f2 = (a2, b2, np.cos(h2), np.sin(h2))
+    return _kernel(c1, f1, c2, f2, lambda k: (Ellipse(c1[k], a1[k], b1[k], h1[k]), Ellipse(c2[k], a2[k], b2[k], h2[k])),
+                   details=False)
+
+
 def pairwise_distances(ellipses) -> np.ndarray:
     """Symmetric ``(n, n)`` matrix of exact minimum distances (fast kernel).
 

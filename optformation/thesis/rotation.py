@@ -33,10 +33,10 @@ import numpy as np
 
 from ..control.base import RotationStep, StepContext
 from ..errors import ValidationError
-from ..geometry import Ellipse, EllipseArray
+from ..geometry import EllipseArray
 from ..params import Ch2Params, Ch3Params
 from ..proximity import ProximityCache, exact_pair_distances
-from ..separation import distances
+from ..separation import _arrays_distances, distances
 from .avoidance import _first_per_group
 
 __all__ = ["SelfCentreRotation", "nearest_agents"]
@@ -140,14 +140,9 @@ class SelfCentreRotation(RotationStep):
         J = np.tile(nearest[has], 3)
         heads = ellipses.headings[I] + np.repeat(offsets, m)
         if self.params.distance not in ("search", "qp"):
-            # the exact kernel on the factors directly (what distances(A, B) below computes)
-            from ..separation import _kernel
-
-            c = ellipses.centers
-            fa = (ellipses.a[I], ellipses.b[I], np.cos(heads), np.sin(heads))
-            fb = tuple(x[J] for x in ellipses.factors)
-            d = _kernel(c[I], fa, c[J], fb, lambda k: (Ellipse(c[I[k]], fa[0][k], fa[1][k], heads[k]), ellipses[int(J[k])]),
-                        details=False)[0]
+            # the exact kernel without building A and B (what distances(A, B) below computes)
+            c, a, b = ellipses.centers, ellipses.a, ellipses.b
+            d = _arrays_distances(c[I], a[I], b[I], heads, c[J], a[J], b[J], ellipses.headings[J])[0]
             out[has] = d.reshape(3, m).T
             return out
         A = EllipseArray(ellipses.centers[I], ellipses.a[I], ellipses.b[I], heads)
