@@ -270,6 +270,45 @@ def test_worker_killed_mid_sweep_loses_and_duplicates_nothing(address, tmp_path)
     assert redo and all(not r["worker"].endswith(f":{killed['pid']}") for r in redo)
 
 
+def test_workers_run_with_the_quiet_housekeeping_also_after_a_restart(cluster, address):
+    # dask's defaults sample each worker's stack every 10 ms and tick every 20 ms; local_cluster sets
+    # WORKER_CONFIG, and a worker restarted by its nanny after a death must keep it
+    from dask.utils import parse_timedelta
+    from distributed import Client
+
+    from optformation.sweep.engine import WORKER_CONFIG
+
+    def ms(key):
+        return 1000 * parse_timedelta(WORKER_CONFIG[key])
+
+    def callbacks(dask_worker):
+        return {k: v.callback_time for k, v in dask_worker.periodic_callbacks.items()}
+
+    with Client(address) as client:
+        before = client.run(os.getpid)
+        victim = sorted(before)[0]
+        os.kill(before[victim], signal.SIGKILL)
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:  # the scheduler's view: no call to a dead worker
+            now = set(client.scheduler_info()["workers"])  # a restarted worker has a new address
+            if len(now) == 2 and victim not in now:
+                break
+            time.sleep(0.1)
+        assert len(now) == 2 and victim not in now, "the killed worker was not restarted"
+        assert before[victim] not in client.run(os.getpid).values()
+        seen = client.run(callbacks)
+        scheduler = client.run_on_scheduler(callbacks)
+    assert len(seen) == 2
+    for cb in seen.values():
+        assert "profile" not in cb and "profile-cycle" not in cb  # dask's default: 10 ms
+        assert cb["tick"] == ms("distributed.admin.tick.interval") != 20
+        assert cb["monitor"] == ms("distributed.admin.system-monitor.interval") != 500
+        assert cb["memory_monitor"] == ms("distributed.worker.memory.monitor-interval") != 100
+    assert scheduler["tick"] == ms("distributed.admin.tick.interval")
+    for nanny in cluster.workers.values():  # the nannies' own memory monitors
+        assert nanny.periodic_callbacks["memory_monitor"].callback_time == ms("distributed.worker.memory.monitor-interval")
+
+
 def test_limit_runs_the_first_tasks_and_dry_run_lists_them(finished, address, tmp_path, capsys):
     f, _ = finished
     tasks = expand(load_sweep(f))

@@ -37,6 +37,7 @@ Faults
 from __future__ import annotations
 
 import contextlib
+import copy
 import logging
 import math
 import os
@@ -145,6 +146,20 @@ def plan(sweep: Sweep, out_dir: str | os.PathLike | None, *, resume: bool = Fals
     return tasks, todo, done
 
 
+#: dask settings of the LocalCluster's scheduler, nannies and workers (:func:`local_cluster`): the
+#: periodic housekeeping that shares the worker's GIL and the machine's cores with the task.  dask's
+#: defaults sample the task's stack every 10 ms (the dashboard's profile, which nothing here reads),
+#: check the event loop every 20 ms and the memory every 100 ms; with these values a task runs as
+#: fast in a worker as in the calling process (measured side by side: 5-8 % faster than with the
+#: defaults).  ``docs/sweeps.md`` gives the same settings for the workers of your own cluster.
+WORKER_CONFIG = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "2s",
+    "distributed.worker.memory.monitor-interval": "1s",
+}
+
+
 def local_cluster(workers: int | None = None, *, retries: int = 3, **kwargs):
     """A :class:`distributed.LocalCluster` of ``workers`` one-thread processes (default: one per core).
 
@@ -152,8 +167,11 @@ def local_cluster(workers: int | None = None, *, retries: int = 3, **kwargs):
     (the scheduler's ``allowed_failures``).  No dashboard; dask's log
     messages are silenced (the sweep reports failures in its rows); the
     workers ignore SIGINT (:mod:`optformation.sweep._preload`), so that
-    Ctrl-C is handled by the client alone.
+    Ctrl-C is handled by the client alone; dask's periodic housekeeping runs
+    with :data:`WORKER_CONFIG` (no stack sampling, slower ticks), which the
+    nannies keep for the workers they restart.
     """
+    import dask
     from distributed import LocalCluster
 
     n = (os.cpu_count() or 1) if workers is None else workers
@@ -161,15 +179,20 @@ def local_cluster(workers: int | None = None, *, retries: int = 3, **kwargs):
     # worker) would only repeat what the rows and the messages of the sweep say
     kwargs.setdefault("silence_logs", logging.CRITICAL)
     kwargs.setdefault("preload", ["optformation.sweep._preload"])  # Ctrl-C is the client's
-    return LocalCluster(
-        n_workers=n,
-        threads_per_worker=1,
-        processes=True,
-        dashboard_address=None,
-        # no dashboard; the scheduler's small HTTP server (health, metrics) on a free local port, not 8787
-        scheduler_kwargs={"allowed_failures": int(retries), "dashboard_address": "127.0.0.1:0"},
-        **kwargs,
-    )
+    # the scheduler and the nannies read the settings when they are built.  A nanny's copy of the
+    # configuration for its worker process is shallow (it would see the defaults come back when this
+    # block ends, and give them to the worker it restarts after a death): it gets a deep copy
+    with dask.config.set(WORKER_CONFIG):
+        kwargs.setdefault("config", copy.deepcopy(dask.config.config))
+        return LocalCluster(
+            n_workers=n,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=None,
+            # no dashboard; the scheduler's small HTTP server (health, metrics) on a free local port, not 8787
+            scheduler_kwargs={"allowed_failures": int(retries), "dashboard_address": "127.0.0.1:0"},
+            **kwargs,
+        )
 
 
 @contextlib.contextmanager
