@@ -150,8 +150,8 @@ def plan(sweep: Sweep, out_dir: str | os.PathLike | None, *, resume: bool = Fals
 #: periodic housekeeping that shares the worker's GIL and the machine's cores with the task.  dask's
 #: defaults sample the task's stack every 10 ms (the dashboard's profile, which nothing here reads),
 #: check the event loop every 20 ms and the memory every 100 ms; with these values a task runs as
-#: fast in a worker as in the calling process (measured side by side: 5-8 % faster than with the
-#: defaults).  ``docs/sweeps.md`` gives the same settings for the workers of your own cluster.
+#: fast in a worker as in the calling process, about 5 % faster than with the defaults (measured
+#: side by side; docs/sweeps.md, which also gives the same settings for your own cluster's workers).
 WORKER_CONFIG = {
     "distributed.worker.profile.enabled": False,
     "distributed.admin.tick.interval": "1s",
