@@ -319,9 +319,6 @@ class PairDistances:
         return PairDistances(z, z.copy(), np.zeros(0), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0, dtype=bool))
 
 
-_PD_FIELDS = ("i", "j", "distance", "point1", "point2", "normal", "overlap")
-
-
 def _empty_pairs() -> np.ndarray:
     return np.zeros((0, 2), dtype=np.int64)
 

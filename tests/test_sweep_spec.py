@@ -318,3 +318,22 @@ def test_safety_audit_runs_the_thesis_controllers_with_exact_geometry():
             assert isinstance(pb.method, SafetyFilterParams) and p["set"] == ["stop.stall_window=20"]
         else:
             assert isinstance(pb.method, (Ch2Params, Ch3Params)) and pb.method.distance == "fast"
+
+
+def test_docs_give_the_local_cluster_s_worker_settings_for_your_own_workers():
+    # docs/sweeps.md's export block for `dask worker` must say what WORKER_CONFIG says, read as dask
+    # reads its environment
+    import re
+
+    import dask.config
+
+    from optformation.sweep.engine import WORKER_CONFIG
+
+    text = (ROOT / "docs" / "sweeps.md").read_text(encoding="utf-8")
+    block = re.search(r"```bash\n(export DASK_.*?)```", text, re.S)
+    assert block, "no `export DASK_...` block in docs/sweeps.md"
+    env = dict(re.findall(r"(DASK_[A-Z_]+)=(\S+)", block.group(1)))
+    given = dask.config.collect_env(env)
+    for key, value in WORKER_CONFIG.items():
+        assert dask.config.get(key, default=None, config=given) == value, key
+    assert len(env) == len(WORKER_CONFIG)

@@ -36,7 +36,7 @@ from ..errors import ValidationError
 from ..geometry import EllipseArray
 from ..params import Ch2Params, Ch3Params
 from ..proximity import ProximityCache, exact_pair_distances
-from ..separation import _arrays_distances, distances
+from ..separation import _arrays_distances
 from .avoidance import _first_per_group
 
 __all__ = ["SelfCentreRotation", "nearest_agents"]
@@ -139,25 +139,22 @@ class SelfCentreRotation(RotationStep):
         I = np.tile(has, 3)
         J = np.tile(nearest[has], 3)
         heads = ellipses.headings[I] + np.repeat(offsets, m)
-        if self.params.distance not in ("search", "qp"):
-            # the exact kernel without building A and B (what distances(A, B) below computes)
+        if self.params.distance in ("search", "qp"):
+            A = EllipseArray(ellipses.centers[I], ellipses.a[I], ellipses.b[I], heads)
+            B = ellipses[J]
+            if self.params.distance == "search":
+                from .search import search_min_distance
+
+                delta = getattr(self.params, "delta", Ch2Params().delta)
+                d = np.array([search_min_distance(A[k], B[k], seed=rng, delta=delta).distance for k in range(3 * m)])
+            else:
+                from ..separation import min_distance
+
+                d = np.array([min_distance(A[k], B[k], method="qp").distance for k in range(3 * m)])
+        else:
+            # the exact kernel, on the pairs' arrays (what distances(A, B) computes, without building A and B)
             c, a, b = ellipses.centers, ellipses.a, ellipses.b
             d = _arrays_distances(c[I], a[I], b[I], heads, c[J], a[J], b[J], ellipses.headings[J])[0]
-            out[has] = d.reshape(3, m).T
-            return out
-        A = EllipseArray(ellipses.centers[I], ellipses.a[I], ellipses.b[I], heads)
-        B = ellipses[J]
-        if self.params.distance == "search":
-            from .search import search_min_distance
-
-            delta = getattr(self.params, "delta", Ch2Params().delta)
-            d = np.array([search_min_distance(A[k], B[k], seed=rng, delta=delta).distance for k in range(3 * m)])
-        elif self.params.distance == "qp":
-            from ..separation import min_distance
-
-            d = np.array([min_distance(A[k], B[k], method="qp").distance for k in range(3 * m)])
-        else:
-            d = distances(A, B).distance
         out[has] = d.reshape(3, m).T
         return out
 
